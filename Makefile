@@ -1,0 +1,33 @@
+# hullcap: the two commands people need (README.md), wrapping CMake the way
+# PX4's top-level Makefile does.
+#   make run    set up, build (Release), run the box on its embedded default
+#   make test   set up, build, run every test (CTest summary at the end)
+BUILD_DIR ?= build
+BUILD_TYPE ?= Release
+JOBS ?= $(shell nproc)
+RUN_ARGS ?=
+
+.PHONY: all setup configure build run test test-board test-arm clean
+
+all: build
+
+setup:
+	@bash tools/setup/install-deps.sh
+
+configure: setup
+	@cmake -S . -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) >/dev/null
+	@echo "configure: $(BUILD_DIR)/ ($(BUILD_TYPE))"
+
+build: configure
+	@cmake --build $(BUILD_DIR) -j $(JOBS)
+
+# The main job on the embedded default. Until the firmware exists it is the
+# studio rendering the paper's linear walk.
+run: build
+	@$(BUILD_DIR)/bin/hullcap studio --sequence linear_walk --out $(BUILD_DIR)/run/linear_walk $(RUN_ARGS)
+
+test: build
+	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) --timeout 1200
+
+clean:
+	@rm -rf $(BUILD_DIR)

@@ -1,0 +1,67 @@
+#pragma once
+// Views over caller-owned image buffers (no copy, no allocation), and a small
+// owning image for buffers sized once at start-up.
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace hullcap {
+
+// A 2D view; stride is in elements (T), rows may be padded.
+template <class T>
+struct ImageView {
+  T* data = nullptr;
+  int width = 0;
+  int height = 0;
+  std::ptrdiff_t stride = 0;
+
+  T* row(int y) const { return data + static_cast<std::ptrdiff_t>(y) * stride; }
+  T& at(int x, int y) const { return row(y)[x]; }
+  bool empty() const { return data == nullptr || width <= 0 || height <= 0; }
+};
+
+// A YUYV 4:2:2 frame as cameras deliver it: per pair of pixels the bytes
+// Y0 U Y1 V. width is in pixels (even); stride_bytes >= 2 * width.
+struct YuyvView {
+  const std::uint8_t* data = nullptr;
+  int width = 0;
+  int height = 0;
+  std::ptrdiff_t stride_bytes = 0;
+
+  const std::uint8_t* row(int y) const { return data + static_cast<std::ptrdiff_t>(y) * stride_bytes; }
+};
+
+// Silhouette masks: 0 = background, 255 = foreground (PNG-friendly).
+using MaskView = ImageView<std::uint8_t>;
+using ConstMaskView = ImageView<const std::uint8_t>;
+constexpr std::uint8_t kForeground = 255;
+constexpr std::uint8_t kBackground = 0;
+
+// Owning image, allocated once (constructor / reset), never per frame.
+template <class T>
+class Image {
+ public:
+  Image() = default;
+  Image(int width, int height, T fill = T{}) { reset(width, height, fill); }
+  void reset(int width, int height, T fill = T{}) {
+    width_ = width;
+    height_ = height;
+    pixels_.assign(static_cast<std::size_t>(width) * static_cast<std::size_t>(height), fill);
+  }
+  int width() const { return width_; }
+  int height() const { return height_; }
+  T* data() { return pixels_.data(); }
+  const T* data() const { return pixels_.data(); }
+  T& at(int x, int y) { return pixels_[static_cast<std::size_t>(y) * width_ + x]; }
+  const T& at(int x, int y) const { return pixels_[static_cast<std::size_t>(y) * width_ + x]; }
+  ImageView<T> view() { return {pixels_.data(), width_, height_, width_}; }
+  ImageView<const T> view() const { return {pixels_.data(), width_, height_, width_}; }
+
+ private:
+  std::vector<T> pixels_;
+  int width_ = 0;
+  int height_ = 0;
+};
+
+}  // namespace hullcap

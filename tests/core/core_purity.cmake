@@ -1,0 +1,18 @@
+# Fails when a file under core/ includes OpenCV, Linux or POSIX headers:
+# core is the portable algorithm library (std + Eigen only).
+file(GLOB_RECURSE files ${CORE_DIR}/*.hpp ${CORE_DIR}/*.h ${CORE_DIR}/*.cpp ${CORE_DIR}/*.cc)
+set(forbidden "opencv2/|opencv/|linux/|sys/|asm/|unistd\\.h|pthread\\.h|fcntl\\.h|termios\\.h|poll\\.h|dirent\\.h|dlfcn\\.h|signal\\.h|net/|netinet/|arpa/|semaphore\\.h|mqueue\\.h|<thread>|<mutex>|<fstream>|<filesystem>|<iostream>|<chrono>")
+set(bad "")
+foreach(f ${files})
+  file(STRINGS ${f} lines REGEX "^[ \t]*#[ \t]*include")
+  foreach(l ${lines})
+    if(l MATCHES "${forbidden}")
+      string(APPEND bad "\n  ${f}: ${l}")
+    endif()
+  endforeach()
+endforeach()
+list(LENGTH files n)
+if(bad)
+  message(FATAL_ERROR "core/ must include only the standard library and Eigen; found:${bad}")
+endif()
+message(STATUS "core purity: ${n} files, no OpenCV/OS/IO includes")
