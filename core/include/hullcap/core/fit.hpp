@@ -1,0 +1,195 @@
+#pragma once
+// Posture recovery (paper section 4): fit the 15-segment, 32-DOF body model
+// to the voxel centres of the visual hull, frame after frame.
+//
+//   hullcap::fit::FitConfig config;              // defaults: docs/fitting.md
+//   config.mode = hullcap::fit::FitMode::kFull;  // OBE stage, then mesh stage
+//   hullcap::fit::PostureTracker tracker;
+//   if (auto st = tracker.init(hullcap::body::default_body_shape(), config); !st) ...
+//   // per frame (no allocation, bounded work):
+//   hullcap::body::Pose pose;
+//   hullcap::fit::FitReport report;
+//   tracker.track(voxel_centres, pose, report);   // std::span<const Eigen::Vector3f>
+//   if (report.lost) ...                         // re-initialises on the next frame
+//
+// The distance function (section 4): every voxel centre C_i is assigned to
+// the closest segment j; d_j(C_i) is the signed distance from C_i to the
+// surface of segment j (negative inside); D = sum_j w_j sum_{C_i in S_j}
+// r(d_j(C_i))^2 where r(d) = d outside and inside_weight * d inside.
+// Stage 1 (OBE): the segment surface is its oriented bounding ellipsoid and
+// d is the first-order (gradient-normalised) ellipsoid distance
+// (|x/a| - 1) / |grad |x/a||, with analytic derivatives.
+// Stage 2 (mesh, FitMode::kFull): d is the distance to the segment's triangle
+// mesh, read from a per-segment signed distance table built at init() from
+// exact point-to-triangle distances (trilinear, analytic gradient).
+//
+// Optimisers: Levenberg-Marquardt over the 32 parameters with analytic
+// Jacobians, projected on the DOF bounds with an active set (default); and
+// the paper's gradient method (projected steepest descent, stopped when the
+// change of D falls below a threshold) as the reference.
+//
+// Tracking: warm start from the previous frame, optionally predicted forward
+// at constant velocity; automatic initialisation (find the person in the
+// volume, search over headings from a standing pose, hierarchical: root and
+// trunk first, then the limbs); loss detection from residual and coverage,
+// followed by re-initialisation.
+//
+// Memory: everything is sized in init() from FitConfig::max_voxels; track()
+// and fit() allocate nothing (a test counts operator new).
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <span>
+
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/core/result.hpp"
+
+namespace hullcap::fit {
+
+enum class FitMode : std::uint8_t { kObe, kFull };
+enum class Optimizer : std::uint8_t { kLevenbergMarquardt, kGradient };
+
+// Per-segment weights w_j (section 4): they make small parts count. Defaults
+// and how they were found: docs/fitting.md.
+std::array<double, body::kSegments> default_segment_weights();
+
+struct FitConfig {
+  FitMode mode = FitMode::kObe;
+  Optimizer optimizer = Optimizer::kLevenbergMarquardt;
+  int max_voxels = 65536;                 // capacity, sized at init
+  std::array<double, body::kSegments> segment_weights = default_segment_weights();
+  double inside_weight = 0.5;             // r(d) = inside_weight * d for d < 0
+  // Iteration budget per frame (tracking) and per stage.
+  int obe_iterations = 12;
+  int mesh_iterations = 6;
+  int gradient_iterations = 200;          // the paper's method (reference)
+  double stop_relative_delta = 1e-4;      // stop when |dD| < this * D
+  // Tracking.
+  bool predict_constant_velocity = true;
+  double prediction_gain = 0.7;           // fraction of last frame's velocity
+  int init_headings = 8;                  // heading hypotheses at (re)initialisation
+  int init_iterations = 25;               // LM iterations per init hypothesis
+  // Loss detection: RMS of the outside distances (metres) and coverage =
+  // share of voxels within coverage_radius_m of the model surface.
+  double loss_rms_m = 0.045;
+  double loss_min_coverage = 0.80;
+  double coverage_radius_m = 0.03;
+  // Mesh stage distance tables.
+  double mesh_table_cell_m = 0.015;
+  double mesh_table_margin_m = 0.09;
+};
+
+struct FitReport {
+  bool initialized = false;    // this frame ran an automatic initialisation
+  bool lost = false;           // the fit failed the residual/coverage test
+  int iterations = 0;          // total optimiser iterations this frame
+  int voxels_used = 0;         // voxel centres used (capacity may clip)
+  double cost = 0;             // D at the solution (weighted, m^2)
+  double rms_m = 0;            // RMS of the unweighted distances of outside voxels
+  double coverage = 0;         // share of voxels within coverage_radius_m
+  std::array<int, body::kSegments> voxels_per_segment{};
+};
+
+struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
+
+// Single-frame fitter: minimises D from a given start pose.
+class PoseFitter {
+ public:
+  PoseFitter();
+  ~PoseFitter();
+  PoseFitter(const PoseFitter&) = delete;
+  PoseFitter& operator=(const PoseFitter&) = delete;
+
+  Status init(const body::BodyShape& shape, const FitConfig& config);
+  bool initialized() const { return ws_ != nullptr; }
+  const FitConfig& config() const;
+  const body::BodyShape& shape() const;
+  // Change the performer (calibration); rebuilds mesh, OBEs and tables.
+  // Allocates (not for the per-frame path).
+  Status set_shape(const body::BodyShape& shape);
+
+  // Fit from `start` (clamped into bounds). Stages per config.mode, or only
+  // the given stage with fit_stage(). No allocation.
+  Status fit(std::span<const Eigen::Vector3f> voxels, const body::Pose& start, body::Pose& out,
+             FitReport& report);
+  enum class Stage : std::uint8_t { kObe, kMesh };
+  // Runs `iterations` iterations of the configured optimiser on one stage;
+  // `dof_mask[k]` false freezes DOF k (hierarchical initialisation).
+  int fit_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, body::Pose& pose,
+                int iterations, const std::array<bool, body::kDofs>* dof_mask = nullptr);
+
+  // The distance function D of a pose (assigns voxels, no optimisation).
+  double cost(Stage stage, std::span<const Eigen::Vector3f> voxels, const body::Pose& pose);
+  // Residual statistics of a pose (fills rms_m, coverage, cost, voxels_per_segment).
+  void evaluate(Stage stage, std::span<const Eigen::Vector3f> voxels, const body::Pose& pose,
+                FitReport& report);
+
+  // For tests: residuals r_i and their 32-column Jacobian at a pose, with the
+  // voxel-to-segment assignment held fixed. rows = min(voxels, max_voxels).
+  int residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels,
+                             const body::Pose& pose, Eigen::VectorXd& residuals,
+                             Eigen::MatrixXd& jacobian);
+  // Residuals with the assignment computed at `assignment_pose`.
+  int residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxels,
+                   const body::Pose& assignment_pose, const body::Pose& pose,
+                   Eigen::VectorXd& residuals);
+
+  // Automatic initialisation: no start pose needed. Finds the person in the
+  // volume and searches headings from a standing pose. No allocation.
+  Status initialize(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+
+ private:
+  std::unique_ptr<FitWorkspace> ws_;
+};
+
+// Frame-to-frame tracking with warm start, prediction, loss detection and
+// automatic (re)initialisation.
+class PostureTracker {
+ public:
+  Status init(const body::BodyShape& shape, const FitConfig& config);
+  Status set_shape(const body::BodyShape& shape) { return fitter_.set_shape(shape); }
+  // One frame. On the first frame and after a loss it initialises
+  // automatically (report.initialized). No allocation.
+  Status track(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  // Forget the history: the next frame initialises.
+  void reset();
+  // Force a loss (tests and the eval's induced-loss run): the next frame
+  // starts from `wrong_pose` without the prediction, as if tracking had
+  // drifted there; loss detection must notice and re-initialise.
+  void inject_pose(const body::Pose& wrong_pose);
+  PoseFitter& fitter() { return fitter_; }
+  bool tracking() const { return have_previous_; }
+
+ private:
+  PoseFitter fitter_;
+  body::Pose previous_ = body::Pose::Zero();
+  body::Pose before_previous_ = body::Pose::Zero();
+  bool have_previous_ = false;
+  bool have_velocity_ = false;
+};
+
+// Performer calibration (paper section 5.2): estimate shape parameters
+// (overall height, arm and leg length, girth scale) from a few frames of an
+// initialisation sequence by alternating pose fits and shape search.
+struct ShapeEstimate {
+  body::BodyShape shape;
+  double height_scale = 1;   // relative to the default 1.80 m shape
+  double arm_scale = 1;      // arm segment lengths, relative to height-scaled
+  double leg_scale = 1;      // leg segment lengths, relative to height-scaled
+  double girth_scale = 1;    // widths and depths
+  double cost = 0;           // mean per-voxel cost at the estimate
+};
+struct CalibrationFrames {
+  // Each frame's voxel centres.
+  std::span<const std::span<const Eigen::Vector3f>> frames;
+};
+Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const FitConfig& config,
+                                      double nominal_height_m = 1.80);
+
+// Shape from scale factors (used by calibration; exposed for tests and eval).
+body::BodyShape scaled_shape(double height_m, double arm_scale, double leg_scale,
+                             double girth_scale);
+
+}  // namespace hullcap::fit
