@@ -9,6 +9,38 @@
 // performer's left, z up; the performer stands upright, arms hanging.
 // Left/right DOF are mirrored so that a positive value means the same
 // anatomical motion on both sides (e.g. abduction = away from the midline).
+//
+// Use:
+//   BodyShape shape = default_body_shape(1.80);
+//   static BodyMesh mesh; build_mesh(shape, mesh);          // once (~100 KB)
+//   auto obe = bounding_ellipsoids(mesh);                    // once
+//   Skeleton sk; forward_kinematics(shape, pose, sk);        // per pose, no allocation
+//   pose_mesh(mesh, sk, vertices_world);                     // per pose, no allocation
+//
+// Rotation orders (R = parent_R_segment, intrinsic: the leftmost rotation is
+// about the parent's axis, the next about the once-rotated axis, ...).
+// Rx, Ry, Rz are right-handed rotations about the model axes x (forward),
+// y (left), z (up). For the right side the angles of rotations about x and z
+// are negated (mirror through the sagittal plane), so one formula serves both:
+//   root (pelvis in world): translation (root_x, root_y, root_z),
+//        R = Rz(pelvis_rotation) * Ry(pelvis_tilt) * Rx(pelvis_obliquity)
+//        (yaw, pitch, roll; rotation > 0 turns left, tilt > 0 leans
+//        forward, obliquity > 0 raises the left hip: the top goes right)
+//   lumbar (trunk in pelvis):  Ry(flexion) * Rx(-lateral_bending) * Rz(rotation)
+//   neck (head in trunk):      Ry(flexion) * Rx(-lateral_bending) * Rz(rotation)
+//        flexion > 0 bends forward, lateral bending > 0 to the left,
+//        rotation > 0 turns to the left.
+//   shoulder (upper arm in trunk), left side:
+//        Ry(-flexion) * Rx(abduction) * Rz(-rotation)
+//        flexion > 0 raises the arm forward, abduction > 0 sideways away from
+//        the body, rotation > 0 is internal rotation.
+//   elbow (forearm in upper arm): Ry(-flexion), flexion > 0 bends (0 = straight)
+//   hip (thigh in pelvis), left side: Ry(-flexion) * Rx(abduction) * Rz(-rotation)
+//        (flexion > 0 thigh forward, abduction > 0 outward, rotation > 0 internal)
+//   knee (shin in thigh): Ry(flexion), flexion > 0 bends (foot goes back)
+//   ankle (foot in shin), left side: Rz(abduction) * Ry(-dorsiflexion)
+//        (abduction > 0 toes out, dorsiflexion > 0 toes up; no roll about x)
+//   wrist: rigid (hand in forearm = identity).
 
 #include <Eigen/Geometry>
 #include <array>
@@ -121,7 +153,22 @@ struct BodyShape {
   double hip_half_width = 0;       // pelvis origin -> hip joint, along y
   double shoulder_half_width = 0;  // top of trunk -> shoulder joint, along y
   double height = 0;               // standing height this shape was made for
+  double ankle_height = 0;         // ankle joint centre above the sole (foot frame -z)
 };
+// Segment geometry in its own frame (see forward_kinematics):
+//  - pelvis: origin midway between the hip joints; +z up to the lumbar joint
+//    (length), hips at (0, +-hip_half_width, 0).
+//  - trunk: origin at the lumbar joint; +z up to the base of the neck
+//    (length), shoulders at (0, +-shoulder_half_width, length).
+//  - head: origin at the base of the neck; +z to the vertex (length; the
+//    neck is part of the head segment).
+//  - arms, legs: origin at the proximal joint, the segment along -z.
+//  - hand: origin at the wrist, along -z; width = palm breadth (along x at
+//    rest: palms face the thighs), depth = thickness (along y).
+//  - foot: origin at the ankle, frame parallel to the shin's; the foot lies
+//    along +x (length from heel to toe tip, the heel 22 % of it behind the
+//    ankle), the sole at z = -ankle_height; width along y, depth = height
+//    of the foot along z.
 
 // The default performer, proportions from anthropometric tables scaled to
 // `height_m` (the paper's dummy is 1.80 m).
@@ -132,8 +179,14 @@ BodyShape default_body_shape(double height_m = 1.80);
 // rest for limbs (from proximal to distal) and +z for trunk and head.
 struct Skeleton {
   std::array<Eigen::Isometry3d, kSegments> world_T_segment;
-  std::array<Eigen::Vector3d, kSegments> distal_end;  // world, end of the segment
+  std::array<Eigen::Vector3d, kSegments> distal_end;  // world, end of the segment (foot: toe tip on the sole)
 };
+// Fraction of the foot's length behind the ankle (heel).
+constexpr double kHeelFraction = 0.22;
+// The joint offset of `segment` in its parent's frame (pelvis: zero).
+Eigen::Vector3d joint_offset_in_parent(const BodyShape& shape, int segment);
+// The rotation parent_R_segment of one joint for the given pose (root: world_R_pelvis).
+Eigen::Matrix3d joint_rotation(const Pose& pose, int segment);
 void forward_kinematics(const BodyShape& shape, const Pose& pose, Skeleton& out);
 
 // The surface: a triangle mesh (>= 600 triangles) built from the shape,
@@ -159,6 +212,15 @@ struct Ellipsoid {
   Eigen::Vector3d semi_axes = Eigen::Vector3d::Zero();
 };
 std::array<Ellipsoid, kSegments> bounding_ellipsoids(const BodyMesh& mesh);
+
+// Height of the root (hip joint centres) above the floor when standing
+// upright with every angle zero: thigh + shin + ankle height.
+double standing_root_height(const BodyShape& shape);
+// All angles zero, the root at (x, y, standing_root_height): upright on the floor.
+Pose rest_pose(const BodyShape& shape, double x = 0, double y = 0);
+// Index of a DOF or segment by its name (-1 when unknown).
+int dof_index(std::string_view name);
+int segment_index(std::string_view name);
 
 // Clamp every DOF into its bounds (angles of unbounded DOF wrapped to (-pi, pi]).
 void clamp_to_bounds(Pose& pose);
