@@ -1,0 +1,171 @@
+#pragma once
+// Silhouettes from a per-pixel YUV background model (Bottino & Laurentini
+// 2001, section 3.2), working directly on the cameras' YUYV 4:2:2 frames in
+// integer / fixed-point arithmetic, with no allocation after init().
+//
+// Use (one BackgroundModel per camera):
+//   hullcap::BackgroundModel bg;
+//   if (auto st = bg.init(640, 480, {}); !st) fail(st.error());   // sizes every buffer
+//   for (200 empty frames) bg.learn(frame);                       // Status (size check)
+//   bg.finish_learning();                                         // mu_c, T_c
+//   hullcap::Image<uint8_t> mask(640, 480);
+//   bg.classify(frame, mask.view());   // mask 0/255, post-processed; updates mu
+//
+// The model (paper):
+//   learning: per pixel and component c in {Y, U, V}: mean mu_c and extremes
+//     n_c,max, n_c,min over the empty frames;
+//     T_c = alpha_tol * max(n_c,max - mu_c, mu_c - n_c,min), floored at
+//     min_threshold (a pixel that never moved during learning would otherwise
+//     have T = 0 and flip on the first noise step).
+//   test (1): |p_c - mu_c| < T_c. Foreground when (1) fails for both U and V,
+//     or for Y and at least one of U, V.
+//   shadow: a foreground pixel that is darker than expected and of similar
+//     colour is tested again (see ShadowRule), background if it passes.
+//   adaptation: background pixels (not shadow pixels: a shadow moves with the
+//     performer, it is not a change of the scene's light) update
+//     mu_t = alpha * p + (1 - alpha) * mu_{t-1}.
+//   post-processing: foreground specks (8-connected components) smaller than
+//     min_blob_area are removed; background holes (4-connected components
+//     that do not touch the image border) up to max_hole_area are filled.
+//     Both by run-length connected components (cost ~ number of runs).
+//
+// YUYV: bytes Y0 U Y1 V per pixel pair; the chroma model is per pair (as the
+// camera delivers it), the luma model per pixel. Means are kept in Q8 fixed
+// point (value * 256, uint16), thresholds too.
+// docs/silhouettes-carving.md has the measured defaults and the evaluation.
+
+#include <cstddef>
+#include <cstdint>
+#include <string_view>
+#include <vector>
+
+#include "hullcap/core/image.hpp"
+#include "hullcap/core/result.hpp"
+
+namespace hullcap {
+
+enum class ShadowRule : std::uint8_t {
+  // Off: no shadow test (the classification rule alone).
+  kOff,
+  // Paper, literally: a foreground pixel darker than mu_Y whose U and V pass
+  // (1) with the widened thresholds alpha_shadow * T_U, alpha_shadow * T_V is
+  // tested again on Y with T_s = alpha_shadow * T_Y; foreground only if that
+  // also fails. Catches only faint shadows.
+  kPaper,
+  // Default: "similar colour but darker" read as a darkening of the expected
+  // colour: ratio r = (p_Y - 16) / (mu_Y - 16) in [shadow_min_ratio, 1) and
+  // the chroma equal to the darkened expected chroma 128 + r (mu_c - 128)
+  // within alpha_shadow * T_c (+ shadow_chroma_slack); then it is shadow
+  // (background). The T_s test on Y is kept for faint shadows.
+  kChromatic,
+};
+
+struct BackgroundConfig {
+  double alpha_tol = 0.9;          // tolerance factor of T_c (paper: < 1)
+  double alpha_shadow = 1.2;       // T_s = alpha_shadow * T_Y (paper: 1.2)
+  double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}
+  int learning_frames = 200;       // empty frames the caller means to give (info/validation)
+  double min_threshold = 2.0;      // floor of T_c in 8-bit levels
+  ShadowRule shadow_rule = ShadowRule::kChromatic;
+  double shadow_min_ratio = 0.25;  // darkest shadow accepted (luma ratio)
+  double shadow_chroma_slack = 3.0;  // extra chroma tolerance in levels (kChromatic)
+  // Post-processing (0 disables each).
+  int min_blob_area = 60;          // foreground components smaller than this are removed
+  int max_hole_area = 400;         // enclosed background holes up to this are filled
+  bool adapt = true;               // run the adaptive update in classify()
+};
+
+// What classify() saw in one frame.
+struct SilhouetteStats {
+  int foreground_pixels = 0;   // after post-processing
+  int raw_foreground = 0;      // before post-processing
+  int shadow_pixels = 0;       // pixels the shadow rule turned to background
+  int specks_removed = 0;      // foreground components removed
+  int holes_filled = 0;        // background holes filled
+  bool runs_overflow = false;  // post-processing skipped: more runs than capacity
+  // Bounding box of the foreground (x0 > x1 when empty), inclusive.
+  int x0 = 0, y0 = 0, x1 = -1, y1 = -1;
+};
+
+// Connected-component post-processing of a 0/255 mask in place, on caller
+// buffers sized once (run-length union-find; no allocation in apply()).
+class MaskPostProcessor {
+ public:
+  Status init(int width, int height);
+  // Removes foreground components (8-connected) with area < min_blob_area and
+  // fills background components (4-connected) not touching the border with
+  // area <= max_hole_area. Fills stats' specks/holes/foreground/bbox fields.
+  void apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
+
+ private:
+  struct Run {
+    std::int32_t x0, x1;  // [x0, x1)
+    std::int32_t y;
+    std::int32_t parent;  // union-find (index into runs)
+  };
+  int find(int i);
+  void unite(int a, int b);
+  int label(bool foreground, bool eight_connected, int max_runs_needed);
+  int width_ = 0, height_ = 0;
+  std::vector<Run> runs_;
+  std::vector<std::int32_t> row_start_;  // first run of each row (+1 sentinel)
+  std::vector<std::int32_t> area_;       // per run (root holds the component's area)
+  std::vector<std::uint8_t> touches_border_;
+  MaskView mask_{};
+};
+
+class BackgroundModel {
+ public:
+  // Sizes every buffer for width x height frames (width even). Errors: odd or
+  // non-positive size, a parameter out of range (alpha_tol not in (0, 4],
+  // alpha_shadow < 1, adaptation_alpha not in [0, 0.5], ...).
+  Status init(int width, int height, const BackgroundConfig& config);
+
+  // A frame of the right size and layout? (width, height, stride >= 2 width,
+  // data non-null). The caller checks the pixel format ("YUYV") with
+  // check_format() when it configures the camera.
+  Status check_frame(const YuyvView& frame) const;
+  static Status check_format(std::string_view fourcc, int width, int height, int expected_width,
+                             int expected_height);
+
+  // Learning: restart, accumulate empty-scene frames, then compute mu and T.
+  void begin_learning();
+  Status learn(const YuyvView& empty_frame);
+  Status finish_learning();  // error when no frame was learned
+  int learned_frames() const { return learned_; }
+  bool ready() const { return ready_; }
+
+  // Classifies a frame into mask (0/255, width x height), post-processes it
+  // and updates the background (config.adapt). Errors only for a frame or
+  // mask of the wrong size or a model that has not learned.
+  Status classify(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+  const BackgroundConfig& config() const { return config_; }
+
+  // Model inspection (Q8 fixed point, YUYV byte layout: index 2 * (y * width + x)
+  // + k, k = 0 Y0, 1 U, 2 Y1, 3 V within each pixel pair).
+  const std::vector<std::uint16_t>& mean_q8() const { return mean_q8_; }
+  const std::vector<std::uint16_t>& threshold_q8() const { return thr_q8_; }
+
+ private:
+  BackgroundConfig config_{};
+  int width_ = 0, height_ = 0;
+  int learned_ = 0;
+  bool ready_ = false;
+  // Per YUYV byte (2 * width * height).
+  std::vector<std::uint16_t> mean_q8_;
+  std::vector<std::uint16_t> thr_q8_;     // T_c
+  std::vector<std::uint16_t> thr_s_q8_;   // alpha_shadow * T_c
+  std::vector<std::uint32_t> sum_;        // learning
+  std::vector<std::uint8_t> min_, max_;   // learning
+  // Per row scratch: per YUYV byte bit0 = (1) fails, bit1 = darker than mu.
+  std::vector<std::uint8_t> flags_;
+  MaskPostProcessor post_;
+  std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
+  std::int32_t min_ratio_q8_ = 0;
+  std::int32_t slack_q8_ = 0;
+};
+
+}  // namespace hullcap
