@@ -50,9 +50,11 @@ struct StudioOptions {
   double drift_period_s = 20.0;      // period of the drift
   // Direction towards the key light (world, need not be unit; z > 0).
   Eigen::Vector3d light_direction = Eigen::Vector3d(0.45, 0.30, 1.0);
-  double ambient = 0.45;             // ambient share of the floor's light: a shadow keeps this
+  double ambient = 0.65;             // ambient share of the floor's light: a shadow keeps this (Y x 0.65)
   double frame_rate_hz = 25.0;       // for the drift's time axis
-  double room_half_size = 6.5;       // walls at x, y = +-room_half_size (metres)
+  // The room: walls at x, y = +-room_half_size, ceiling at room_height
+  // (metres); both grow to keep every camera 0.5 m inside.
+  double room_half_size = 6.5;
   double room_height = 3.6;
 };
 
