@@ -29,7 +29,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 add_subdirectory(core)
 if(NOT HULLCAP_CORE_ONLY)
-  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video videoio objdetect)
+  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video videoio objdetect aruco)
   find_package(Threads REQUIRED)
   add_subdirectory(hal)
   add_subdirectory(board)
