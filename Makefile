@@ -29,5 +29,15 @@ run: build
 test: build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) --timeout 1200
 
+# The emulated board alone: Debian's kernel with vcan + vivid under qemu
+# running hullcapd's real V4L2/SocketCAN code (board/qemu/, docs/emulated-board.md).
+test-board: build
+	@cd $(BUILD_DIR) && ctest -R 'system/test_emulated_board' --output-on-failure --timeout 900
+
+# core/ and its unit tests cross-built for aarch64 (Debian's
+# g++-aarch64-linux-gnu) and run under qemu-aarch64-static (board/aarch64/).
+test-arm: setup
+	@bash board/aarch64/build-and-test.sh $(BUILD_DIR)-aarch64
+
 clean:
 	@rm -rf $(BUILD_DIR)

@@ -33,6 +33,15 @@ foreach(area ${areas})
   file(GLOB cpp_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/test_*.cpp)
   foreach(src ${cpp_tests})
     get_filename_component(name ${src} NAME_WE)
+    if(HULLCAP_CORE_ONLY)
+      # The core-only (ARM cross) build has no OpenCV: tests that compare
+      # against OpenCV are left out there (and listed).
+      file(READ ${src} test_text)
+      if(test_text MATCHES "#include <opencv2/")
+        message(STATUS "core-only build: ${name} needs OpenCV, left out")
+        continue()
+      endif()
+    endif()
     add_executable(${name} ${src} $<TARGET_OBJECTS:hullcap_catch_main>)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
     target_compile_definitions(${name} PRIVATE

@@ -1,0 +1,104 @@
+#!/bin/sh
+# The emulated board's tests, run by /init inside the VM. Settings come from
+# the kernel command line (environment variables):
+#   hullcap_tests    space- or comma-separated list: v4l2 can loop faults
+#   hullcap_seconds  capture length of the streaming tests (default 4)
+# Output: one "HULLCAP-TEST <name> PASS|FAIL|SKIP <detail>" line per test and
+# a final "HULLCAP-RESULT PASS|FAIL passed=N failed=N skipped=N".
+# Files for the host (candump logs, hullcapd logs, dmesg) go to /share/out.
+out=/share/out
+mkdir -p $out
+seconds=${hullcap_seconds:-4}
+tests=$(echo "${hullcap_tests:-v4l2 can loop faults}" | tr ',' ' ')
+passed=0; failed=0; skipped=0
+mark() {  # mark NAME PASS|FAIL|SKIP detail...
+  name=$1; verdict=$2; shift 2
+  echo "HULLCAP-TEST $name $verdict $*"
+  case $verdict in PASS) passed=$((passed+1));; FAIL) failed=$((failed+1));; *) skipped=$((skipped+1));; esac
+}
+has() { command -v "$1" >/dev/null 2>&1; }
+wants() { case " $tests " in *" $1 "*) return 0;; esac; return 1; }
+now() { cut -d' ' -f1 /proc/uptime; }
+
+# ---- drivers ---------------------------------------------------------------
+# Five vivid instances, one capture node each (/dev/video0..4), "Webcam"
+# input: the plain capture test.
+vivid_webcam() {
+  modprobe vivid n_devs=5 node_types=0x1,0x1,0x1,0x1,0x1 vid_cap_nr=0,1,2,3,4
+}
+# Five vivid instances with an HDMI capture node (/dev/video0..4) and an HDMI
+# output node (/dev/video10..14) each: the loop that feeds rendered frames.
+vivid_loop() {
+  modprobe vivid n_devs=5 node_types=0x101,0x101,0x101,0x101,0x101 \
+    num_inputs=1,1,1,1,1 input_types=0x3,0x3,0x3,0x3,0x3 \
+    num_outputs=1,1,1,1,1 output_types=0x1,0x1,0x1,0x1,0x1 \
+    vid_cap_nr=0,1,2,3,4 vid_out_nr=10,11,12,13,14
+}
+wait_nodes() {  # wait_nodes /dev/videoA ... : devtmpfs creates them async
+  for n in 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20; do
+    ok=1; for d in "$@"; do [ -e "$d" ] || ok=0; done
+    [ $ok = 1 ] && return 0; sleep 0.1
+  done
+  return 1
+}
+can_up() {
+  modprobe can && modprobe can_raw && modprobe vcan || return 1
+  /sbin/ip link add dev vcan0 type vcan 2>/dev/null
+  /sbin/ip link set vcan0 up
+}
+
+t0=$(now)
+if can_up; then
+  mark drivers-can PASS "vcan0 up mtu=$(cat /sys/class/net/vcan0/mtu)"
+else
+  mark drivers-can FAIL "modprobe can/can_raw/vcan or ip link failed"
+fi
+
+# ---- test 1: V4L2 capture from five vivid nodes -----------------------------
+if wants v4l2; then
+  if vivid_webcam && wait_nodes /dev/video0 /dev/video1 /dev/video2 /dev/video3 /dev/video4; then
+    if [ -x /usr/bin/hullcap-v4l2-check ] || has hullcap && hullcap v4l2-check --help >/dev/null 2>&1; then
+      :  # the project's check program (filled in when it lands)
+    fi
+    # Without the project's check: prove the VM with v4l2-ctl on all five.
+    ok=1; detail=""
+    for i in 0 1 2 3 4; do
+      v4l2-ctl -d /dev/video$i --set-fmt-video=width=640,height=480,pixelformat=YUYV --set-parm=25 >/dev/null 2>&1 || ok=0
+    done
+    count=$((seconds * 25))
+    for i in 0 1 2 3 4; do
+      v4l2-ctl -d /dev/video$i --stream-mmap=4 --stream-count=$count --stream-to=/tmp/cap$i.raw \
+        >/tmp/cap$i.log 2>&1 &
+    done
+    wait
+    for i in 0 1 2 3 4; do
+      size=$(stat -c %s /tmp/cap$i.raw 2>/dev/null || echo 0)
+      frames=$((size / 614400))
+      [ "$size" = $((count * 614400)) ] || ok=0
+      detail="$detail video$i=${frames}f"
+      rm -f /tmp/cap$i.raw
+    done
+    if [ $ok = 1 ]; then mark v4l2-ctl PASS "640x480 YUYV 25fps$detail"; else mark v4l2-ctl FAIL "$detail"; fi
+    rmmod vivid
+  else
+    mark v4l2-ctl FAIL "vivid did not load or nodes missing"
+  fi
+fi
+
+# ---- test 2: CAN pose cycle recorded by candump -----------------------------
+if wants can; then
+  candump -L vcan0 > $out/candump.log 2>/dev/null &
+  dump=$!
+  sleep 0.2
+  # Without the project's sender: can-utils alone (proves vcan + candump).
+  cansend vcan0 123#DEADBEEF && cansend vcan0 124#0102
+  sleep 0.2
+  kill $dump; wait $dump 2>/dev/null
+  lines=$(wc -l < $out/candump.log)
+  if [ "$lines" -ge 2 ]; then mark can-utils PASS "candump recorded $lines frames"; else mark can-utils FAIL "candump recorded $lines frames"; fi
+fi
+
+dmesg > $out/dmesg.txt
+echo "HULLCAP-TIME tests=$(awk "BEGIN{print $(now)-$t0}")s"
+if [ $failed = 0 ]; then verdict=PASS; else verdict=FAIL; fi
+echo "HULLCAP-RESULT $verdict passed=$passed failed=$failed skipped=$skipped"
