@@ -64,6 +64,7 @@ struct FitConfig {
   // Iteration budget per frame (tracking) and per stage.
   int obe_iterations = 12;
   int mesh_iterations = 6;
+  int full_mode_obe_iterations = 4;       // OBE iterations before the mesh stage (full mode)
   int gradient_iterations = 200;          // the paper's method (reference)
   double stop_relative_delta = 1e-4;      // stop when |dD| < this * D
   // Tracking.

@@ -1,0 +1,73 @@
+#pragma once
+// Private to the fitting code (core/src/fit*.cpp): the workspace sized at
+// init and the building blocks (ellipsoid distance, mesh distance tables,
+// kinematic twists) that tests reach through fit.hpp.
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/core/fit.hpp"
+
+namespace hullcap::fit {
+
+// First-order distance from p (ellipsoid frame, centred) to the ellipsoid
+// with semi-axes a: (|p/a| - 1) / |grad |p/a||; exact on the axes, negative
+// inside. Gradient (d/dp) in `grad` when not null.
+double ellipsoid_distance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, Eigen::Vector3d* grad);
+
+// Exact distance from p to the triangle (a, b, c) (unsigned).
+double point_triangle_distance_sq(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                  const Eigen::Vector3d& b, const Eigen::Vector3d& c);
+
+// Signed distance to one segment's mesh, sampled on a grid in the segment's
+// frame (negative inside; sign by ray parity), read back trilinearly.
+struct DistanceTable {
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();  // centre of cell (0, 0, 0)
+  double cell = 0.015;
+  int nx = 0, ny = 0, nz = 0;
+  std::vector<float> value;  // x fastest
+  // False when p is outside the table (then d and grad are untouched).
+  bool sample(const Eigen::Vector3d& p, double& d, Eigen::Vector3d* grad) const;
+};
+void build_distance_table(const body::BodyMesh& mesh, int segment, double cell, double margin,
+                          DistanceTable& out);
+
+struct FitWorkspace {
+  FitConfig config;
+  body::BodyShape shape;
+  std::unique_ptr<body::BodyMesh> mesh;
+  std::array<body::Ellipsoid, body::kSegments> obe{};
+  std::array<DistanceTable, body::kSegments> tables;
+  bool tables_built = false;
+  std::array<double, body::kSegments> cull_radius{};  // |semi axes|: bounds the segment around the OBE centre
+  std::array<double, body::kSegments> sqrt_weight{};
+  // DOFs that move each segment (its own and its ancestors'), in order.
+  std::array<std::array<std::int8_t, body::kDofs>, body::kSegments> chain{};
+  std::array<int, body::kSegments> chain_length{};
+  bool numeric_twists = false;  // fall back when the analytic twists disagree with FK
+
+  // Per pose (filled by prepare()).
+  body::Skeleton skeleton;
+  std::array<Eigen::Matrix3d, body::kSegments> segment_R_world;
+  std::array<Eigen::Vector3d, body::kSegments> segment_t;      // world position of the origin
+  std::array<Eigen::Vector3d, body::kSegments> obe_centre_world;
+  std::array<Eigen::Vector3d, body::kDofs> twist_v, twist_w;  // point velocity v + w x p per unit DOF
+
+  // Per voxel (capacity max_voxels).
+  std::vector<std::uint8_t> assignment;
+  std::vector<float> distance;
+};
+
+// Twists of every DOF at a pose: analytic (from the joint rotation orders of
+// body_model.hpp) or by central differences of forward_kinematics.
+void analytic_twists(const body::BodyShape& shape, const body::Pose& pose, const body::Skeleton& sk,
+                     std::array<Eigen::Vector3d, body::kDofs>& v, std::array<Eigen::Vector3d, body::kDofs>& w);
+void numeric_twists(const body::BodyShape& shape, const body::Pose& pose,
+                    std::array<Eigen::Vector3d, body::kDofs>& v, std::array<Eigen::Vector3d, body::kDofs>& w);
+
+}  // namespace hullcap::fit

@@ -1,0 +1,131 @@
+// Frame-to-frame tracking (PostureTracker): warm start, no allocation per
+// frame, tracking-loss detection and re-initialisation, performer calibration.
+
+#define HULLCAP_INSTALL_ALLOCATION_HOOKS
+#include "hullcap/core/alloc_counter.hpp"
+
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <vector>
+
+#include "fit_test_volume.hpp"
+#include "hullcap/core/fit.hpp"
+
+using namespace hullcap;
+
+namespace {
+
+// A short synthetic walk: the walking pose swinging and moving forward.
+body::Pose walk_frame(int i) {
+  body::Pose q = fit_test::walking_pose(-0.3 + 0.045 * i, 0.1, 0.3);
+  const double phase = 0.35 * i;
+  q[body::kHipLFlexion] = 0.3 * std::sin(phase);
+  q[body::kHipRFlexion] = -0.3 * std::sin(phase);
+  q[body::kKneeLFlexion] = 0.25 + 0.2 * std::cos(phase);
+  q[body::kKneeRFlexion] = 0.25 - 0.2 * std::cos(phase);
+  q[body::kShoulderLFlexion] = -0.3 * std::sin(phase);
+  q[body::kShoulderRFlexion] = 0.3 * std::sin(phase);
+  return q;
+}
+
+}  // namespace
+
+TEST_CASE("tracking follows a walk warm-started, allocating nothing per frame") {
+  const body::BodyShape shape = body::default_body_shape();
+  const int frames = 8;
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  for (int i = 0; i < frames; ++i) volumes.push_back(fit_test::exact_volume(shape, walk_frame(i), 0.045));
+  fit::FitConfig cfg;
+  cfg.mode = fit::FitMode::kFull;
+  fit::PostureTracker tracker;
+  REQUIRE(tracker.init(shape, cfg));
+  body::Pose out;
+  fit::FitReport report;
+  REQUIRE(tracker.track(volumes[0], out, report));  // initialises (may allocate nothing either)
+  CHECK(report.initialized);
+  // Catch's assertions allocate: collect inside the measured loop, check after.
+  std::vector<body::Pose> outs(frames);
+  int failures = 0, reinits = 0, losses = 0;
+  alloc::Scope scope;
+  for (int i = 1; i < frames; ++i) {
+    failures += tracker.track(volumes[i], outs[i], report) ? 0 : 1;
+    reinits += report.initialized ? 1 : 0;
+    losses += report.lost ? 1 : 0;
+  }
+  const auto allocations = scope.count();
+  CHECK(failures == 0);
+  CHECK(reinits == 0);
+  CHECK(losses == 0);
+  double worst = 0;
+  for (int i = 1; i < frames; ++i) worst = std::max(worst, fit_test::posture_error(shape, walk_frame(i), outs[i]));
+  INFO("worst posture error " << worst * 1000 << " mm");
+  CHECK(worst < 0.015);
+  CHECK(alloc::hooks_installed());
+  CHECK(allocations == 0);
+}
+
+TEST_CASE("an induced tracking loss is detected and re-initialised within 10 frames") {
+  const body::BodyShape shape = body::default_body_shape();
+  fit::FitConfig cfg;
+  fit::PostureTracker tracker;
+  REQUIRE(tracker.init(shape, cfg));
+  body::Pose out;
+  fit::FitReport report;
+  const auto v0 = fit_test::exact_volume(shape, walk_frame(0), 0.045);
+  REQUIRE(tracker.track(v0, out, report));
+  // Drift: as if the tracker had locked onto a pose 0.8 m away, turned round.
+  body::Pose wrong = walk_frame(1);
+  wrong[body::kRootX] += 0.8;
+  wrong[body::kPelvisRotation] += 2.0;
+  tracker.inject_pose(wrong);
+  int recovered_at = -1;
+  bool detected = false;
+  for (int i = 1; i <= 10 && recovered_at < 0; ++i) {
+    const auto v = fit_test::exact_volume(shape, walk_frame(i), 0.045);
+    REQUIRE(tracker.track(v, out, report));
+    detected = detected || report.lost;
+    if (fit_test::posture_error(shape, walk_frame(i), out) < 0.03) recovered_at = i;
+  }
+  CHECK(detected);
+  CHECK(recovered_at >= 1);
+  CHECK(recovered_at <= 10);
+}
+
+TEST_CASE("performer calibration finds a 10 % taller performer and longer legs") {
+  const int frames = 3;
+  SECTION("10 % taller") {
+    const body::BodyShape tall = body::default_body_shape(1.98);
+    std::vector<std::vector<Eigen::Vector3f>> volumes;
+    for (int i = 0; i < frames; ++i) {
+      body::Pose q = walk_frame(2 * i);
+      q[body::kRootZ] = body::standing_root_height(tall) - 0.03;
+      volumes.push_back(fit_test::exact_volume(tall, q, 0.04));
+    }
+    std::vector<std::span<const Eigen::Vector3f>> spans(volumes.begin(), volumes.end());
+    auto est = fit::calibrate_shape({spans}, fit::FitConfig{}, 1.80);
+    REQUIRE(est);
+    INFO("height scale " << est->height_scale << " arm " << est->arm_scale << " leg " << est->leg_scale << " girth "
+                         << est->girth_scale);
+    // Effective standing height within 3 % of the truth.
+    const double height = 1.80 * est->height_scale * (0.5 + 0.5 * est->leg_scale);
+    CHECK(height == Approx(1.98).epsilon(0.03));
+  }
+  SECTION("legs 10 % longer") {
+    const body::BodyShape longlegs = fit::scaled_shape(1.80, 1.0, 1.10, 1.0);
+    std::vector<std::vector<Eigen::Vector3f>> volumes;
+    for (int i = 0; i < frames; ++i) {
+      body::Pose q = walk_frame(2 * i);
+      q[body::kRootZ] = body::standing_root_height(longlegs) - 0.03;
+      volumes.push_back(fit_test::exact_volume(longlegs, q, 0.04));
+    }
+    std::vector<std::span<const Eigen::Vector3f>> spans(volumes.begin(), volumes.end());
+    auto est = fit::calibrate_shape({spans}, fit::FitConfig{}, 1.80);
+    REQUIRE(est);
+    INFO("height scale " << est->height_scale << " arm " << est->arm_scale << " leg " << est->leg_scale << " girth "
+                         << est->girth_scale);
+    const body::BodyShape& s = est->shape;
+    const double leg = s.segment[body::kThighL].length + s.segment[body::kShinL].length;
+    const double true_leg = longlegs.segment[body::kThighL].length + longlegs.segment[body::kShinL].length;
+    CHECK(leg == Approx(true_leg).epsilon(0.04));
+  }
+}
