@@ -101,7 +101,12 @@ struct DofInfo {
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 
 // Bounds are anatomical ranges of motion (rounded, from clinical references),
-// widened where real CMU motion needs it; the root is bounded by the volume.
+// widened where real CMU motion needs it (measured by the retargeting's
+// clamp log on the shared clips, docs/body-model.md): lumbar extension to
+// -40, hip flexion to 150, hip adduction to -45 and abduction to 90, hip
+// rotation to +-60, knee flexion to 160 (deep crouch of 88_09), ankle
+// dorsiflexion to 45 (bend/scoop of 02_06) and abduction to +-40. The root
+// is bounded by the volume.
 constexpr std::array<DofInfo, kDofs> kDofTable = {{
     {"root_x", kPelvis, DofUnit::kMetre, -3.0, 3.0},
     {"root_y", kPelvis, DofUnit::kMetre, -3.0, 3.0},
@@ -109,7 +114,7 @@ constexpr std::array<DofInfo, kDofs> kDofTable = {{
     {"pelvis_rotation", kPelvis, DofUnit::kRadian, -180 * kDeg, 180 * kDeg},
     {"pelvis_tilt", kPelvis, DofUnit::kRadian, -90 * kDeg, 90 * kDeg},
     {"pelvis_obliquity", kPelvis, DofUnit::kRadian, -180 * kDeg, 180 * kDeg},
-    {"lumbar_flexion", kTrunk, DofUnit::kRadian, -30 * kDeg, 90 * kDeg},
+    {"lumbar_flexion", kTrunk, DofUnit::kRadian, -40 * kDeg, 90 * kDeg},
     {"lumbar_lateral_bending", kTrunk, DofUnit::kRadian, -40 * kDeg, 40 * kDeg},
     {"lumbar_rotation", kTrunk, DofUnit::kRadian, -45 * kDeg, 45 * kDeg},
     {"neck_flexion", kHead, DofUnit::kRadian, -60 * kDeg, 70 * kDeg},
@@ -123,18 +128,18 @@ constexpr std::array<DofInfo, kDofs> kDofTable = {{
     {"shoulder_r_abduction", kUpperArmR, DofUnit::kRadian, -30 * kDeg, 180 * kDeg},
     {"shoulder_r_rotation", kUpperArmR, DofUnit::kRadian, -90 * kDeg, 90 * kDeg},
     {"elbow_r_flexion", kForearmR, DofUnit::kRadian, 0 * kDeg, 150 * kDeg},
-    {"hip_l_flexion", kThighL, DofUnit::kRadian, -30 * kDeg, 130 * kDeg},
-    {"hip_l_abduction", kThighL, DofUnit::kRadian, -30 * kDeg, 60 * kDeg},
-    {"hip_l_rotation", kThighL, DofUnit::kRadian, -45 * kDeg, 45 * kDeg},
-    {"knee_l_flexion", kShinL, DofUnit::kRadian, 0 * kDeg, 150 * kDeg},
-    {"ankle_l_dorsiflexion", kFootL, DofUnit::kRadian, -50 * kDeg, 30 * kDeg},
-    {"ankle_l_abduction", kFootL, DofUnit::kRadian, -30 * kDeg, 30 * kDeg},
-    {"hip_r_flexion", kThighR, DofUnit::kRadian, -30 * kDeg, 130 * kDeg},
-    {"hip_r_abduction", kThighR, DofUnit::kRadian, -30 * kDeg, 60 * kDeg},
-    {"hip_r_rotation", kThighR, DofUnit::kRadian, -45 * kDeg, 45 * kDeg},
-    {"knee_r_flexion", kShinR, DofUnit::kRadian, 0 * kDeg, 150 * kDeg},
-    {"ankle_r_dorsiflexion", kFootR, DofUnit::kRadian, -50 * kDeg, 30 * kDeg},
-    {"ankle_r_abduction", kFootR, DofUnit::kRadian, -30 * kDeg, 30 * kDeg},
+    {"hip_l_flexion", kThighL, DofUnit::kRadian, -30 * kDeg, 150 * kDeg},
+    {"hip_l_abduction", kThighL, DofUnit::kRadian, -45 * kDeg, 90 * kDeg},
+    {"hip_l_rotation", kThighL, DofUnit::kRadian, -60 * kDeg, 60 * kDeg},
+    {"knee_l_flexion", kShinL, DofUnit::kRadian, 0 * kDeg, 160 * kDeg},
+    {"ankle_l_dorsiflexion", kFootL, DofUnit::kRadian, -50 * kDeg, 45 * kDeg},
+    {"ankle_l_abduction", kFootL, DofUnit::kRadian, -40 * kDeg, 40 * kDeg},
+    {"hip_r_flexion", kThighR, DofUnit::kRadian, -30 * kDeg, 150 * kDeg},
+    {"hip_r_abduction", kThighR, DofUnit::kRadian, -45 * kDeg, 90 * kDeg},
+    {"hip_r_rotation", kThighR, DofUnit::kRadian, -60 * kDeg, 60 * kDeg},
+    {"knee_r_flexion", kShinR, DofUnit::kRadian, 0 * kDeg, 160 * kDeg},
+    {"ankle_r_dorsiflexion", kFootR, DofUnit::kRadian, -50 * kDeg, 45 * kDeg},
+    {"ankle_r_abduction", kFootR, DofUnit::kRadian, -40 * kDeg, 40 * kDeg},
 }};
 constexpr const std::array<DofInfo, kDofs>& dof_table() { return kDofTable; }
 
