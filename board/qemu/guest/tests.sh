@@ -98,6 +98,50 @@ if wants can; then
   if [ "$lines" -ge 2 ]; then mark can-utils PASS "candump recorded $lines frames"; else mark can-utils FAIL "candump recorded $lines frames"; fi
 fi
 
+# ---- test 3 (plumbing): vivid's loop, byte for byte --------------------------
+caps=/dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4
+outs=/dev/video10,/dev/video11,/dev/video12,/dev/video13,/dev/video14
+loop_setup() {  # load vivid with the loop and set its controls; 0 when ready
+  vivid_loop && wait_nodes /dev/video0 /dev/video1 /dev/video2 /dev/video3 /dev/video4 \
+    /dev/video10 /dev/video11 /dev/video12 /dev/video13 /dev/video14 || return 1
+  for i in 0 1 2 3 4; do
+    # osd_text_mode=2: no on-screen text over the looped frames.
+    v4l2-ctl -d /dev/video$i -c loop_video=1,osd_text_mode=2 || return 1
+  done
+}
+if wants loop; then
+  if ! has hullcap-board; then
+    mark loop-pattern SKIP "hullcap-board (vivid-feed) not built"
+  elif loop_setup; then
+    # The writer first (it sets 1280x720p25 DV timings on both sides), then
+    # v4l2-ctl captures 25 frames per node; each must equal a written frame.
+    hullcap-board vivid-feed --pattern --out $outs --capture $caps --seconds 6 \
+      >/tmp/feed-pattern.log 2>&1 &
+    feed=$!
+    sleep 1.5
+    pids=""
+    for i in 0 1 2 3 4; do
+      (v4l2-ctl -d /dev/video$i --set-fmt-video=width=640,height=480,pixelformat=YUYV &&
+       v4l2-ctl -d /dev/video$i --stream-mmap=4 --stream-count=25 --stream-to=/tmp/loop$i.raw) >/tmp/loopcap$i.log 2>&1 &
+      pids="$pids $!"
+    done
+    wait $pids
+    wait $feed; feed_status=$?
+    ok=1; detail=""
+    for i in 0 1 2 3 4; do
+      line=$(hullcap-board vivid-feed --check-capture /tmp/loop$i.raw --camera $i) || ok=0
+      detail="$detail video$i:$(echo "$line" | sed 's/.*: //; s/frames /f=/; s/ exact /,exact=/; s/ repeats /,rep=/; s/ skipped /,skip=/')"
+      rm -f /tmp/loop$i.raw
+    done
+    [ $feed_status = 0 ] || ok=0
+    cp /tmp/feed-pattern.log $out/feed-pattern.log
+    if [ $ok = 1 ]; then mark loop-pattern PASS "byte-exact$detail"; else mark loop-pattern FAIL "feed=$feed_status$detail"; fi
+    rmmod vivid
+  else
+    mark loop-pattern FAIL "vivid loop set-up failed"
+  fi
+fi
+
 dmesg > $out/dmesg.txt
 echo "HULLCAP-TIME tests=$(awk "BEGIN{print $(now)-$t0}")s"
 if [ $failed = 0 ]; then verdict=PASS; else verdict=FAIL; fi

@@ -1,0 +1,427 @@
+// hullcap vivid-feed: writes frames into V4L2 video OUTPUT nodes (vivid's
+// /dev/video10-14 on the emulated board), which vivid's loop_video hands back
+// out of the matching CAPTURE nodes: that is how the studio's rendered frames
+// of a moving person reach hullcapd through a real kernel driver.
+//
+//   hullcap vivid-feed --out /dev/video10,/dev/video11,... [--sequence linear_walk]
+//       [--shared DIR] [--rig FILE] [--empty N] [--frames N] [--fps 25]
+//       [--dv-timings 1280x720p25] [--width 640 --height 480] [--seconds S]
+//       [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]
+//   hullcap vivid-feed --check-capture FILE --width 640 --height 480
+//       (frames captured from a --pattern feed: each must be some pattern frame)
+//
+// Source: the virtual studio (sim::VirtualFeed renders the empty room for
+// --empty frames, then the sequence), or --pattern: synthetic frames that
+// carry their own number, to check the loop byte for byte.
+// Writer: V4L2 OUTPUT mmap streaming, 4 buffers; vivid returns an output
+// buffer only once a newer one is queued, so at least 2 stay queued and the
+// writer never streams off mid-run (the capture would show noise). Frames go
+// out on an absolute CLOCK_MONOTONIC schedule at --fps.
+// --log: one line per written frame set: "frame <n> pose <p> t_ns <write time>"
+// (p = -1 for an empty-room frame); --truth: the ground-truth pose of every
+// motion frame in bus units (degrees, millimetres for the root position),
+// one line "pose <p> v0 ... v31" in kDofTable order, for the host's check.
+#include <fcntl.h>
+#include <linux/videodev2.h>
+#include <sys/ioctl.h>
+#include <sys/mman.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <algorithm>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "cli.hpp"
+#include "command.hpp"
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/sim/virtual_camera.hpp"
+
+namespace hullcap::tools {
+namespace {
+
+constexpr int kBuffers = 6;  // vivid keeps the newest queued; spare ones absorb a slow driver thread
+
+int xioctl(int fd, unsigned long request, void* arg) {
+  int r;
+  do r = ioctl(fd, request, arg);
+  while (r < 0 && errno == EINTR);
+  return r;
+}
+
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return std::int64_t(ts.tv_sec) * 1000000000LL + ts.tv_nsec;
+}
+
+// "1280x720p25" -> width, height, rate.
+bool parse_timings(const std::string& text, int& w, int& h, double& hz) {
+  char p = 0;
+  return std::sscanf(text.c_str(), "%dx%d%c%lf", &w, &h, &p, &hz) == 4 && p == 'p' && w > 0 && h > 0 && hz > 0;
+}
+
+double timings_rate(const v4l2_bt_timings& bt) {
+  double total = double(V4L2_DV_BT_FRAME_WIDTH(&bt)) * double(V4L2_DV_BT_FRAME_HEIGHT(&bt));
+  return total > 0 ? double(bt.pixelclock) / total : 0;
+}
+
+// Sets the DV timings preset of that size and rate ("1280x720p25") on an
+// open node; the preset's index differs between kernels, so look it up.
+std::string set_dv_timings(int fd, const std::string& node, const std::string& timings) {
+  int tw, th;
+  double hz;
+  if (!parse_timings(timings, tw, th, hz)) return "--dv-timings '" + timings + "': expected WxHpRATE (1280x720p25)";
+  v4l2_enum_dv_timings e{};
+  bool found = false;
+  for (e.index = 0; xioctl(fd, VIDIOC_ENUM_DV_TIMINGS, &e) == 0; ++e.index) {
+    const auto& bt = e.timings.bt;
+    if (int(bt.width) == tw && int(bt.height) == th && !bt.interlaced && std::fabs(timings_rate(bt) - hz) < 0.05) {
+      found = true;
+      break;
+    }
+  }
+  if (!found) return node + ": no DV timings " + timings + " offered";
+  v4l2_dv_timings t = e.timings;
+  if (xioctl(fd, VIDIOC_S_DV_TIMINGS, &t) < 0) return node + ": VIDIOC_S_DV_TIMINGS: " + std::strerror(errno);
+  return "";
+}
+
+// One OUTPUT node, streaming with a fixed mmap pool.
+struct OutputNode {
+  std::string path;
+  int fd = -1;
+  struct Buffer {
+    void* data = MAP_FAILED;
+    std::size_t length = 0;
+    bool queued = false;
+  };
+  Buffer buffers[kBuffers];
+  int count = 0;
+  std::uint32_t sizeimage = 0;
+  std::uint32_t bytesperline = 0;
+  std::uint64_t written = 0;
+  std::uint64_t no_free_buffer = 0;  // ticks where every buffer was still queued
+
+  ~OutputNode() {
+    if (fd >= 0) {
+      int type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+      xioctl(fd, VIDIOC_STREAMOFF, &type);
+    }
+    for (auto& b : buffers)
+      if (b.data != MAP_FAILED) munmap(b.data, b.length);
+    if (fd >= 0) close(fd);
+  }
+
+  // Returns "" or the reason it failed.
+  std::string open_node(const std::string& node, const std::string& timings, int width, int height) {
+    path = node;
+    fd = ::open(node.c_str(), O_RDWR | O_NONBLOCK);
+    if (fd < 0) return node + ": open: " + std::strerror(errno);
+    v4l2_capability cap{};
+    if (xioctl(fd, VIDIOC_QUERYCAP, &cap) < 0) return node + ": VIDIOC_QUERYCAP: " + std::strerror(errno);
+    std::uint32_t caps = (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
+    if (!(caps & V4L2_CAP_VIDEO_OUTPUT) || !(caps & V4L2_CAP_STREAMING))
+      return node + ": not a streaming video output node";
+    if (!timings.empty())
+      if (auto why = set_dv_timings(fd, node, timings); !why.empty()) return why;
+    v4l2_format fmt{};
+    fmt.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+    fmt.fmt.pix.width = std::uint32_t(width);
+    fmt.fmt.pix.height = std::uint32_t(height);
+    fmt.fmt.pix.pixelformat = V4L2_PIX_FMT_YUYV;
+    fmt.fmt.pix.field = V4L2_FIELD_NONE;
+    fmt.fmt.pix.bytesperline = 0;  // let the driver compute them (a stale value breaks the size)
+    fmt.fmt.pix.sizeimage = 0;
+    if (xioctl(fd, VIDIOC_S_FMT, &fmt) < 0) return node + ": VIDIOC_S_FMT: " + std::strerror(errno);
+    if (int(fmt.fmt.pix.width) != width || int(fmt.fmt.pix.height) != height ||
+        fmt.fmt.pix.pixelformat != V4L2_PIX_FMT_YUYV)
+      return node + ": the driver set " + std::to_string(fmt.fmt.pix.width) + "x" +
+             std::to_string(fmt.fmt.pix.height) + " instead of YUYV " + std::to_string(width) + "x" +
+             std::to_string(height);
+    sizeimage = fmt.fmt.pix.sizeimage;
+    bytesperline = fmt.fmt.pix.bytesperline;
+    v4l2_requestbuffers req{};
+    req.count = kBuffers;
+    req.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+    req.memory = V4L2_MEMORY_MMAP;
+    if (xioctl(fd, VIDIOC_REQBUFS, &req) < 0) return node + ": VIDIOC_REQBUFS: " + std::strerror(errno);
+    if (req.count < 3) return node + ": only " + std::to_string(req.count) + " buffers (need 3)";
+    count = int(req.count < kBuffers ? req.count : kBuffers);
+    for (int i = 0; i < count; ++i) {
+      v4l2_buffer b{};
+      b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+      b.memory = V4L2_MEMORY_MMAP;
+      b.index = std::uint32_t(i);
+      if (xioctl(fd, VIDIOC_QUERYBUF, &b) < 0) return node + ": VIDIOC_QUERYBUF: " + std::strerror(errno);
+      buffers[i].length = b.length;
+      buffers[i].data = mmap(nullptr, b.length, PROT_READ | PROT_WRITE, MAP_SHARED, fd, b.m.offset);
+      if (buffers[i].data == MAP_FAILED) return node + ": mmap: " + std::strerror(errno);
+    }
+    return "";
+  }
+
+  // Takes back every buffer the driver has finished with.
+  void reclaim() {
+    for (;;) {
+      v4l2_buffer b{};
+      b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+      b.memory = V4L2_MEMORY_MMAP;
+      if (xioctl(fd, VIDIOC_DQBUF, &b) < 0) break;
+      if (b.index < std::uint32_t(count)) buffers[b.index].queued = false;
+    }
+  }
+
+  // Copies a tightly packed YUYV frame into a free buffer and queues it.
+  // Returns "" or the reason.
+  std::string write(const std::uint8_t* yuyv, int width, int height, bool start_streaming) {
+    reclaim();
+    int free_index = -1;
+    for (int i = 0; i < count; ++i)
+      if (!buffers[i].queued) {
+        free_index = i;
+        break;
+      }
+    if (free_index < 0) {
+      ++no_free_buffer;  // the driver still holds them all: the frame is not written
+      return "";
+    }
+    auto* dst = static_cast<std::uint8_t*>(buffers[free_index].data);
+    const std::size_t row = std::size_t(width) * 2;
+    for (int y = 0; y < height; ++y) std::memcpy(dst + std::size_t(y) * bytesperline, yuyv + y * row, row);
+    v4l2_buffer b{};
+    b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+    b.memory = V4L2_MEMORY_MMAP;
+    b.index = std::uint32_t(free_index);
+    b.bytesused = sizeimage;
+    b.field = V4L2_FIELD_NONE;
+    if (xioctl(fd, VIDIOC_QBUF, &b) < 0) return path + ": VIDIOC_QBUF: " + std::strerror(errno);
+    buffers[free_index].queued = true;
+    ++written;
+    if (start_streaming) {
+      int type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+      if (xioctl(fd, VIDIOC_STREAMON, &type) < 0) return path + ": VIDIOC_STREAMON: " + std::strerror(errno);
+    }
+    return "";
+  }
+};
+
+// --pattern frames: bytes 0..7 hold the frame number (little-endian), every
+// 4096th byte after them depends on it too, the rest is a fixed pattern per
+// camera (cheap to stamp 25 times a second under software emulation).
+void make_pattern_base(std::vector<std::uint8_t>& frame, int camera) {
+  for (std::size_t i = 0; i < frame.size(); ++i) frame[i] = std::uint8_t(i * 7 + std::uint64_t(camera) * 101);
+}
+void stamp_pattern(std::vector<std::uint8_t>& frame, std::uint64_t n) {
+  for (int i = 0; i < 8; ++i) frame[std::size_t(i)] = std::uint8_t(n >> (8 * i));
+  for (std::size_t i = 4096; i < frame.size(); i += 4096) frame[i] = std::uint8_t(i / 4096 + n * 13);
+}
+
+std::vector<std::string> split_list(const std::string& list) {
+  std::vector<std::string> items;
+  for (std::size_t start = 0; start < list.size();) {
+    std::size_t comma = list.find(',', start);
+    if (comma == std::string::npos) comma = list.size();
+    if (comma > start) items.push_back(list.substr(start, comma - start));
+    start = comma + 1;
+  }
+  return items;
+}
+
+int check_capture(Args& args) {
+  const std::string file = *args.value("check-capture");
+  long width = args.integer("width", 16, 8192).value_or(640);
+  long height = args.integer("height", 16, 8192).value_or(480);
+  long camera = args.integer("camera", 0, 63).value_or(0);
+  if (!args.finish()) return usage_error(args, args.error());
+  FILE* f = std::fopen(file.c_str(), "rb");
+  if (!f) return input_error(file + ": cannot open: " + std::strerror(errno));
+  std::vector<std::uint8_t> got(std::size_t(width * height * 2)), want(got.size());
+  make_pattern_base(want, int(camera));
+  long frames = 0, exact = 0, repeats = 0, skips = 0;
+  std::uint64_t last = 0;
+  bool have_last = false;
+  while (std::fread(got.data(), 1, got.size(), f) == got.size()) {
+    ++frames;
+    std::uint64_t n = 0;
+    for (int i = 0; i < 8; ++i) n |= std::uint64_t(got[std::size_t(i)]) << (8 * i);
+    stamp_pattern(want, n);
+    if (want == got) ++exact;
+    if (have_last && n == last) ++repeats;
+    if (have_last && n > last + 1) skips += long(n - last - 1);
+    last = n;
+    have_last = true;
+  }
+  std::fclose(f);
+  std::printf("check-capture %s: frames %ld exact %ld repeats %ld skipped %ld\n", file.c_str(), frames, exact, repeats,
+              skips);
+  return frames > 0 && exact == frames ? 0 : 1;
+}
+
+int run_vivid_feed(Args& args) {
+  if (args.help_requested()) {
+    std::printf(
+        "usage: hullcap vivid-feed --out /dev/video10,... [--sequence NAME] [--shared DIR] [--rig FILE]\n"
+        "           [--empty N] [--frames N] [--fps 25] [--dv-timings 1280x720p25] [--width 640 --height 480]\n"
+        "           [--seconds S] [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]\n"
+        "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
+        "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
+        "(vivid's loop_video shows them on the capture nodes). Runs until --seconds have passed\n"
+        "(default: one pass of the empty room and the sequence), keeping >= 2 buffers queued.\n"
+        "--capture: set the same DV timings on these capture nodes first (the loop needs them equal).\n");
+    return 0;
+  }
+  if (args.value("check-capture")) return check_capture(args);
+  auto out_list = args.value("out");
+  const std::string sequence = args.value_or("sequence", "linear_walk");
+  const std::string shared = args.value_or("shared", "");
+  const std::string rig = args.value_or("rig", "");
+  long empty = args.integer("empty", 0, 100000).value_or(30);
+  long max_frames = args.integer("frames", 0, 100000).value_or(0);
+  double fps = args.number("fps", 1, 240).value_or(25.0);
+  const std::string timings = args.value_or("dv-timings", "1280x720p25");
+  long width = args.integer("width", 16, 8192).value_or(640);
+  long height = args.integer("height", 16, 8192).value_or(480);
+  double seconds = args.number("seconds", 0, 1e6).value_or(0);
+  const std::string log_path = args.value_or("log", "");
+  const std::string truth_path = args.value_or("truth", "");
+  const bool pattern = args.flag("pattern");
+  const std::string capture_list = args.value_or("capture", "");
+  if (!args.finish()) return usage_error(args, args.error());
+  if (!out_list) return usage_error(args, "--out /dev/videoN[,...] is required");
+
+  std::vector<std::string> nodes = split_list(*out_list);
+  if (nodes.empty()) return usage_error(args, "--out lists no node");
+
+  // The source: the studio renders everything once, up front.
+  std::shared_ptr<sim::VirtualFeed> feed;
+  std::uint64_t total_frames = 0;
+  if (!pattern) {
+    sim::VirtualFeedOptions o;
+    o.sequence = sequence;
+    o.shared_dir = shared;
+    o.rig_path = rig;
+    o.empty_frames = int(empty);
+    o.max_motion_frames = int(max_frames);
+    o.ping_pong = false;
+    feed = std::make_shared<sim::VirtualFeed>();
+    if (auto st = feed->init(o); !st) return input_error("hullcap vivid-feed: " + st.error().text());
+    if (feed->camera_count() < int(nodes.size()))
+      return input_error("hullcap vivid-feed: the rig has " + std::to_string(feed->camera_count()) + " cameras, --out lists " +
+                         std::to_string(nodes.size()));
+    for (int c = 0; c < int(nodes.size()); ++c)
+      if (feed->width(c) != width || feed->height(c) != height)
+        return input_error("hullcap vivid-feed: camera " + std::to_string(c) + " of the rig is " +
+                           std::to_string(feed->width(c)) + "x" + std::to_string(feed->height(c)) + ", not " +
+                           std::to_string(width) + "x" + std::to_string(height));
+    total_frames = std::uint64_t(empty) + feed->motion().poses.size();
+    std::fprintf(stderr, "vivid-feed: rendered %llu frames x %d cameras of %s in %.1f s\n",
+                 (unsigned long long)total_frames, int(nodes.size()), sequence.c_str(), feed->render_seconds());
+    if (!truth_path.empty()) {
+      FILE* t = std::fopen(truth_path.c_str(), "w");
+      if (!t) return input_error(truth_path + ": cannot write: " + std::strerror(errno));
+      std::fprintf(t, "# ground truth of %s: pose index, then the 32 DOF (deg; root position mm)\n", sequence.c_str());
+      const auto& poses = feed->motion().poses;
+      for (std::size_t p = 0; p < poses.size(); ++p) {
+        std::fprintf(t, "pose %zu", p);
+        for (int d = 0; d < body::kDofs; ++d) {
+          const bool linear = body::kDofTable[std::size_t(d)].unit == body::DofUnit::kMetre;
+          std::fprintf(t, " %.4f", linear ? poses[p][d] * 1000.0 : poses[p][d] * 180.0 / M_PI);
+        }
+        std::fprintf(t, "\n");
+      }
+      std::fclose(t);
+    }
+  } else {
+    total_frames = std::uint64_t(std::max(1.0, (seconds > 0 ? seconds : 10.0) * fps));
+  }
+  const std::uint64_t frames_to_write =
+      seconds > 0 ? std::uint64_t(std::llround(seconds * fps)) : total_frames;
+
+  // The capture side of each loop needs the same timings (else noise).
+  for (const auto& node : split_list(capture_list)) {
+    int fd = ::open(node.c_str(), O_RDWR | O_NONBLOCK);
+    if (fd < 0) {
+      std::fprintf(stderr, "hullcap vivid-feed: %s: open: %s\n", node.c_str(), std::strerror(errno));
+      return 1;
+    }
+    std::string why = set_dv_timings(fd, node, timings);
+    close(fd);
+    if (!why.empty()) {
+      std::fprintf(stderr, "hullcap vivid-feed: %s\n", why.c_str());
+      return 1;
+    }
+  }
+
+  std::vector<std::unique_ptr<OutputNode>> outs;
+  for (const auto& n : nodes) {
+    auto node = std::make_unique<OutputNode>();
+    if (auto why = node->open_node(n, timings, int(width), int(height)); !why.empty()) {
+      std::fprintf(stderr, "hullcap vivid-feed: %s\n", why.c_str());  // a device error: status 1
+      return 1;
+    }
+    outs.push_back(std::move(node));
+  }
+
+  FILE* log = nullptr;
+  if (!log_path.empty()) {
+    log = std::fopen(log_path.c_str(), "w");
+    if (!log) return input_error(log_path + ": cannot write: " + std::strerror(errno));
+  }
+  std::vector<std::vector<std::uint8_t>> patterns;
+  if (pattern)
+    for (std::size_t c = 0; c < outs.size(); ++c) {
+      patterns.emplace_back(std::size_t(width * height * 2));
+      make_pattern_base(patterns.back(), int(c));
+    }
+  const std::int64_t period_ns = std::int64_t(1e9 / fps);
+  const std::int64_t start_ns = monotonic_ns();
+  std::int64_t late = 0;
+  for (std::uint64_t n = 0; n < frames_to_write; ++n) {
+    const std::int64_t due = start_ns + std::int64_t(n) * period_ns;
+    timespec ts{time_t(due / 1000000000LL), long(due % 1000000000LL)};
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    }
+    // After the sequence's end the last frame is shown again (the person
+    // stands still), so the writer keeps streaming until --seconds.
+    const std::uint64_t frame = total_frames ? std::min<std::uint64_t>(n, total_frames - 1) : n;
+    int pose = -1;
+    for (std::size_t c = 0; c < outs.size(); ++c) {
+      const std::uint8_t* pixels;
+      if (pattern) {
+        stamp_pattern(patterns[c], n);
+        pixels = patterns[c].data();
+      } else {
+        pixels = feed->pixels(int(c), frame);
+        pose = feed->pose_index(frame);
+      }
+      if (auto why = outs[c]->write(pixels, int(width), int(height), n == 0); !why.empty()) {
+        std::fprintf(stderr, "hullcap vivid-feed: %s\n", why.c_str());
+        if (log) std::fclose(log);
+        return 1;
+      }
+    }
+    const std::int64_t now = monotonic_ns();
+    if (now - due > period_ns) ++late;
+    if (log) std::fprintf(log, "frame %llu pose %d t_ns %lld\n", (unsigned long long)frame, pose, (long long)now);
+  }
+  if (log) std::fclose(log);
+  std::fprintf(stderr, "vivid-feed: wrote %llu frame sets to %zu nodes at %.1f fps, %lld late ticks", (unsigned long long)frames_to_write,
+               outs.size(), fps, (long long)late);
+  for (auto& o : outs) std::fprintf(stderr, ", %s: %llu written, %llu no free buffer", o->path.c_str(),
+                                    (unsigned long long)o->written, (unsigned long long)o->no_free_buffer);
+  std::fprintf(stderr, "\n");
+  return 0;
+}
+
+}  // namespace
+
+HULLCAP_COMMAND("vivid-feed", "write studio frames into V4L2 output nodes (vivid loop, emulated board)", run_vivid_feed);
+
+}  // namespace hullcap::tools
