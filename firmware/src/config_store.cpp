@@ -1,9 +1,12 @@
 #include "config_store.hpp"
 
+#include <dirent.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdlib>
 #include <utility>
 
 #include "hullcap/core/config_format.hpp"
@@ -69,6 +72,7 @@ std::string ConfigStore::slot_path(int slot) const {
 
 LoadReport ConfigStore::load(Settings& out) {
   LoadReport report;
+  remove_stale_temporaries();
   out.reset_to_defaults();
   SlotState slots[2] = {read_slot(slot_path(0)), read_slot(slot_path(1))};
   for (int i = 0; i < 2; ++i) {
@@ -128,6 +132,22 @@ Status ConfigStore::save(const Settings& settings) {
   generation_ = file.generation;
   newest_slot_ = target;
   return {};
+}
+
+void ConfigStore::remove_stale_temporaries() {
+  // A writer killed between creating its temporary file and the rename
+  // leaves "hullcap.conf.X.tmp.PID" behind; the slots themselves are intact.
+  DIR* d = ::opendir(folder_.c_str());
+  if (!d) return;
+  while (dirent* e = ::readdir(d)) {
+    const std::string name = e->d_name;
+    const size_t tmp = name.find(".tmp.");
+    if (name.rfind("hullcap.conf.", 0) != 0 || tmp == std::string::npos) continue;
+    // only when its writer is gone (another process may be saving right now)
+    const long pid = std::strtol(name.c_str() + tmp + 5, nullptr, 10);
+    if (pid > 0 && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) ::unlink((folder_ + "/" + name).c_str());
+  }
+  ::closedir(d);
 }
 
 Status ConfigStore::erase() {

@@ -52,6 +52,7 @@ class ConfigStore {
   std::uint64_t generation() const { return generation_; }  // of the last load/save
 
  private:
+  void remove_stale_temporaries();
   std::string folder_;
   std::uint64_t generation_ = 0;
   int newest_slot_ = -1;  // slot holding `generation_`, -1 = none valid
