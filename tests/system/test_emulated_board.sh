@@ -18,8 +18,12 @@ bash "$src/board/qemu/run-emulated-board.sh" --work "$work" --bin-dir "$bin" \
   --timeout "${HULLCAP_BOARD_TIMEOUT:-270}"
 status=$?
 [[ $status -eq 77 ]] && exit 77
-if [[ -f "$work/share/out/candump.log" ]]; then
-  # Host side of test 2: decode can-utils' recording with the project's DBC.
-  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --work "$work" --source "$src" || status=1
+out="$work/share/out"
+dbc="$src/data/can/hullcap.dbc"
+# Host side of test 2: can-utils' recording decoded with the project's DBC
+# by python3-can + python3-canmatrix, compared with what the sender encoded.
+if [[ -f "$out/can-demo.truth.csv" ]]; then
+  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name can-demo --log "$out/can-demo.candump.log" \
+    --dbc "$dbc" --truth "$out/can-demo.truth.csv" --csv "$out/can-demo.decoded.csv" 2>&1 || status=1
 fi
 exit $status

@@ -7,6 +7,7 @@
 //       [--shared DIR] [--rig FILE] [--empty N] [--frames N] [--fps 25]
 //       [--dv-timings 1280x720p25] [--width 640 --height 480] [--seconds S]
 //       [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]
+//       [--render-to DIR | --from DIR] [--ready-file FILE]
 //   hullcap vivid-feed --check-capture FILE --width 640 --height 480
 //       (frames captured from a --pattern feed: each must be some pattern frame)
 //
@@ -25,6 +26,7 @@
 #include <linux/videodev2.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
+#include <signal.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -45,6 +47,9 @@
 
 namespace hullcap::tools {
 namespace {
+
+volatile sig_atomic_t g_stop = 0;  // SIGTERM / SIGINT: finish the current frame set, then stop
+void on_stop_signal(int) { g_stop = 1; }
 
 constexpr int kBuffers = 6;  // vivid keeps the newest queued; spare ones absorb a slow driver thread
 
@@ -244,24 +249,136 @@ int check_capture(Args& args) {
   if (!f) return input_error(file + ": cannot open: " + std::strerror(errno));
   std::vector<std::uint8_t> got(std::size_t(width * height * 2)), want(got.size());
   make_pattern_base(want, int(camera));
-  long frames = 0, exact = 0, repeats = 0, skips = 0;
+  // Frames before the first exact one are the loop's warm-up (the capture
+  // shows noise until the writer streams); after it, every frame must be a
+  // written frame, byte for byte.
+  long frames = 0, warmup = 0, exact = 0, repeats = 0, skips = 0;
+  std::string first_bad;
   std::uint64_t last = 0;
   bool have_last = false;
   while (std::fread(got.data(), 1, got.size(), f) == got.size()) {
-    ++frames;
     std::uint64_t n = 0;
     for (int i = 0; i < 8; ++i) n |= std::uint64_t(got[std::size_t(i)]) << (8 * i);
     stamp_pattern(want, n);
-    if (want == got) ++exact;
+    const bool same = want == got;
+    if (!have_last && !same) {
+      ++warmup;
+      continue;
+    }
+    ++frames;
+    if (!same) {
+      if (first_bad.empty()) {
+        long differing = 0, first = -1;
+        for (std::size_t i = 0; i < got.size(); ++i)
+          if (got[i] != want[i]) {
+            ++differing;
+            if (first < 0) first = long(i);
+          }
+        first_bad = " (first bad frame: " + std::to_string(frames - 1) + ", number " + std::to_string(n) + ", " +
+                    std::to_string(differing) + " bytes differ from byte " + std::to_string(first) + ")";
+      }
+      continue;
+    }
+    ++exact;
     if (have_last && n == last) ++repeats;
     if (have_last && n > last + 1) skips += long(n - last - 1);
     last = n;
     have_last = true;
   }
   std::fclose(f);
-  std::printf("check-capture %s: frames %ld exact %ld repeats %ld skipped %ld\n", file.c_str(), frames, exact, repeats,
-              skips);
+  std::printf("check-capture %s: warm-up %ld frames %ld exact %ld repeats %ld skipped %ld%s\n", file.c_str(), warmup,
+              frames, exact, repeats, skips, first_bad.c_str());
   return frames > 0 && exact == frames ? 0 : 1;
+}
+
+// Every frame of every camera in memory, with the pose index of each frame
+// (-1: empty room). The folder form (--render-to / --from):
+//   frames.txt   "hullcap-vivid-frames 1 cameras C width W height H frames N",
+//                then "frame n pose p" per frame
+//   frames.yuyv  frame 0 of cameras 0..C-1, frame 1 of cameras 0..C-1, ...
+struct RenderedFrames {
+  int cameras = 0, width = 0, height = 0, count = 0;
+  std::vector<int> pose;
+  std::vector<std::uint8_t> pixels_;
+
+  std::size_t frame_bytes() const { return std::size_t(width) * std::size_t(height) * 2; }
+  const std::uint8_t* pixels(int camera, std::uint64_t n) const {
+    return pixels_.data() + (std::size_t(n) * std::size_t(cameras) + std::size_t(camera)) * frame_bytes();
+  }
+  void take(const sim::VirtualFeed& feed, int frames) {
+    cameras = feed.camera_count();
+    width = feed.width(0);
+    height = feed.height(0);
+    count = frames;
+    pose.resize(std::size_t(frames));
+    pixels_.resize(std::size_t(frames) * std::size_t(cameras) * frame_bytes());
+    for (int n = 0; n < frames; ++n) {
+      pose[std::size_t(n)] = feed.pose_index(std::uint64_t(n));
+      for (int c = 0; c < cameras; ++c)
+        std::memcpy(pixels_.data() + (std::size_t(n) * std::size_t(cameras) + std::size_t(c)) * frame_bytes(),
+                    feed.pixels(c, std::uint64_t(n)), frame_bytes());
+    }
+  }
+  std::string save(const std::string& dir, const std::string& sequence) const {
+    std::string index = dir + "/frames.txt", data = dir + "/frames.yuyv";
+    FILE* f = std::fopen(data.c_str(), "wb");
+    if (!f) return data + ": cannot write: " + std::strerror(errno);
+    bool ok = std::fwrite(pixels_.data(), 1, pixels_.size(), f) == pixels_.size();
+    ok = std::fclose(f) == 0 && ok;
+    if (!ok) return data + ": write failed";
+    f = std::fopen(index.c_str(), "w");
+    if (!f) return index + ": cannot write: " + std::strerror(errno);
+    std::fprintf(f, "hullcap-vivid-frames 1 cameras %d width %d height %d frames %d sequence %s\n", cameras, width,
+                 height, count, sequence.c_str());
+    for (int n = 0; n < count; ++n) std::fprintf(f, "frame %d pose %d\n", n, pose[std::size_t(n)]);
+    if (std::fclose(f) != 0) return index + ": write failed";
+    return "";
+  }
+  std::string load(const std::string& dir) {
+    std::string index = dir + "/frames.txt", data = dir + "/frames.yuyv";
+    FILE* f = std::fopen(index.c_str(), "r");
+    if (!f) return index + ": cannot open: " + std::strerror(errno);
+    int version = 0;
+    if (std::fscanf(f, "hullcap-vivid-frames %d cameras %d width %d height %d frames %d", &version, &cameras, &width,
+                    &height, &count) != 5 || version != 1 || cameras < 1 || width < 16 || height < 16 || count < 1) {
+      std::fclose(f);
+      return index + ":1: expected 'hullcap-vivid-frames 1 cameras C width W height H frames N'";
+    }
+    std::fscanf(f, "%*[^\n]");
+    pose.assign(std::size_t(count), -1);
+    for (int n = 0; n < count; ++n) {
+      int k = 0, p = 0;
+      if (std::fscanf(f, " frame %d pose %d", &k, &p) != 2 || k != n) {
+        std::fclose(f);
+        return index + ":" + std::to_string(n + 2) + ": expected 'frame " + std::to_string(n) + " pose P'";
+      }
+      pose[std::size_t(n)] = p;
+    }
+    std::fclose(f);
+    pixels_.resize(std::size_t(count) * std::size_t(cameras) * frame_bytes());
+    f = std::fopen(data.c_str(), "rb");
+    if (!f) return data + ": cannot open: " + std::strerror(errno);
+    std::size_t got = std::fread(pixels_.data(), 1, pixels_.size(), f);
+    std::fclose(f);
+    if (got != pixels_.size())
+      return data + ": " + std::to_string(got) + " bytes, expected " + std::to_string(pixels_.size());
+    return "";
+  }
+};
+
+std::string write_truth(const std::string& path, const std::string& sequence, const sim::GroundTruthMotion& motion) {
+  FILE* t = std::fopen(path.c_str(), "w");
+  if (!t) return path + ": cannot write: " + std::strerror(errno);
+  std::fprintf(t, "# ground truth of %s: pose index, then the 32 DOF (deg; root position mm)\n", sequence.c_str());
+  for (std::size_t p = 0; p < motion.poses.size(); ++p) {
+    std::fprintf(t, "pose %zu", p);
+    for (int d = 0; d < body::kDofs; ++d) {
+      const bool linear = body::kDofTable[std::size_t(d)].unit == body::DofUnit::kMetre;
+      std::fprintf(t, " %.4f", linear ? motion.poses[p][d] * 1000.0 : motion.poses[p][d] * 180.0 / M_PI);
+    }
+    std::fprintf(t, "\n");
+  }
+  return std::fclose(t) == 0 ? "" : path + ": write failed";
 }
 
 int run_vivid_feed(Args& args) {
@@ -270,10 +387,15 @@ int run_vivid_feed(Args& args) {
         "usage: hullcap vivid-feed --out /dev/video10,... [--sequence NAME] [--shared DIR] [--rig FILE]\n"
         "           [--empty N] [--frames N] [--fps 25] [--dv-timings 1280x720p25] [--width 640 --height 480]\n"
         "           [--seconds S] [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]\n"
+        "           [--render-to DIR | --from DIR] [--ready-file FILE]\n"
         "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
         "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
         "(vivid's loop_video shows them on the capture nodes). Runs until --seconds have passed\n"
-        "(default: one pass of the empty room and the sequence), keeping >= 2 buffers queued.\n"
+        "(default: one pass of the empty room and the sequence; SIGTERM stops it cleanly),\n"
+        "keeping >= 2 buffers queued; after the last frame it repeats it until --seconds.\n"
+        "--render-to DIR: render with the studio and save the frames (no device needed);\n"
+        "--from DIR: write frames saved by --render-to.\n"
+        "--ready-file FILE: created once every node streams.\n"
         "--capture: set the same DV timings on these capture nodes first (the loop needs them equal).\n");
     return 0;
   }
@@ -293,51 +415,56 @@ int run_vivid_feed(Args& args) {
   const std::string truth_path = args.value_or("truth", "");
   const bool pattern = args.flag("pattern");
   const std::string capture_list = args.value_or("capture", "");
+  const std::string render_to = args.value_or("render-to", "");
+  const std::string from_dir = args.value_or("from", "");
+  const std::string ready_file = args.value_or("ready-file", "");
   if (!args.finish()) return usage_error(args, args.error());
-  if (!out_list) return usage_error(args, "--out /dev/videoN[,...] is required");
+  if (!out_list && render_to.empty()) return usage_error(args, "--out /dev/videoN[,...] (or --render-to DIR) is required");
+  if (pattern && (!render_to.empty() || !from_dir.empty()))
+    return usage_error(args, "--pattern goes with neither --render-to nor --from");
 
-  std::vector<std::string> nodes = split_list(*out_list);
-  if (nodes.empty()) return usage_error(args, "--out lists no node");
+  std::vector<std::string> nodes = out_list ? split_list(*out_list) : std::vector<std::string>{};
+  if (nodes.empty() && render_to.empty()) return usage_error(args, "--out lists no node");
 
-  // The source: the studio renders everything once, up front.
-  std::shared_ptr<sim::VirtualFeed> feed;
+  // The source: frames in memory, rendered here by the studio (once, up
+  // front), or loaded from a folder the studio wrote with --render-to (the
+  // emulated board renders on the host, natively, and loads them in the VM).
+  RenderedFrames frames;
   std::uint64_t total_frames = 0;
   if (!pattern) {
-    sim::VirtualFeedOptions o;
-    o.sequence = sequence;
-    o.shared_dir = shared;
-    o.rig_path = rig;
-    o.empty_frames = int(empty);
-    o.max_motion_frames = int(max_frames);
-    o.ping_pong = false;
-    feed = std::make_shared<sim::VirtualFeed>();
-    if (auto st = feed->init(o); !st) return input_error("hullcap vivid-feed: " + st.error().text());
-    if (feed->camera_count() < int(nodes.size()))
-      return input_error("hullcap vivid-feed: the rig has " + std::to_string(feed->camera_count()) + " cameras, --out lists " +
-                         std::to_string(nodes.size()));
-    for (int c = 0; c < int(nodes.size()); ++c)
-      if (feed->width(c) != width || feed->height(c) != height)
-        return input_error("hullcap vivid-feed: camera " + std::to_string(c) + " of the rig is " +
-                           std::to_string(feed->width(c)) + "x" + std::to_string(feed->height(c)) + ", not " +
-                           std::to_string(width) + "x" + std::to_string(height));
-    total_frames = std::uint64_t(empty) + feed->motion().poses.size();
-    std::fprintf(stderr, "vivid-feed: rendered %llu frames x %d cameras of %s in %.1f s\n",
-                 (unsigned long long)total_frames, int(nodes.size()), sequence.c_str(), feed->render_seconds());
-    if (!truth_path.empty()) {
-      FILE* t = std::fopen(truth_path.c_str(), "w");
-      if (!t) return input_error(truth_path + ": cannot write: " + std::strerror(errno));
-      std::fprintf(t, "# ground truth of %s: pose index, then the 32 DOF (deg; root position mm)\n", sequence.c_str());
-      const auto& poses = feed->motion().poses;
-      for (std::size_t p = 0; p < poses.size(); ++p) {
-        std::fprintf(t, "pose %zu", p);
-        for (int d = 0; d < body::kDofs; ++d) {
-          const bool linear = body::kDofTable[std::size_t(d)].unit == body::DofUnit::kMetre;
-          std::fprintf(t, " %.4f", linear ? poses[p][d] * 1000.0 : poses[p][d] * 180.0 / M_PI);
-        }
-        std::fprintf(t, "\n");
-      }
-      std::fclose(t);
+    if (!from_dir.empty()) {
+      if (auto why = frames.load(from_dir); !why.empty()) return input_error("hullcap vivid-feed: " + why);
+      std::fprintf(stderr, "vivid-feed: loaded %d frames x %d cameras from %s\n", frames.count, frames.cameras,
+                   from_dir.c_str());
+    } else {
+      sim::VirtualFeedOptions o;
+      o.sequence = sequence;
+      o.shared_dir = shared;
+      o.rig_path = rig;
+      o.empty_frames = int(empty);
+      o.max_motion_frames = int(max_frames);
+      o.ping_pong = false;
+      auto feed = std::make_shared<sim::VirtualFeed>();
+      if (auto st = feed->init(o); !st) return input_error("hullcap vivid-feed: " + st.error().text());
+      frames.take(*feed, int(empty) + int(feed->motion().poses.size()));
+      std::fprintf(stderr, "vivid-feed: rendered %d frames x %d cameras of %s in %.1f s\n", frames.count,
+                   frames.cameras, sequence.c_str(), feed->render_seconds());
+      if (!truth_path.empty())
+        if (auto why = write_truth(truth_path, sequence, feed->motion()); !why.empty()) return input_error(why);
     }
+    if (frames.width != width || frames.height != height)
+      return input_error("hullcap vivid-feed: the frames are " + std::to_string(frames.width) + "x" +
+                         std::to_string(frames.height) + ", not " + std::to_string(width) + "x" + std::to_string(height));
+    if (!render_to.empty()) {
+      if (auto why = frames.save(render_to, sequence); !why.empty()) return input_error("hullcap vivid-feed: " + why);
+      std::fprintf(stderr, "vivid-feed: wrote %d frames x %d cameras to %s\n", frames.count, frames.cameras,
+                   render_to.c_str());
+      return 0;
+    }
+    if (frames.cameras < int(nodes.size()))
+      return input_error("hullcap vivid-feed: the frames have " + std::to_string(frames.cameras) +
+                         " cameras, --out lists " + std::to_string(nodes.size()));
+    total_frames = std::uint64_t(frames.count);
   } else {
     total_frames = std::uint64_t(std::max(1.0, (seconds > 0 ? seconds : 10.0) * fps));
   }
@@ -383,7 +510,12 @@ int run_vivid_feed(Args& args) {
   const std::int64_t period_ns = std::int64_t(1e9 / fps);
   const std::int64_t start_ns = monotonic_ns();
   std::int64_t late = 0;
-  for (std::uint64_t n = 0; n < frames_to_write; ++n) {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  std::uint64_t written_sets = 0;
+  for (std::uint64_t n = 0; n < frames_to_write && !g_stop; ++n, ++written_sets) {
     const std::int64_t due = start_ns + std::int64_t(n) * period_ns;
     timespec ts{time_t(due / 1000000000LL), long(due % 1000000000LL)};
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
@@ -398,8 +530,8 @@ int run_vivid_feed(Args& args) {
         stamp_pattern(patterns[c], n);
         pixels = patterns[c].data();
       } else {
-        pixels = feed->pixels(int(c), frame);
-        pose = feed->pose_index(frame);
+        pixels = frames.pixels(int(c), frame);
+        pose = frames.pose[frame];
       }
       if (auto why = outs[c]->write(pixels, int(width), int(height), n == 0); !why.empty()) {
         std::fprintf(stderr, "hullcap vivid-feed: %s\n", why.c_str());
@@ -409,11 +541,16 @@ int run_vivid_feed(Args& args) {
     }
     const std::int64_t now = monotonic_ns();
     if (now - due > period_ns) ++late;
+    if (n == 1 && !ready_file.empty()) {
+      // Every node streams: tell whoever waits to start capturing.
+      if (FILE* r = std::fopen(ready_file.c_str(), "w")) std::fclose(r);
+    }
     if (log) std::fprintf(log, "frame %llu pose %d t_ns %lld\n", (unsigned long long)frame, pose, (long long)now);
   }
   if (log) std::fclose(log);
-  std::fprintf(stderr, "vivid-feed: wrote %llu frame sets to %zu nodes at %.1f fps, %lld late ticks", (unsigned long long)frames_to_write,
-               outs.size(), fps, (long long)late);
+  std::fprintf(stderr, "vivid-feed: wrote %llu frame sets to %zu nodes at %.1f fps%s, %lld late ticks",
+               (unsigned long long)written_sets,
+               outs.size(), fps, g_stop ? " (stopped by a signal)" : "", (long long)late);
   for (auto& o : outs) std::fprintf(stderr, ", %s: %llu written, %llu no free buffer", o->path.c_str(),
                                     (unsigned long long)o->written, (unsigned long long)o->no_free_buffer);
   std::fprintf(stderr, "\n");

@@ -86,16 +86,26 @@ if wants v4l2; then
 fi
 
 # ---- test 2: CAN pose cycle recorded by candump -----------------------------
+# The project's SocketCAN backend (hullcap can-demo: the project's encoder
+# and hal::open_socketcan) sends the pose cycle on vcan0; can-utils' candump
+# records it; the host decodes the recording with the DBC (check_can_log.py).
 if wants can; then
-  candump -L vcan0 > $out/candump.log 2>/dev/null &
-  dump=$!
-  sleep 0.2
-  # Without the project's sender: can-utils alone (proves vcan + candump).
-  cansend vcan0 123#DEADBEEF && cansend vcan0 124#0102
-  sleep 0.2
-  kill $dump; wait $dump 2>/dev/null
-  lines=$(wc -l < $out/candump.log)
-  if [ "$lines" -ge 2 ]; then mark can-utils PASS "candump recorded $lines frames"; else mark can-utils FAIL "candump recorded $lines frames"; fi
+  if has hullcap-board && hullcap-board can-demo --help >/dev/null 2>&1; then
+    candump -L vcan0 > $out/can-demo.candump.log 2>/dev/null &
+    dump=$!
+    sleep 0.3
+    if hullcap-board can-demo --iface vcan0 --frames $((seconds * 25)) --rate 25 \
+         --truth $out/can-demo.truth.csv > $out/can-demo.stdout 2>&1; then
+      sleep 0.3; kill $dump; wait $dump 2>/dev/null
+      lines=$(wc -l < $out/can-demo.candump.log)
+      mark can-demo PASS "project SocketCAN sender on vcan0, candump recorded $lines frames (decoded on the host)"
+    else
+      kill $dump; wait $dump 2>/dev/null
+      mark can-demo FAIL "hullcap can-demo --iface vcan0 failed: $(tail -1 $out/can-demo.stdout)"
+    fi
+  else
+    mark can-demo SKIP "hullcap-board has no can-demo"
+  fi
 fi
 
 # ---- test 3 (plumbing): vivid's loop, byte for byte --------------------------
@@ -115,10 +125,11 @@ if wants loop; then
   elif loop_setup; then
     # The writer first (it sets 1280x720p25 DV timings on both sides), then
     # v4l2-ctl captures 25 frames per node; each must equal a written frame.
-    hullcap-board vivid-feed --pattern --out $outs --capture $caps --seconds 6 \
-      >/tmp/feed-pattern.log 2>&1 &
+    rm -f /tmp/feed-ready
+    hullcap-board vivid-feed --pattern --out $outs --capture $caps --seconds 120 \
+      --ready-file /tmp/feed-ready >/tmp/feed-pattern.log 2>&1 &
     feed=$!
-    sleep 1.5
+    for n in $(seq 50); do [ -e /tmp/feed-ready ] && break; sleep 0.1; done
     pids=""
     for i in 0 1 2 3 4; do
       (v4l2-ctl -d /dev/video$i --set-fmt-video=width=640,height=480,pixelformat=YUYV &&
@@ -126,11 +137,12 @@ if wants loop; then
       pids="$pids $!"
     done
     wait $pids
-    wait $feed; feed_status=$?
+    # Stop the writer only now: streaming off makes the capture show noise.
+    kill $feed; wait $feed; feed_status=$?
     ok=1; detail=""
     for i in 0 1 2 3 4; do
       line=$(hullcap-board vivid-feed --check-capture /tmp/loop$i.raw --camera $i) || ok=0
-      detail="$detail video$i:$(echo "$line" | sed 's/.*: //; s/frames /f=/; s/ exact /,exact=/; s/ repeats /,rep=/; s/ skipped /,skip=/')"
+      detail="$detail video$i:$(echo "$line" | sed 's/.*: //; s/warm-up /warmup=/; s/ frames /,f=/; s/ exact /,exact=/; s/ repeats /,rep=/; s/ skipped /,skip=/')"
       rm -f /tmp/loop$i.raw
     done
     [ $feed_status = 0 ] || ok=0
