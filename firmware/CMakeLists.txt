@@ -15,3 +15,8 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/main.cpp)
   target_link_libraries(hullcapd PRIVATE hullcap_firmware)
   hullcap_warnings(hullcapd)
 endif()
+if(TARGET hullcapd)
+  # Where the sim board finds ../shared (benchmark sequences) when no
+  # HULLCAP_SHARED_DIR / HULLCAP_SOURCE_DIR is set.
+  target_compile_definitions(hullcapd PRIVATE HULLCAP_FIRMWARE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()

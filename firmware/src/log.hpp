@@ -1,0 +1,29 @@
+#pragma once
+// Firmware logging through named categories (libcamera's LOG(Camera, Warning)
+// in printf form): one line per message, "[   12.345678] Camera W: text",
+// written with a single write(2) to stderr (or a file), from a stack
+// buffer: no allocation, safe from the real-time threads.
+//
+//   HLOG(Pipeline, Info, "state %s -> %s", from, to);
+//   fw::set_log_level(fw::LogLevel::kDebug);
+
+#include <cstdarg>
+#include <cstdint>
+
+namespace hullcap::fw {
+
+enum class LogLevel : std::uint8_t { kDebug, kInfo, kWarning, kError };
+enum class LogCategory : std::uint8_t { kPipeline, kCamera, kCan, kConsole, kConfig, kSystem };
+
+void set_log_level(LogLevel level);
+LogLevel log_level();
+// -1 = stderr (default).
+void set_log_fd(int fd);
+// Counts of messages at warning and above (tests, status).
+std::uint64_t log_warnings();
+void log_message(LogCategory category, LogLevel level, const char* format, ...) __attribute__((format(printf, 3, 4)));
+
+}  // namespace hullcap::fw
+
+#define HLOG(category, level, ...) \
+  ::hullcap::fw::log_message(::hullcap::fw::LogCategory::k##category, ::hullcap::fw::LogLevel::k##level, __VA_ARGS__)

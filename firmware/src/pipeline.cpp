@@ -1,0 +1,711 @@
+#include "pipeline.hpp"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
+#include <pthread.h>
+#include <sched.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+
+#include "hullcap/hal/clock.hpp"
+#include "hullcap/hal/file_io.hpp"
+#include "hullcap/hal/rig_file.hpp"
+#include "log.hpp"
+
+namespace hullcap::fw {
+
+namespace {
+
+template <std::size_t N>
+void copy_text(std::array<char, N>& dst, const char* src) {
+  std::snprintf(dst.data(), N, "%s", src ? src : "");
+}
+
+int popcount(std::uint32_t m) { return __builtin_popcount(m); }
+
+LatencySummary summarize(const float* values, int count, float* scratch) {
+  LatencySummary s;
+  s.samples = count;
+  if (count <= 0) return s;
+  std::copy(values, values + count, scratch);
+  std::sort(scratch, scratch + count);
+  s.median_ms = scratch[count / 2];
+  int p99 = int(std::ceil(0.99 * count)) - 1;
+  s.p99_ms = scratch[std::clamp(p99, 0, count - 1)];
+  s.max_ms = scratch[count - 1];
+  return s;
+}
+
+}  // namespace
+
+const char* box_state_name(BoxState s) {
+  switch (s) {
+    case BoxState::kBoot: return "boot";
+    case BoxState::kLoadConfiguration: return "load-configuration";
+    case BoxState::kLearnBackground: return "learn-background";
+    case BoxState::kTracking: return "tracking";
+    case BoxState::kDegraded: return "degraded";
+    case BoxState::kFault: return "fault";
+    case BoxState::kStopped: return "stopped";
+  }
+  return "?";
+}
+
+Pipeline::Pipeline() {
+  for (auto& s : camera_state_) s = hal::CameraState::kIdle;
+  for (auto& e : camera_event_pending_) e = false;
+}
+
+Pipeline::~Pipeline() { stop(); }
+
+can::TrackingState Pipeline::tracking_state_for(BoxState s) const {
+  switch (s) {
+    case BoxState::kBoot:
+    case BoxState::kLoadConfiguration: return can::TrackingState::kBoot;
+    case BoxState::kLearnBackground: return can::TrackingState::kLearningBackground;
+    case BoxState::kTracking: return tracking_lost_ ? can::TrackingState::kLost : can::TrackingState::kTracking;
+    case BoxState::kDegraded: return can::TrackingState::kDegraded;
+    case BoxState::kFault:
+    case BoxState::kStopped: return can::TrackingState::kFault;
+  }
+  return can::TrackingState::kFault;
+}
+
+void Pipeline::send_event(can::EventCode code, std::uint8_t arg, std::uint32_t detail) {
+  if (!bus_) return;
+  can::Event ev;
+  ev.code = code;
+  ev.arg = arg;
+  ev.frame_counter = frame_counter_;
+  ev.detail = detail;
+  can::CanFrame f;
+  can::encode_event(config_.can, ev, f);
+  bus_->send(f);
+}
+
+void Pipeline::transition(BoxState to, const char* why) {
+  BoxState from = state_.exchange(to);
+  if (from == to) return;
+  HLOG(Pipeline, Info, "state %s -> %s (%s)", box_state_name(from), box_state_name(to), why);
+  send_event(can::EventCode::kStateChange, std::uint8_t(tracking_state_for(to)), std::uint32_t(from));
+  std::lock_guard<std::mutex> lock(status_mutex_);
+  status_.state = to;
+  status_.tracking_state = tracking_state_for(to);
+}
+
+void Pipeline::fault(const char* why) {
+  copy_text(fault_reason_, why);
+  {
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.fault_reason = fault_reason_;
+  }
+  HLOG(Pipeline, Error, "fault: %s", why);
+  transition(BoxState::kFault, why);
+}
+
+Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig* rig) {
+  config_ = config;
+  bus_ = bus;
+  boot_ns_ = hal::monotonic_ns();
+  last_second_ns_ = last_heartbeat_ns_ = boot_ns_;
+  state_ = BoxState::kBoot;
+  status_ = {};
+  HLOG(Pipeline, Info, "boot: %zu camera(s), %.0f mm voxels, %s fitting", config.cameras.size(), config.voxel_mm,
+       config.fit_mode == fit::FitMode::kObe ? "obe" : "full");
+  transition(BoxState::kLoadConfiguration, "boot done");
+
+  auto fail = [&](Error e) -> Status {
+    std::string text = e.text();
+    fault(text.c_str());
+    return e;
+  };
+
+  // Configuration checks first: they need no hardware.
+  camera_count_ = int(config.cameras.size());
+  if (camera_count_ < 1 || camera_count_ > kMaxCameras)
+    return fail(make_error("configuration", "cameras", "expected 1.." + std::to_string(kMaxCameras) + " cameras"));
+  if (!(config.fps > 0 && config.fps <= 240)) return fail(make_error("configuration", "fps", "expected 0 < fps <= 240"));
+  if (config.learn_frames < 1) return fail(make_error("configuration", "learn_frames", "expected >= 1"));
+  if (auto st = can::validate(config.can); !st.ok()) return fail(st.error());
+
+  // Calibration.
+  if (!config.calibration_path.empty()) {
+    auto loaded = hal::load_rig_file(config.calibration_path);
+    if (!loaded.ok()) return fail(loaded.error());
+    rig_ = std::move(loaded.value());
+  } else if (rig) {
+    rig_ = *rig;
+  } else {
+    return fail(make_error("calibration", "", "no calibration (rig file) given"));
+  }
+  if (int(rig_.cameras.size()) != camera_count_)
+    return fail(make_error(config.calibration_path.empty() ? "calibration" : config.calibration_path, "cameras",
+                           "calibration has " + std::to_string(rig_.cameras.size()) + " cameras, configuration " +
+                               std::to_string(camera_count_)));
+  std::vector<std::pair<int, int>> sizes;
+  for (int k = 0; k < camera_count_; ++k) {
+    const auto& in = rig_.cameras[std::size_t(k)].intrinsics;
+    if (in.width <= 0 || in.height <= 0 || in.width % 2 || in.fx <= 0 || in.fy <= 0)
+      return fail(make_error("calibration", "camera " + std::to_string(k), "missing or invalid intrinsics"));
+    sizes.emplace_back(in.width, in.height);
+  }
+
+  // Stages, sized once.
+  CarveConfig cc;
+  cc.voxel_size_m = config.voxel_mm / 1000.0;
+  if (auto st = carver_.init(rig_, cc); !st.ok()) return fail(st.error());
+  if (auto st = voxels_.init(carver_.recommended_capacity()); !st.ok()) return fail(st.error());
+  fit::FitConfig fc;
+  fc.mode = config.fit_mode;
+  fc.obe_iterations = config.obe_iterations;
+  fc.max_voxels = int(std::min<std::size_t>(carver_.recommended_capacity(), 65536));
+  if (auto st = tracker_.init(body::default_body_shape(), fc); !st.ok()) return fail(st.error());
+  backgrounds_ = std::vector<BackgroundModel>(std::size_t(camera_count_));
+  masks_ = std::vector<Image<std::uint8_t>>(std::size_t(camera_count_));
+  for (int k = 0; k < camera_count_; ++k) {
+    auto [w, h] = sizes[std::size_t(k)];
+    if (auto st = backgrounds_[std::size_t(k)].init(w, h, config.background); !st.ok()) return fail(st.error());
+    masks_[std::size_t(k)].reset(w, h, 0);
+    mask_views_[std::size_t(k)] = ConstMaskView{masks_[std::size_t(k)].data(), w, h, w};
+  }
+  if (auto st = ring_.init(config.ring_depth, camera_count_, sizes); !st.ok()) return fail(st.error());
+  if (auto st = record_ring_.init(4, camera_count_, sizes); !st.ok()) return fail(st.error());
+  latency_log_.clear();
+  if (config.latency_log_capacity > 0) latency_log_.reserve(std::size_t(config.latency_log_capacity));
+  calibration_ok_ = true;
+
+  // Cameras: a camera that cannot be opened now is retried by the capture
+  // thread (unplugged at boot is not a fault while enough others work).
+  hal::register_builtin_camera_backends();
+  cameras_.clear();
+  std::uint32_t expected = 0;
+  double effective_fps = 0;
+  for (int k = 0; k < camera_count_; ++k) {
+    auto cam = hal::open_camera(config.cameras[std::size_t(k)]);
+    if (!cam.ok()) return fail(cam.error());
+    hal::CameraConfig cc2;
+    cc2.width = sizes[std::size_t(k)].first;
+    cc2.height = sizes[std::size_t(k)].second;
+    cc2.fps = config.fps;
+    cc2.buffer_count = config.camera_buffers;
+    hal::CameraConfig asked = cc2;
+    hal::ConfigStatus vs = (*cam)->validate(cc2);
+    if (vs == hal::ConfigStatus::kAdjusted && (cc2.width != asked.width || cc2.height != asked.height)) {
+      return fail(make_error(config.cameras[std::size_t(k)], "",
+                             "delivers " + std::to_string(cc2.width) + "x" + std::to_string(cc2.height) +
+                                 " but the calibration is for " + std::to_string(asked.width) + "x" +
+                                 std::to_string(asked.height)));
+    }
+    if (vs != hal::ConfigStatus::kInvalid && effective_fps == 0) effective_fps = cc2.fps;
+    if (vs == hal::ConfigStatus::kAdjusted)
+      HLOG(Camera, Info, "%s: configuration adjusted to %dx%d %s %.2f fps", (*cam)->name().c_str(), cc2.width,
+           cc2.height, hal::pixel_format_name(cc2.format), cc2.fps);
+    Status st = vs == hal::ConfigStatus::kInvalid ? Status(make_error((*cam)->name(), "", (*cam)->last_error()))
+                                                  : (*cam)->init(cc2);
+    if (!st.ok()) {
+      HLOG(Camera, Warning, "%s: not available at boot (%s); retrying", (*cam)->name().c_str(), st.error().text().c_str());
+      camera_state_[std::size_t(k)] = hal::CameraState::kIdle;
+    } else {
+      camera_state_[std::size_t(k)] = hal::CameraState::kConfigured;
+      expected |= 1u << k;
+    }
+    cameras_.push_back(std::move(cam.value()));
+  }
+  // The frame period the cameras actually run at (validate() may adjust it).
+  const std::int64_t period_ns = std::int64_t(1e9 / (effective_fps > 0 ? effective_fps : config.fps));
+  if (auto st = grouper_.init(&ring_, camera_count_, period_ns, std::int64_t(config.group_tolerance_ms * 1e6),
+                              std::int64_t(config.group_max_wait_ms * 1e6));
+      !st.ok())
+    return fail(st.error());
+  grouper_.set_expected(expected);
+  {
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.camera_count = camera_count_;
+  }
+  learned_sets_ = 0;
+  for (auto& bg : backgrounds_) bg.begin_learning();
+  transition(BoxState::kLearnBackground, config.learn_at_boot ? "configuration and calibration loaded" :
+                                                                "waiting for `background learn`");
+  return {};
+}
+
+void Pipeline::apply_thread_policy(int cpu, int priority, const char* name) {
+  pthread_setname_np(pthread_self(), name);
+  if (cpu >= 0) {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    int rc = pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+    if (rc != 0) HLOG(System, Warning, "%s: cannot pin to CPU %d: %s", name, cpu, std::strerror(rc));
+    else HLOG(System, Info, "%s: pinned to CPU %d", name, cpu);
+  }
+  if (priority > 0) {
+    sched_param p{};
+    p.sched_priority = std::clamp(priority, 1, 99);
+    int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p);
+    if (rc != 0) HLOG(System, Warning, "%s: SCHED_FIFO %d refused: %s", name, p.sched_priority, std::strerror(rc));
+    else HLOG(System, Info, "%s: SCHED_FIFO priority %d", name, p.sched_priority);
+  }
+}
+
+Status Pipeline::start() {
+  if (running_) return {};
+  if (!calibration_ok_) {
+    // Fault without calibration: no capture, but the box stays up (status,
+    // heartbeat, console) so a technician can see why.
+    stop_ = false;
+    running_ = true;
+    processing_thread_ = std::thread([this] { processing_loop(); });
+    return {};
+  }
+  for (int k = 0; k < camera_count_; ++k) {
+    auto& cam = cameras_[std::size_t(k)];
+    if (cam->state() == hal::CameraState::kConfigured) {
+      if (auto st = cam->start(); !st.ok()) {
+        HLOG(Camera, Warning, "%s: start failed: %s", cam->name().c_str(), st.error().text().c_str());
+        grouper_.set_expected(grouper_.expected() & ~(1u << k));
+      }
+    }
+    camera_state_[std::size_t(k)] = cam->state();
+  }
+  stop_ = false;
+  running_ = true;
+  processing_thread_ = std::thread([this] { processing_loop(); });
+  capture_thread_ = std::thread([this] { capture_loop(); });
+  recorder_thread_ = std::thread([this] { recorder_loop(); });
+  return {};
+}
+
+void Pipeline::stop() {
+  if (!running_.exchange(false)) return;
+  stop_ = true;
+  sets_ready_.release();
+  record_ready_.release();
+  if (capture_thread_.joinable()) capture_thread_.join();
+  if (processing_thread_.joinable()) processing_thread_.join();
+  if (recorder_thread_.joinable()) recorder_thread_.join();
+  for (auto& cam : cameras_) cam->stop();
+  if (state_ != BoxState::kFault) transition(BoxState::kStopped, "shutdown");
+  if (bus_) {
+    can::Heartbeat hb;
+    hb.node_state = can::NodeState::kStopped;
+    hb.tracking_state = tracking_state_for(state_);
+    hb.uptime_s = std::uint32_t((hal::monotonic_ns() - boot_ns_) / 1'000'000'000);
+    can::CanFrame f;
+    can::encode_heartbeat(config_.can, hb, f);
+    bus_->send(f);
+  }
+  HLOG(Pipeline, Info, "stopped after %llu frame sets", static_cast<unsigned long long>(sets_processed_.load()));
+}
+
+void Pipeline::request_background() { background_requested_ = true; }
+
+Status Pipeline::record_start(const std::string& dir) {
+  if (!calibration_ok_) return make_error("record", "", "the box has no working configuration");
+  if (recording_) return make_error("record", "", "already recording to " + std::string(record_dir_.data()));
+  for (int k = 0; k < camera_count_; ++k)
+    if (auto st = hal::make_directories(dir + "/cam" + std::to_string(k)); !st.ok()) return st;
+  char info[128];
+  std::snprintf(info, sizeof info, "width %d\nheight %d\nfps %g\ncameras %d\n", rig_.cameras[0].intrinsics.width,
+                rig_.cameras[0].intrinsics.height, config_.fps, camera_count_);
+  if (auto st = hal::write_file_atomic(dir + "/recording.txt", info); !st.ok()) return st;
+  copy_text(record_dir_, dir.c_str());
+  record_frame_ = 0;
+  recording_ = true;
+  HLOG(Pipeline, Info, "recording started: %s", dir.c_str());
+  send_event(can::EventCode::kRecordingStarted, 0, 0);
+  return {};
+}
+
+Status Pipeline::record_stop() {
+  if (!recording_.exchange(false)) return make_error("record", "", "not recording");
+  HLOG(Pipeline, Info, "recording stopped: %llu frame sets in %s", static_cast<unsigned long long>(recorded_sets_.load()),
+       record_dir_.data());
+  send_event(can::EventCode::kRecordingStopped, 0, std::uint32_t(recorded_sets_.load()));
+  return {};
+}
+
+void Pipeline::snapshot(PipelineStatus& out) const {
+  std::lock_guard<std::mutex> lock(status_mutex_);
+  out = status_;
+  out.state = state_.load();
+  out.recording = recording_.load();
+  out.recorded_sets = recorded_sets_.load();
+  out.recorder_dropped = record_dropped_.load();
+  out.recording_dir = record_dir_;
+  out.uptime_s = double(hal::monotonic_ns() - boot_ns_) * 1e-9;
+}
+
+std::vector<float> Pipeline::latency_log() const {
+  std::lock_guard<std::mutex> lock(status_mutex_);
+  return latency_log_;
+}
+
+// ---------------------------------------------------------------- capture
+
+void Pipeline::capture_loop() {
+  apply_thread_policy(config_.capture_cpu, config_.rt_priority > 0 ? config_.rt_priority + 1 : 0, "hullcap-capture");
+  std::array<std::int64_t, kMaxCameras> next_retry{};
+  std::array<pollfd, kMaxCameras> fds{};
+  std::uint64_t notified = ring_.published();
+  std::int64_t last_status_ns = 0;
+  while (!stop_.load(std::memory_order_relaxed)) {
+    std::int64_t now = hal::monotonic_ns();
+    bool any = false;
+    int pollable = 0, streaming = 0;
+    for (int k = 0; k < camera_count_; ++k) {
+      auto& cam = *cameras_[std::size_t(k)];
+      const std::size_t ki = std::size_t(k);
+      hal::CameraState st = cam.state();
+      if (st == hal::CameraState::kStreaming) {
+        hal::CameraFrame f;
+        int rc = 0;
+        for (int drained = 0; drained < 8; ++drained) {
+          rc = cam.dequeue(f, 0);
+          if (rc != 0) break;
+          grouper_.add(k, f, hal::monotonic_ns());
+          cam.requeue(f);
+          any = true;
+        }
+        if (rc == -ENODEV) {
+          HLOG(Camera, Warning, "%s: lost (%s); carving with the others", cam.name().c_str(), cam.last_error().c_str());
+          grouper_.set_expected(grouper_.expected() & ~(1u << k));
+          next_retry[ki] = now + std::int64_t(config_.reconnect_interval_ms) * 1'000'000;
+        } else if (rc == -EPIPE) {
+          HLOG(Camera, Info, "%s: recording ended", cam.name().c_str());
+          grouper_.set_expected(grouper_.expected() & ~(1u << k));
+        }
+      } else if ((st == hal::CameraState::kLost || st == hal::CameraState::kIdle) && now >= next_retry[ki]) {
+        next_retry[ki] = now + std::int64_t(config_.reconnect_interval_ms) * 1'000'000;
+        int rc = -ENODEV;
+        if (st == hal::CameraState::kLost) {
+          rc = cam.reconnect();
+        } else {
+          hal::CameraConfig cc = cam.config();
+          cc.width = rig_.cameras[ki].intrinsics.width;
+          cc.height = rig_.cameras[ki].intrinsics.height;
+          cc.fps = config_.fps;
+          cc.buffer_count = config_.camera_buffers;
+          if (cam.init(cc).ok() && cam.start().ok()) rc = 0;
+        }
+        if (rc == 0) {
+          HLOG(Camera, Info, "%s: streaming again", cam.name().c_str());
+          grouper_.set_expected(grouper_.expected() | (1u << k));
+        }
+      }
+      hal::CameraState now_state = cam.state();
+      if (now_state != camera_state_[ki].load()) {
+        camera_state_[ki] = now_state;
+        camera_event_pending_[ki] = true;
+      }
+      if (now_state == hal::CameraState::kStreaming) {
+        ++streaming;
+        int fd = cam.fd();
+        if (fd >= 0) fds[std::size_t(pollable++)] = pollfd{fd, POLLIN, 0};
+      }
+    }
+    now = hal::monotonic_ns();
+    grouper_.poll(now);
+    std::uint64_t published = ring_.published();
+    if (published != notified) {
+      sets_ready_.release(std::ptrdiff_t(published - notified));
+      notified = published;
+    }
+    if (now - last_status_ns > 100'000'000) {
+      last_status_ns = now;
+      const GrouperStats& gs = grouper_.stats();
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      for (int k = 0; k < camera_count_; ++k) {
+        const auto& c = cameras_[std::size_t(k)]->counters();
+        auto& cs = status_.cameras[std::size_t(k)];
+        cs.state = cameras_[std::size_t(k)]->state();
+        cs.frames = c.frames;
+        cs.lost_events = c.lost_events;
+        cs.reconnects = c.reconnects;
+        cs.sequence_gaps = c.sequence_gaps;
+        cs.missing = gs.missing[std::size_t(k)];
+      }
+      status_.sets_incomplete = gs.incomplete_sets;
+      status_.late_frames = gs.late_frames;
+      status_.skew_mean_ms = gs.mean_skew_ns * 1e-6;
+      status_.skew_max_ms = double(gs.max_skew_ns) * 1e-6;
+      status_.skew_last_ms = double(gs.last_skew_ns) * 1e-6;
+      status_.sets_dropped = ring_.dropped();
+      capture_cpu_s_ = hal::thread_cpu_seconds();
+    }
+    if (any) continue;
+    if (streaming > 0 && pollable == streaming) {
+      ::poll(fds.data(), nfds_t(pollable), 2);
+    } else {
+      hal::sleep_for_ns(500'000);  // virtual / replay cameras: they pace themselves by time
+    }
+  }
+  grouper_.flush();
+  sets_ready_.release();
+}
+
+// ---------------------------------------------------------------- processing
+
+void Pipeline::send_heartbeat(std::int64_t now_ns) {
+  last_heartbeat_ns_ = now_ns;
+  if (!bus_) return;
+  can::Heartbeat hb;
+  BoxState s = state_.load();
+  hb.node_state = (s == BoxState::kTracking || s == BoxState::kDegraded) ? can::NodeState::kOperational
+                                                                          : can::NodeState::kPreOperational;
+  hb.tracking_state = tracking_state_for(s);
+  std::uint64_t dropped = bus_->counters().tx_dropped_cycles;
+  hb.tx_dropped_cycles = std::uint16_t(std::min<std::uint64_t>(dropped, 0xffff));
+  hb.uptime_s = std::uint32_t((now_ns - boot_ns_) / 1'000'000'000);
+  can::CanFrame f;
+  can::encode_heartbeat(config_.can, hb, f);
+  bus_->send(f);
+  bus_->poll_events();
+}
+
+void Pipeline::update_second_stats(std::int64_t now_ns) {
+  double dt = double(now_ns - last_second_ns_) * 1e-9;
+  if (dt < 1.0) return;
+  std::uint64_t sets = sets_processed_.load();
+  double cpu = hal::process_cpu_seconds();
+  std::array<float, kWindow> scratch;
+  LatencySummary lat = summarize(latency_window_.data(), window_count_, scratch.data());
+  LatencySummary proc = summarize(processing_window_.data(), window_count_, scratch.data());
+  {
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.fps = double(sets - last_second_sets_) / dt;
+    status_.cpu_percent = 100.0 * (cpu - last_second_cpu_) / dt;
+    status_.latency = lat;
+    status_.processing_ms_median = proc.median_ms;
+    status_.sets_dropped = ring_.dropped();
+    if (bus_) {
+      status_.can_cycles = bus_->counters().tx_cycles;
+      status_.can_dropped = bus_->counters().tx_dropped_cycles;
+    }
+  }
+  last_second_ns_ = now_ns;
+  last_second_sets_ = sets;
+  last_second_cpu_ = cpu;
+  // Overrun: the ring dropped sets since the last report (at most 1 event/s).
+  std::uint64_t drops = ring_.dropped();
+  if (drops != reported_drops_) {
+    HLOG(Pipeline, Warning, "overrun: %llu frame sets dropped so far (processing slower than the cameras)",
+         static_cast<unsigned long long>(drops));
+    send_event(can::EventCode::kOverrun, 0, std::uint32_t(drops));
+    reported_drops_ = drops;
+  }
+}
+
+void Pipeline::processing_loop() {
+  apply_thread_policy(config_.processing_cpu, config_.rt_priority, "hullcap-process");
+  while (!stop_.load(std::memory_order_relaxed)) {
+    sets_ready_.try_acquire_for(std::chrono::milliseconds(20));
+    std::int64_t now = hal::monotonic_ns();
+    // Camera state changes seen by the capture thread -> events, state.
+    for (int k = 0; k < camera_count_; ++k) {
+      if (!camera_event_pending_[std::size_t(k)].exchange(false)) continue;
+      hal::CameraState cs = camera_state_[std::size_t(k)].load();
+      if (cs == hal::CameraState::kLost) {
+        send_event(can::EventCode::kCameraFault, std::uint8_t(k), 0);
+      } else if (cs == hal::CameraState::kStreaming && cameras_[std::size_t(k)]->counters().reconnects > 0) {
+        send_event(can::EventCode::kCameraRestored, std::uint8_t(k), 0);
+      }
+    }
+    if (background_requested_.exchange(false) && calibration_ok_) {
+      for (auto& bg : backgrounds_) bg.begin_learning();
+      learned_sets_ = 0;
+      config_.learn_at_boot = true;  // the command starts learning now
+      transition(BoxState::kLearnBackground, "background learning requested");
+    }
+    if (calibration_ok_) {
+      while (const FrameSet* set = ring_.acquire()) {
+        if (stop_.load(std::memory_order_relaxed)) break;
+        process_set(*set);
+      }
+      ring_.release();
+    }
+    now = hal::monotonic_ns();
+    if (now - last_heartbeat_ns_ >= 1'000'000'000) send_heartbeat(now);
+    update_second_stats(now);
+    processing_cpu_s_ = hal::thread_cpu_seconds();
+  }
+}
+
+void Pipeline::process_set(const FrameSet& set) {
+  const std::int64_t t_start = hal::monotonic_ns();
+  std::uint32_t streaming = 0;
+  for (int k = 0; k < camera_count_; ++k)
+    if (camera_state_[std::size_t(k)].load() == hal::CameraState::kStreaming) streaming |= 1u << k;
+  const std::uint32_t all = (1u << camera_count_) - 1u;
+  BoxState s = state_.load();
+
+  if (s == BoxState::kFault) {
+    if (popcount(streaming) >= config_.min_cameras) {
+      for (auto& bg : backgrounds_) bg.begin_learning();
+      learned_sets_ = 0;
+      sets_without_cameras_ = 0;
+      transition(BoxState::kLearnBackground, "cameras back: learning the background again");
+    }
+    return;
+  }
+  if (s == BoxState::kLearnBackground) {
+    if (!config_.learn_at_boot) return;  // waiting for the command
+    for (int k = 0; k < camera_count_; ++k)
+      if (set.has(k)) (void)backgrounds_[std::size_t(k)].learn(set.image(k));
+    ++learned_sets_;
+    if (learned_sets_ >= config_.learn_frames) {
+      std::uint32_t ready = 0;
+      for (int k = 0; k < camera_count_; ++k) {
+        auto& bg = backgrounds_[std::size_t(k)];
+        if (bg.learned_frames() > 0 && bg.finish_learning().ok()) ready |= 1u << k;
+      }
+      HLOG(Pipeline, Info, "background learned from %d frame sets (cameras 0x%02x)", learned_sets_, ready);
+      send_event(can::EventCode::kBackgroundLearned, std::uint8_t(ready), std::uint32_t(learned_sets_));
+      tracker_.reset();
+      tracking_lost_ = false;
+      transition((ready & streaming) == all ? BoxState::kTracking : BoxState::kDegraded, "background learned");
+    }
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.background_learned_sets = learned_sets_;
+    return;
+  }
+
+  // Tracking / degraded.
+  std::uint32_t usable = 0;
+  int silhouette_pixels[kMaxCameras] = {};
+  for (int k = 0; k < camera_count_; ++k) {
+    auto& bg = backgrounds_[std::size_t(k)];
+    if (!set.has(k) || !bg.ready() || !((streaming >> k) & 1u)) continue;
+    SilhouetteStats st;
+    if (bg.classify(set.image(k), masks_[std::size_t(k)].view(), &st).ok()) {
+      usable |= 1u << k;
+      silhouette_pixels[k] = st.foreground_pixels;
+    }
+  }
+  bool ready_all = true;
+  for (int k = 0; k < camera_count_; ++k) ready_all = ready_all && backgrounds_[std::size_t(k)].ready();
+  BoxState want = ((streaming & all) == all && ready_all) ? BoxState::kTracking : BoxState::kDegraded;
+  if (want != s) transition(want, want == BoxState::kDegraded ? "a camera is missing" : "all cameras back");
+
+  fit::FitReport report;
+  bool valid = false;
+  if (popcount(usable) >= std::max(2, config_.min_cameras)) {
+    sets_without_cameras_ = 0;
+    CarveStats cs;
+    Status carved = carver_.carve(std::span<const ConstMaskView>(mask_views_.data(), std::size_t(camera_count_)),
+                                  usable, voxels_, &cs);
+    if (carved.ok() && voxels_.size() > 0) {
+      Status tracked = tracker_.track(voxels_.centers(), pose_, report);
+      valid = tracked.ok() && !report.lost;
+    }
+    if (!valid && !tracking_lost_) {
+      tracking_lost_ = true;
+      HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f)", voxels_.size(),
+           report.rms_m * 1000, report.coverage);
+      send_event(can::EventCode::kTrackingLost, 0, std::uint32_t(voxels_.size()));
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      ++status_.tracking_losses;
+    } else if (valid && tracking_lost_) {
+      tracking_lost_ = false;
+      HLOG(Pipeline, Info, "tracking recovered");
+      send_event(can::EventCode::kTrackingRecovered, 0, 0);
+    }
+  } else if (++sets_without_cameras_ >= config_.fault_after_sets_without_cameras) {
+    fault("fewer usable cameras than min_cameras");
+    return;
+  }
+
+  can::PoseSample sample;
+  sample.frame_counter = frame_counter_;
+  sample.timestamp_us = std::uint64_t(set.reference_ns / 1000);
+  sample.state = report.initialized && valid ? can::TrackingState::kInitializing : tracking_state_for(state_.load());
+  sample.fit_quality = valid ? std::clamp(report.coverage, 0.0, 1.0) : 0.0;
+  sample.cameras_ok = std::uint8_t(usable & 0xff);
+  sample.pose = pose_;
+  sample.pose_valid = valid;
+  if (bus_) {
+    int n = can::encode_pose_group(config_.can, sample, frames_);
+    if (n > 0) bus_->send_cycle(std::span<const can::CanFrame>(frames_.data(), std::size_t(n)));
+  }
+  ++frame_counter_;
+  const std::int64_t t_can = hal::monotonic_ns();
+  const float latency_ms = float(double(t_can - set.last_arrival_ns) * 1e-6);
+  const float processing_ms = float(double(t_can - t_start) * 1e-6);
+  latency_window_[std::size_t(window_pos_)] = latency_ms;
+  processing_window_[std::size_t(window_pos_)] = processing_ms;
+  window_pos_ = (window_pos_ + 1) % kWindow;
+  window_count_ = std::min(window_count_ + 1, kWindow);
+  sets_processed_.fetch_add(1, std::memory_order_relaxed);
+
+  if (recording_.load(std::memory_order_relaxed)) {
+    FrameSet& r = record_ring_.producer_set();
+    r.index = set.index;
+    r.reference_ns = set.reference_ns;
+    r.present_mask = set.present_mask;
+    for (int k = 0; k < camera_count_; ++k)
+      if (set.has(k)) std::memcpy(r.pixels[std::size_t(k)].data(), set.pixels[std::size_t(k)].data(), set.pixels[std::size_t(k)].size());
+    std::uint64_t before = record_ring_.dropped();
+    record_ring_.publish();
+    if (record_ring_.dropped() != before) record_dropped_.fetch_add(1);
+    record_ready_.release();
+  }
+  if (on_processed_) on_processed_(on_processed_user_, set, pose_, valid);
+
+  std::lock_guard<std::mutex> lock(status_mutex_);
+  if (int(latency_log_.size()) < config_.latency_log_capacity) latency_log_.push_back(latency_ms);
+  status_.sets_processed = sets_processed_.load();
+  status_.voxels = int(voxels_.size());
+  status_.fit_rms_mm = report.rms_m * 1000.0;
+  status_.fit_coverage = report.coverage;
+  status_.pose_valid = valid;
+  status_.pose = pose_;
+  status_.pose_timestamp_ns = set.reference_ns;
+  status_.cameras_ok = usable;
+  status_.tracking_state = sample.state;
+  for (int k = 0; k < camera_count_; ++k) {
+    status_.cameras[std::size_t(k)].background_ready = backgrounds_[std::size_t(k)].ready();
+    status_.cameras[std::size_t(k)].silhouette_pixels = silhouette_pixels[k];
+  }
+}
+
+// ---------------------------------------------------------------- recorder
+
+void Pipeline::recorder_loop() {
+  pthread_setname_np(pthread_self(), "hullcap-record");
+  char path[256];
+  while (!stop_.load(std::memory_order_relaxed)) {
+    record_ready_.try_acquire_for(std::chrono::milliseconds(100));
+    while (const FrameSet* set = record_ring_.acquire()) {
+      for (int k = 0; k < camera_count_; ++k) {
+        if (!set->has(k)) continue;
+        std::snprintf(path, sizeof path, "%s/cam%d/%06llu.yuyv", record_dir_.data(), k,
+                      static_cast<unsigned long long>(record_frame_));
+        int fd = ::open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+        if (fd < 0) {
+          HLOG(Pipeline, Error, "recording: cannot create %s: %s", path, std::strerror(errno));
+          continue;
+        }
+        const auto& px = set->pixels[std::size_t(k)];
+        std::size_t done = 0;
+        while (done < px.size()) {
+          ssize_t n = ::write(fd, px.data() + done, px.size() - done);
+          if (n < 0 && errno == EINTR) continue;
+          if (n <= 0) break;
+          done += std::size_t(n);
+        }
+        ::close(fd);
+      }
+      ++record_frame_;
+      recorded_sets_.fetch_add(1);
+    }
+    record_ring_.release();
+  }
+}
+
+}  // namespace hullcap::fw

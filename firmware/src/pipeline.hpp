@@ -1,0 +1,263 @@
+#pragma once
+// The box's real-time pipeline: cameras -> frame sets -> silhouettes ->
+// carving -> OBE fitting (warm-started) -> joint angles on CAN. It wires
+// core to hal and holds no algorithm (those are core's BackgroundModel,
+// Carver and fit::PostureTracker).
+//
+//   fw::PipelineConfig cfg;               // defaults = the box's default profile
+//   cfg.cameras = {"virtual:0", ...};
+//   fw::Pipeline box;
+//   box.init(cfg, bus.get());             // never fails hard: a bad calibration is
+//                                         // state kFault with the reason, not a crash
+//   box.start();                          // capture + processing threads
+//   ... box.snapshot(status) once a second; box.request_background(); box.record_start(dir) ...
+//   box.stop();                           // joins the threads (SIGTERM path)
+//
+// States (every transition logged and sent as a CAN event frame):
+//   kBoot -> kLoadConfiguration -> kLearnBackground -> kTracking <-> kDegraded
+//   any -> kFault (no usable calibration, too few cameras, ...); kFault ->
+//   kLearnBackground when cameras come back (not after a calibration error).
+//   kDegraded: a camera is lost; carving runs with the others and the status
+//   frame's cameras-OK mask shows which.
+//
+// Threads: capture (dequeues every camera, groups frames into sets, copies
+// them into the fixed FrameSetRing, requeues the driver buffers at once)
+// and processing (one set at a time, newest first when it falls behind:
+// the ring drops the oldest and counts it). Everything is sized in init();
+// the two threads allocate nothing in the steady state (test_pipeline
+// counts operator new / malloc over 1000 frame sets).
+//
+// Privacy: no image is stored or sent anywhere unless record_start() was
+// called (console `record start`); snapshot().recording shows it.
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <semaphore>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "frame_set.hpp"
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/core/can_protocol.hpp"
+#include "hullcap/core/carve.hpp"
+#include "hullcap/core/fit.hpp"
+#include "hullcap/core/rig.hpp"
+#include "hullcap/core/silhouette.hpp"
+#include "hullcap/hal/camera_source.hpp"
+#include "hullcap/hal/can_bus.hpp"
+
+namespace hullcap::fw {
+
+enum class BoxState : std::uint8_t {
+  kBoot,
+  kLoadConfiguration,
+  kLearnBackground,
+  kTracking,
+  kDegraded,
+  kFault,
+  kStopped,
+};
+const char* box_state_name(BoxState s);
+
+struct PipelineConfig {
+  std::vector<std::string> cameras;       // camera specs, in rig order ("virtual:0", "v4l2:/dev/video0")
+  std::string calibration_path;           // rig file; "" = use `rig` given to init()
+  int width = 640;
+  int height = 480;
+  double fps = 25.0;
+  int camera_buffers = 4;                 // driver buffer pool per camera
+  double voxel_mm = 40.0;
+  fit::FitMode fit_mode = fit::FitMode::kObe;
+  int obe_iterations = 12;
+  int learn_frames = 50;                  // empty frame sets for the background
+  bool learn_at_boot = true;
+  BackgroundConfig background;            // silhouette parameters
+  int ring_depth = 2;                     // queued frame sets between capture and processing
+  double group_tolerance_ms = 0;          // 0 = half a frame period
+  double group_max_wait_ms = 0;           // 0 = one frame period
+  int min_cameras = 2;                    // fewer usable cameras: no carving (fault after a while)
+  int reconnect_interval_ms = 500;
+  can::ProtocolConfig can;
+  // Real time (optional): SCHED_FIFO priority (0 = normal scheduling) and
+  // CPU pinning (-1 = any CPU) of the processing and capture threads.
+  int rt_priority = 0;
+  int processing_cpu = -1;
+  int capture_cpu = -1;
+  // Benchmark: keep every latency sample (capacity reserved at init).
+  int latency_log_capacity = 0;
+  int fault_after_sets_without_cameras = 50;  // kFault when < min_cameras this long
+};
+
+struct CameraStatus {
+  hal::CameraState state = hal::CameraState::kIdle;
+  std::uint64_t frames = 0;
+  std::uint64_t missing = 0;      // expected in a set, not there
+  std::uint64_t lost_events = 0;
+  std::uint64_t reconnects = 0;
+  std::uint64_t sequence_gaps = 0;
+  bool background_ready = false;
+  int silhouette_pixels = 0;
+};
+
+struct LatencySummary {
+  double median_ms = 0, p99_ms = 0, max_ms = 0;
+  int samples = 0;
+};
+
+struct PipelineStatus {
+  BoxState state = BoxState::kBoot;
+  can::TrackingState tracking_state = can::TrackingState::kBoot;
+  std::array<char, 160> fault_reason{};     // why kFault ("" otherwise)
+  int camera_count = 0;
+  std::uint32_t cameras_ok = 0;             // bit k: camera k streaming and learned
+  std::array<CameraStatus, kMaxCameras> cameras{};
+  std::uint64_t sets_processed = 0;
+  std::uint64_t sets_dropped = 0;           // ring overflow (processing too slow)
+  std::uint64_t sets_incomplete = 0;
+  std::uint64_t late_frames = 0;
+  double skew_mean_ms = 0, skew_max_ms = 0, skew_last_ms = 0;
+  double fps = 0;                           // processed sets per second (last second)
+  LatencySummary latency;                   // last frame of a set -> CAN write (recent window)
+  double processing_ms_median = 0;          // silhouettes + carve + fit, recent window
+  double cpu_percent = 0;                   // whole process, last second, % of one core
+  int voxels = 0;
+  double fit_rms_mm = 0;
+  double fit_coverage = 0;
+  std::uint64_t tracking_losses = 0;
+  std::uint64_t can_cycles = 0;
+  std::uint64_t can_dropped = 0;
+  bool pose_valid = false;
+  body::Pose pose = body::Pose::Zero();
+  std::int64_t pose_timestamp_ns = 0;
+  int background_learned_sets = 0;
+  bool recording = false;
+  std::uint64_t recorded_sets = 0;
+  std::uint64_t recorder_dropped = 0;
+  std::array<char, 160> recording_dir{};
+  double uptime_s = 0;
+};
+
+class Pipeline {
+ public:
+  Pipeline();
+  ~Pipeline();
+  Pipeline(const Pipeline&) = delete;
+  Pipeline& operator=(const Pipeline&) = delete;
+
+  // Boot -> load configuration and calibration -> (cameras opened). `rig`
+  // is the calibration when config.calibration_path is empty. `bus` may be
+  // null (no CAN). Returns the error that put the box into kFault (the box
+  // object stays usable: heartbeat, status, console) or success.
+  Status init(const PipelineConfig& config, hal::CanBus* bus, const Rig* rig = nullptr);
+  Status start();
+  void stop();
+  bool running() const { return running_.load(); }
+
+  // Console / operator actions (thread-safe).
+  void request_background();                  // learn again (the scene must be empty)
+  Status record_start(const std::string& dir);
+  Status record_stop();
+
+  BoxState state() const { return state_.load(); }
+  void snapshot(PipelineStatus& out) const;
+  const PipelineConfig& config() const { return config_; }
+  const Rig& rig() const { return rig_; }
+  // Every latency sample (ms) when latency_log_capacity > 0 (benchmark).
+  std::vector<float> latency_log() const;
+  // Processing thread CPU seconds so far (its own clock).
+  double processing_cpu_seconds() const { return processing_cpu_s_.load(); }
+  double capture_cpu_seconds() const { return capture_cpu_s_.load(); }
+  std::uint64_t sets_processed() const { return sets_processed_.load(); }
+  // Test hook: called by the processing thread after each processed set
+  // with its reference timestamp (no allocation expected from it).
+  void set_on_processed(void (*fn)(void* user, const FrameSet& set, const body::Pose& pose, bool valid), void* user) {
+    on_processed_ = fn;
+    on_processed_user_ = user;
+  }
+
+ private:
+  void capture_loop();
+  void processing_loop();
+  void recorder_loop();
+  void process_set(const FrameSet& set);
+  void transition(BoxState to, const char* why);
+  void fault(const char* why);
+  void send_event(can::EventCode code, std::uint8_t arg, std::uint32_t detail);
+  void send_heartbeat(std::int64_t now_ns);
+  void update_second_stats(std::int64_t now_ns);
+  void apply_thread_policy(int cpu, int priority, const char* name);
+  can::TrackingState tracking_state_for(BoxState s) const;
+
+  PipelineConfig config_;
+  Rig rig_;
+  hal::CanBus* bus_ = nullptr;
+  std::vector<std::unique_ptr<hal::CameraSource>> cameras_;
+  int camera_count_ = 0;
+  bool calibration_ok_ = false;
+
+  FrameSetRing ring_;
+  FrameGrouper grouper_;
+  std::counting_semaphore<1 << 20> sets_ready_{0};
+
+  // Processing stages (sized in init).
+  std::vector<BackgroundModel> backgrounds_;
+  std::vector<Image<std::uint8_t>> masks_;
+  std::array<ConstMaskView, kMaxCameras> mask_views_{};
+  Carver carver_;
+  VoxelSet voxels_;
+  fit::PostureTracker tracker_;
+  body::Pose pose_ = body::Pose::Zero();
+  std::array<can::CanFrame, can::kMaxGroupFrames> frames_{};
+  std::uint8_t frame_counter_ = 0;
+  int learned_sets_ = 0;
+  bool tracking_lost_ = false;
+  int sets_without_cameras_ = 0;
+
+  // Camera health, shared between threads.
+  std::array<std::atomic<hal::CameraState>, kMaxCameras> camera_state_{};
+  std::array<std::atomic<bool>, kMaxCameras> camera_event_pending_{};
+  std::uint32_t reported_ok_mask_ = 0;
+
+  // Threads and control.
+  std::thread capture_thread_, processing_thread_, recorder_thread_;
+  std::atomic<bool> running_{false};
+  std::atomic<bool> stop_{false};
+  std::atomic<bool> background_requested_{false};
+  std::atomic<BoxState> state_{BoxState::kBoot};
+  std::int64_t boot_ns_ = 0;
+
+  // Recorder (privacy: off unless started).
+  FrameSetRing record_ring_;
+  std::counting_semaphore<1 << 20> record_ready_{0};
+  std::atomic<bool> recording_{false};
+  std::atomic<std::uint64_t> recorded_sets_{0}, record_dropped_{0};
+  std::array<char, 160> record_dir_{};
+  std::uint64_t record_frame_ = 0;
+
+  // Statistics.
+  static constexpr int kWindow = 256;
+  mutable std::mutex status_mutex_;
+  PipelineStatus status_;
+  std::array<float, kWindow> latency_window_{};
+  std::array<float, kWindow> processing_window_{};
+  int window_count_ = 0, window_pos_ = 0;
+  std::vector<float> latency_log_;
+  std::atomic<std::uint64_t> sets_processed_{0};
+  std::atomic<double> processing_cpu_s_{0}, capture_cpu_s_{0};
+  std::int64_t last_second_ns_ = 0;
+  std::uint64_t last_second_sets_ = 0;
+  double last_second_cpu_ = 0;
+  std::int64_t last_heartbeat_ns_ = 0;
+  std::uint64_t reported_drops_ = 0;
+  std::int64_t last_overrun_event_ns_ = 0;
+  std::array<char, 160> fault_reason_{};
+
+  void (*on_processed_)(void*, const FrameSet&, const body::Pose&, bool) = nullptr;
+  void* on_processed_user_ = nullptr;
+};
+
+}  // namespace hullcap::fw
