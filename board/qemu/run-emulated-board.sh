@@ -15,7 +15,7 @@
 # is kept in WORK/console.log.
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
-work="" bin_dir="" tests="v4l2 can loop faults" seconds=4 timeout_s=240 memory=1024 cpus=2 share_in=""
+work="" bin_dir="" tests="v4l2 can loop faults" seconds=4 timeout_s=240 memory=1536 cpus=2 share_in=""
 while [[ $# -gt 0 ]]; do
   case $1 in
     --work) work=$2; shift 2;;

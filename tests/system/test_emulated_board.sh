@@ -13,6 +13,16 @@ tmp=${HULLCAP_TEST_TMP:?}
 work="$tmp/emulated-board"
 seconds=${HULLCAP_BOARD_SECONDS:-4}
 
+# Test 3's input, made on the host (natively, ~4 s of CPU): the studio's
+# frames of the paper's linear walk (25 empty-room frames, then 42 of
+# motion, 5 cameras, 640x480 YUYV) and their ground truth, plus the rig.
+mkdir -p "$work/share/in/frames"
+if [[ -x "$bin/hullcap-board" ]]; then
+  "$bin/hullcap-board" vivid-feed --render-to "$work/share/in/frames" --sequence linear_walk --empty 25 \
+    --shared "${HULLCAP_SHARED_DIR:?}" --truth "$work/share/in/frames/truth.txt" 2>&1 | tail -2 || true
+fi
+cp "$src/data/rigs/paper-5cam.rig" "$work/share/in/paper-5cam.rig"
+
 bash "$src/board/qemu/run-emulated-board.sh" --work "$work" --bin-dir "$bin" \
   --tests "${HULLCAP_BOARD_TESTS:-v4l2 can loop faults}" --seconds "$seconds" \
   --timeout "${HULLCAP_BOARD_TIMEOUT:-270}"
@@ -26,4 +36,20 @@ if [[ -f "$out/can-demo.truth.csv" ]]; then
   /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name can-demo --log "$out/can-demo.candump.log" \
     --dbc "$dbc" --truth "$out/can-demo.truth.csv" --csv "$out/can-demo.decoded.csv" 2>&1 || status=1
 fi
+# Host side of test 3: hullcapd's angles (can-utils' recording, decoded with
+# the DBC) against the ground truth of the frames vivid looped to it.
+if [[ -f "$out/e2e.candump.log" ]]; then
+  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name e2e --log "$out/e2e.candump.log" \
+    --emitted "$out/e2e.hullcapd-can.log" --dbc "$dbc" --csv "$out/e2e.decoded.csv" 2>&1 || status=1
+  if [[ -s "$out/e2e.decoded.csv" ]]; then
+    /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/e2e.decoded.csv" \
+      --feed-log "$out/e2e.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/e2e.pairs.txt" \
+      --tool "$bin/hullcap-board" 2>&1 || status=1
+  fi
+fi
+# Host side of test 4: degraded state and recovery as seen on the bus.
+if [[ -f "$out/faults.candump.log" ]]; then
+  /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" 2>&1 || status=1
+fi
+echo "emulated board: console log and every recording in $work"
 exit $status

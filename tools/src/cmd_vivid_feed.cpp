@@ -7,9 +7,11 @@
 //       [--shared DIR] [--rig FILE] [--empty N] [--frames N] [--fps 25]
 //       [--dv-timings 1280x720p25] [--width 640 --height 480] [--seconds S]
 //       [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]
-//       [--render-to DIR | --from DIR] [--ready-file FILE]
+//       [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]
 //   hullcap vivid-feed --check-capture FILE --width 640 --height 480
 //       (frames captured from a --pattern feed: each must be some pattern frame)
+//   hullcap vivid-feed --posture-error PAIRS
+//       (the paper's posture error of decoded vs true poses, for the host check)
 //
 // Source: the virtual studio (sim::VirtualFeed renders the empty room for
 // --empty frames, then the sequence), or --pattern: synthetic frames that
@@ -301,6 +303,11 @@ struct RenderedFrames {
   std::vector<int> pose;
   std::vector<std::uint8_t> pixels_;
 
+  int empty_count() const {  // the empty-room frames come first
+    int k = 0;
+    while (k < count && pose[std::size_t(k)] < 0) ++k;
+    return k;
+  }
   std::size_t frame_bytes() const { return std::size_t(width) * std::size_t(height) * 2; }
   const std::uint8_t* pixels(int camera, std::uint64_t n) const {
     return pixels_.data() + (std::size_t(n) * std::size_t(cameras) + std::size_t(camera)) * frame_bytes();
@@ -381,14 +388,69 @@ std::string write_truth(const std::string& path, const std::string& sequence, co
   return std::fclose(t) == 0 ? "" : path + ": write failed";
 }
 
+// --posture-error PAIRS: the paper's posture error (mean distance between
+// corresponding mesh vertices of the true and the recovered model, default
+// 1.80 m performer) of each "decoded(32) truth(32)" line (bus units: deg,
+// root mm), for the host's end-to-end check.
+int posture_error(Args& args) {
+  const std::string path = *args.value("posture-error");
+  if (!args.finish()) return usage_error(args, args.error());
+  FILE* f = std::fopen(path.c_str(), "r");
+  if (!f) return input_error(path + ": cannot open: " + std::strerror(errno));
+  const body::BodyShape shape = body::default_body_shape(1.80);
+  static body::BodyMesh mesh;
+  body::build_mesh(shape, mesh);
+  std::vector<Eigen::Vector3d> va(std::size_t(mesh.vertex_count)), vb(va.size());
+  std::vector<double> errors;
+  char line[4096];
+  int line_no = 0;
+  while (std::fgets(line, sizeof line, f)) {
+    ++line_no;
+    if (line[0] == '#' || line[0] == '\n') continue;
+    body::Pose pose[2];
+    char* cursor = line;
+    for (int k = 0; k < 2 * body::kDofs; ++k) {
+      char* end = nullptr;
+      const double v = std::strtod(cursor, &end);
+      if (end == cursor) {
+        std::fclose(f);
+        return input_error(path + ":" + std::to_string(line_no) + ": expected 64 numbers, found " + std::to_string(k));
+      }
+      cursor = end;
+      const int d = k % body::kDofs;
+      const bool metre = body::kDofTable[std::size_t(d)].unit == body::DofUnit::kMetre;
+      pose[k / body::kDofs][d] = metre ? v / 1000.0 : v * M_PI / 180.0;
+    }
+    body::Skeleton sa, sb;
+    body::forward_kinematics(shape, pose[0], sa);
+    body::forward_kinematics(shape, pose[1], sb);
+    body::pose_mesh(mesh, sa, va);
+    body::pose_mesh(mesh, sb, vb);
+    double sum = 0;
+    for (std::size_t i = 0; i < va.size(); ++i) sum += (va[i] - vb[i]).norm();
+    errors.push_back(1000.0 * sum / double(va.size()));
+  }
+  std::fclose(f);
+  if (errors.empty()) return input_error(path + ": no pairs");
+  std::vector<double> sorted = errors;
+  std::sort(sorted.begin(), sorted.end());
+  double mean = 0;
+  for (double e : errors) mean += e;
+  mean /= double(errors.size());
+  std::printf("posture-error: pairs %zu mean %.2f median %.2f min %.2f max %.2f mm\n", errors.size(), mean,
+              sorted[sorted.size() / 2], sorted.front(), sorted.back());
+  return 0;
+}
+
 int run_vivid_feed(Args& args) {
   if (args.help_requested()) {
     std::printf(
         "usage: hullcap vivid-feed --out /dev/video10,... [--sequence NAME] [--shared DIR] [--rig FILE]\n"
         "           [--empty N] [--frames N] [--fps 25] [--dv-timings 1280x720p25] [--width 640 --height 480]\n"
         "           [--seconds S] [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]\n"
-        "           [--render-to DIR | --from DIR] [--ready-file FILE]\n"
+        "           [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]\n"
         "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
+        "       hullcap vivid-feed --posture-error PAIRS   (lines of 32 decoded + 32 true DOF, deg / mm)\n"
         "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
         "(vivid's loop_video shows them on the capture nodes). Runs until --seconds have passed\n"
         "(default: one pass of the empty room and the sequence; SIGTERM stops it cleanly),\n"
@@ -396,10 +458,13 @@ int run_vivid_feed(Args& args) {
         "--render-to DIR: render with the studio and save the frames (no device needed);\n"
         "--from DIR: write frames saved by --render-to.\n"
         "--ready-file FILE: created once every node streams.\n"
+        "--hold-empty FILE: loop the empty room until FILE exists, then the motion.\n"
+        "--loop-motion: play the motion forth and back until --seconds.\n"
         "--capture: set the same DV timings on these capture nodes first (the loop needs them equal).\n");
     return 0;
   }
   if (args.value("check-capture")) return check_capture(args);
+  if (args.value("posture-error")) return posture_error(args);
   auto out_list = args.value("out");
   const std::string sequence = args.value_or("sequence", "linear_walk");
   const std::string shared = args.value_or("shared", "");
@@ -418,6 +483,8 @@ int run_vivid_feed(Args& args) {
   const std::string render_to = args.value_or("render-to", "");
   const std::string from_dir = args.value_or("from", "");
   const std::string ready_file = args.value_or("ready-file", "");
+  const std::string hold_file = args.value_or("hold-empty", "");
+  const bool loop_motion = args.flag("loop-motion");
   if (!args.finish()) return usage_error(args, args.error());
   if (!out_list && render_to.empty()) return usage_error(args, "--out /dev/videoN[,...] (or --render-to DIR) is required");
   if (pattern && (!render_to.empty() || !from_dir.empty()))
@@ -515,14 +582,44 @@ int run_vivid_feed(Args& args) {
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
   std::uint64_t written_sets = 0;
+  bool holding = !hold_file.empty();
+  std::uint64_t motion_start = 0;
   for (std::uint64_t n = 0; n < frames_to_write && !g_stop; ++n, ++written_sets) {
     const std::int64_t due = start_ns + std::int64_t(n) * period_ns;
     timespec ts{time_t(due / 1000000000LL), long(due % 1000000000LL)};
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
     }
-    // After the sequence's end the last frame is shown again (the person
-    // stands still), so the writer keeps streaming until --seconds.
-    const std::uint64_t frame = total_frames ? std::min<std::uint64_t>(n, total_frames - 1) : n;
+    // Which frame: the empty room (looped while --hold-empty FILE does not
+    // exist yet: the box learns its background at its own pace), then the
+    // motion once (the last frame repeats: the person stands still) or forth
+    // and back (--loop-motion) until --seconds.
+    std::uint64_t frame = n;
+    if (!pattern) {
+      const std::uint64_t empties = std::uint64_t(std::max(0, frames.empty_count()));
+      const std::uint64_t motion = total_frames - empties;
+      if (holding && empties > 0) {
+        if (access(hold_file.c_str(), F_OK) == 0) {
+          holding = false;
+          motion_start = n;
+        }
+      }
+      if (holding && empties > 0) {
+        frame = n % empties;
+      } else {
+        const std::uint64_t k = n - motion_start;  // frames since the empty part ended (or started)
+        if (hold_file.empty() && k < empties) frame = k;
+        else {
+          const std::uint64_t m = hold_file.empty() ? k - empties : k;
+          if (motion <= 1) frame = total_frames - 1;
+          else if (loop_motion) {
+            const std::uint64_t period = 2 * (motion - 1), phase = m % period;
+            frame = empties + (phase < motion ? phase : period - phase);
+          } else {
+            frame = empties + std::min<std::uint64_t>(m, motion - 1);
+          }
+        }
+      }
+    }
     int pose = -1;
     for (std::size_t c = 0; c < outs.size(); ++c) {
       const std::uint8_t* pixels;
