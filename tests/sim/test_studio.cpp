@@ -287,7 +287,7 @@ TEST_CASE("cast shadow: on the floor, in the light's shadow of the mesh, darker 
   CHECK(render(no_shadow, 0, pose, 0).stats.shadow_pixels == 0);
 }
 
-TEST_CASE("empty frames: noise of the asked sigma around the clean background; drift is slow") {
+TEST_CASE("empty frames: noise of the asked sigma around the clean background and a slow drift") {
   sim::StudioOptions options;
   options.noise_sigma = 2.5;
   options.chroma_noise_sigma = 1.5;

@@ -61,24 +61,26 @@ void build_noise_table(double sigma, std::vector<std::int8_t>& table) {
 
 std::uint8_t clamp_byte(int v) { return static_cast<std::uint8_t>(v < 0 ? 0 : (v > 255 ? 255 : v)); }
 
-// Clothing (albedo RGB) per segment; the trousers are close to the floor's
-// beige and the shirt close to the blue-grey wall, so that silhouettes are
-// not trivial.
+// Clothing (albedo RGB) per segment. The sleeves are close to one wall's
+// sage plaster (the wall at y = -half_size), so
+// that silhouettes are not trivial against it;
+// the denim trousers differ from the beige floor in chroma (a colour that is
+// only a darker floor would be, to any per-pixel rule, a shadow).
 constexpr std::array<std::array<double, 3>, body::kSegments> kClothing = {{
-    {150, 134, 112},  // pelvis: khaki trousers
-    {112, 124, 146},  // trunk: blue-grey shirt
+    {66, 76, 104},    // pelvis: denim trousers
+    {150, 72, 62},    // trunk: muted red shirt
     {205, 165, 135},  // head: skin
-    {112, 124, 146},  // upper arm l: sleeve
+    {164, 180, 158},  // upper arm l: sage sleeve (close to one wall)
     {200, 160, 130},  // forearm l: skin
     {205, 165, 135},  // hand l
-    {112, 124, 146},  // upper arm r
+    {164, 180, 158},  // upper arm r
     {200, 160, 130},  // forearm r
     {205, 165, 135},  // hand r
-    {150, 134, 112},  // thigh l
-    {150, 134, 112},  // shin l
+    {66, 76, 104},    // thigh l
+    {66, 76, 104},    // shin l
     {56, 48, 42},     // foot l: shoes
-    {150, 134, 112},  // thigh r
-    {150, 134, 112},  // shin r
+    {66, 76, 104},    // thigh r
+    {66, 76, 104},    // shin r
     {56, 48, 42},     // foot r
 }};
 constexpr float kPersonAmbient = 0.50f;
