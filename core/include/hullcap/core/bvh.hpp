@@ -47,6 +47,8 @@ Result<Clip> parse_bvh(std::string_view text, std::string_view source);
 void bvh_forward_kinematics(const Clip& clip, int frame, std::vector<Eigen::Isometry3d>& world_T_joint);
 
 // Writes a clip as BVH text (6 decimals; "End Site" joints as End Site).
+// The joints must be in depth-first order (as parse_bvh returns them): the
+// frame values are written in channel_offset order.
 std::string format_bvh(const Clip& clip);
 
 }  // namespace hullcap::bvh
