@@ -75,3 +75,6 @@ endforeach()
 add_test(NAME core/purity COMMAND ${CMAKE_COMMAND} -DCORE_DIR=${PROJECT_SOURCE_DIR}/core -P ${CMAKE_CURRENT_SOURCE_DIR}/core/core_purity.cmake)
 add_test(NAME core/purity-detects-violation COMMAND ${CMAKE_COMMAND} -DCORE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/core/purity_fixture -P ${CMAKE_CURRENT_SOURCE_DIR}/core/core_purity.cmake)
 set_tests_properties(core/purity-detects-violation PROPERTIES WILL_FAIL TRUE)
+
+# libFuzzer fuzzers (clang-14, a project of their own): short run as a test.
+add_subdirectory(fuzz)

@@ -412,6 +412,7 @@ int format_candump_line(const CanFrame& f, std::string_view iface, char* out, st
     out[n++] = kHex[(f.flags & kFlagBrs) ? 1 : 0];
   } else if (f.flags & kFlagRtr) {
     out[n++] = 'R';
+    if (f.len > 0 && f.len <= 8) out[n++] = kHex[f.len];  // as can-utils: "123#R3"
     out[n] = 0;
     return n;
   }
@@ -492,6 +493,8 @@ Result<CanFrame> parse_candump_line(std::string_view line, std::string_view sour
   while (p < line.size() && line[p] != ' ') ++p;
   if (p == name_start || p >= line.size()) return fail("expected an interface name and a frame");
   if (p - name_start > 15) return fail("interface name longer than 15 characters");
+  for (size_t i = name_start; i < p; ++i)
+    if (line[i] <= ' ' || line[i] > '~') return fail("interface name has a non-printable character");
   if (iface) *iface = std::string(line.substr(name_start, p - name_start));
   while (p < line.size() && line[p] == ' ') ++p;
   std::string_view frame = line.substr(p);
