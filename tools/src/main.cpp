@@ -7,6 +7,9 @@
 #include <vector>
 
 #include "command.hpp"
+// Counting allocation hooks, once per program (hullcap bench reports allocations per frame).
+#define HULLCAP_INSTALL_ALLOCATION_HOOKS
+#include "hullcap/core/alloc_counter.hpp"
 
 using hullcap::tools::Args;
 using hullcap::tools::commands;

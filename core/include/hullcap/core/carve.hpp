@@ -73,6 +73,9 @@ struct CarveConfig {
   std::size_t max_voxels = 262144;  // capacity of parts labelling / tracking queue
 };
 
+// A read-only view of a mask (Image<uint8_t>::view() gives a writable one).
+inline ConstMaskView const_view(MaskView m) { return {m.data, m.width, m.height, m.stride}; }
+
 struct GridIndex {
   std::int16_t x = 0, y = 0, z = 0;
   bool operator==(const GridIndex&) const = default;
@@ -101,6 +104,7 @@ class VoxelSet {
 
   // For the carver.
   bool push(const Eigen::Vector3f& center, GridIndex index, std::uint8_t kind);
+  void mark_overflow() { overflowed_ = true; }
   std::vector<std::uint16_t>& mutable_parts() { return parts_; }
   std::vector<std::int32_t>& mutable_part_sizes() { return part_sizes_; }
   void set_part_count(int n) { part_count_ = n; }
@@ -183,17 +187,16 @@ class Carver {
   Status validate_masks(std::span<const ConstMaskView> masks, std::uint32_t enabled) const;
   void prepare_tiles(std::span<const ConstMaskView> masks, std::uint32_t enabled);
   int classify_block(int block, std::uint32_t enabled, std::uint32_t& test_cameras) const;
-  bool vertex_inside(long v, std::span<const ConstMaskView> masks, std::uint32_t test_cameras) const;
-  bool cached_inside(long v, std::span<const ConstMaskView> masks, std::uint32_t test_cameras);
-  void evaluate_block(int block, std::span<const ConstMaskView> masks, std::uint32_t test_cameras);
-  void emit_block_voxels(int block, bool all_inside, VoxelSet& out);
-  void carve_blocks(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out,
-                    CarveStats& stats);
-  void carve_tracking(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out,
-                      CarveStats& stats);
-  void carve_brute(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out,
-                   CarveStats& stats);
-  bool emit_voxel(long voxel, std::uint8_t kind, VoxelSet& out);
+  int candidate_blocks(std::uint32_t enabled, CarveStats& stats, int& inside_count);
+  bool vertex_inside(long v, std::span<const ConstMaskView> masks, std::uint32_t enabled, std::uint32_t lookup) const;
+  bool cached_inside(long v, std::span<const ConstMaskView> masks, std::uint32_t enabled, std::uint32_t lookup);
+  void evaluate_block(int block, std::span<const ConstMaskView> masks, std::uint32_t enabled, std::uint32_t lookup,
+                      long& evaluated);
+  void emit_block_voxels(int block, bool all_inside, bool boundary, bool internal, VoxelSet& out);
+  bool emit_voxel(long voxel, int x, int y, int z, std::uint8_t kind, VoxelSet& out);
+  void carve_blocks(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
+  void carve_tracking(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
+  void carve_brute(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
   void label_parts(VoxelSet& out);
   long vertex_index(int x, int y, int z) const { return (static_cast<long>(z) * (ny_ + 1) + y) * (nx_ + 1) + x; }
   long voxel_index(int x, int y, int z) const { return (static_cast<long>(z) * ny_ + y) * nx_ + x; }

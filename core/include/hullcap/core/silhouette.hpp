@@ -53,10 +53,11 @@ enum class ShadowRule : std::uint8_t {
   // also fails. Catches only faint shadows.
   kPaper,
   // Default: "similar colour but darker" read as a darkening of the expected
-  // colour: ratio r = (p_Y - 16) / (mu_Y - 16) in [shadow_min_ratio, 1) and
-  // the chroma equal to the darkened expected chroma 128 + r (mu_c - 128)
-  // within alpha_shadow * T_c (+ shadow_chroma_slack); then it is shadow
-  // (background). The T_s test on Y is kept for faint shadows.
+  // colour: luma ratio r = (p_Y - 16) / (mu_Y - 16) in [shadow_min_ratio, 1)
+  // and each chroma offset p_c - 128 between r (mu_c - 128) and mu_c - 128
+  // (a shadow lowers the chroma at most as much as the luma) within
+  // alpha_shadow * T_c + shadow_chroma_slack; then it is shadow
+  // (background). The paper's T_s test on Y is kept for faint shadows.
   kChromatic,
 };
 
@@ -66,9 +67,15 @@ struct BackgroundConfig {
   double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}
   int learning_frames = 200;       // empty frames the caller means to give (info/validation)
   double min_threshold = 2.0;      // floor of T_c in 8-bit levels
+  // Extension (0 = the paper's rule exactly): a pixel whose Y alone fails by
+  // more than luma_only_factor * T_Y is foreground too (unless it passes the
+  // shadow test). The paper's rule misses grey clothes in front of a grey
+  // floor, where only the luma differs.
+  double luma_only_factor = 1.5;
   ShadowRule shadow_rule = ShadowRule::kChromatic;
-  double shadow_min_ratio = 0.25;  // darkest shadow accepted (luma ratio)
-  double shadow_chroma_slack = 3.0;  // extra chroma tolerance in levels (kChromatic)
+  double shadow_min_ratio = 0.35;  // darkest shadow accepted (luma ratio)
+  double shadow_max_ratio = 0.75;  // faintest shadow accepted by the chromatic test (luma ratio)
+  double shadow_chroma_slack = 0.0;  // extra chroma tolerance in levels (kChromatic)
   // Post-processing (0 disables each).
   int min_blob_area = 60;          // foreground components smaller than this are removed
   int max_hole_area = 400;         // enclosed background holes up to this are filled
@@ -158,13 +165,17 @@ class BackgroundModel {
   std::vector<std::uint16_t> mean_q8_;
   std::vector<std::uint16_t> thr_q8_;     // T_c
   std::vector<std::uint16_t> thr_s_q8_;   // alpha_shadow * T_c
+  std::vector<std::uint16_t> thr_l_q8_;   // luma_only_factor * T_c (0xFFFF: off)
   std::vector<std::uint32_t> sum_;        // learning
   std::vector<std::uint8_t> min_, max_;   // learning
   // Per row scratch: per YUYV byte bit0 = (1) fails, bit1 = darker than mu.
   std::vector<std::uint8_t> flags_;
+  std::vector<std::uint8_t> shadow_;  // per pixel: the shadow rule made it background
+  std::vector<std::uint8_t> update_;  // per row scratch: YUYV bytes to adapt
   MaskPostProcessor post_;
   std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
   std::int32_t min_ratio_q8_ = 0;
+  std::int32_t max_ratio_q8_ = 256;
   std::int32_t slack_q8_ = 0;
 };
 

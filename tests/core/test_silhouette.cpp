@@ -1,0 +1,231 @@
+// Background model and silhouette post-processing on synthetic YUYV frames.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "hullcap/core/silhouette.hpp"
+
+using namespace hullcap;
+
+namespace {
+
+// A textured background with per-frame noise, a foreground patch of a given
+// colour and a shadow patch (the background darkened by `shade`).
+struct Synth {
+  int w = 64, h = 48;
+  std::uint32_t state = 1;
+  double noise = 2.0;
+  int noise_i(double sigma) {
+    // Sum of 4 uniforms ~ gaussian-ish, deterministic.
+    double s = 0;
+    for (int k = 0; k < 4; ++k) {
+      state = state * 1664525u + 1013904223u;
+      s += (state >> 8) / double(1u << 24) - 0.5;
+    }
+    return static_cast<int>(std::lround(s * sigma * std::sqrt(3.0)));
+  }
+  static std::uint8_t clamp(double v) { return static_cast<std::uint8_t>(std::min(255.0, std::max(0.0, std::round(v)))); }
+  void bg_colour(int x, int y, double& Y, double& U, double& V) const {
+    Y = 90 + 40 * ((x / 8 + y / 8) % 2) + 0.5 * x;  // checkerboard texture
+    U = 118 + (y % 7);
+    V = 136 - (x % 5);
+  }
+  std::vector<std::uint8_t> frame(bool person, bool shadow, double shade = 0.5, double gain = 1.0) {
+    std::vector<std::uint8_t> f(static_cast<std::size_t>(w) * h * 2);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; x += 2) {
+        double Y0, Y1, U, V, t0, t1;
+        bg_colour(x, y, Y0, U, V);
+        bg_colour(x + 1, y, Y1, t0, t1);
+        Y0 = 16 + (Y0 - 16) * gain;
+        Y1 = 16 + (Y1 - 16) * gain;
+        const bool in_shadow = shadow && x >= 36 && x < 56 && y >= 30 && y < 44;
+        if (in_shadow) {
+          Y0 = 16 + (Y0 - 16) * shade;
+          Y1 = 16 + (Y1 - 16) * shade;
+          U = 128 + (U - 128) * shade;
+          V = 128 + (V - 128) * shade;
+        }
+        const bool in_person = person && x >= 10 && x < 30 && y >= 8 && y < 40;
+        if (in_person) {
+          Y0 = Y1 = 160;
+          U = 90;
+          V = 170;
+        }
+        std::uint8_t* p = f.data() + (static_cast<std::size_t>(y) * w + x) * 2;
+        p[0] = clamp(Y0 + noise_i(noise));
+        p[1] = clamp(U + noise_i(noise * 0.75));
+        p[2] = clamp(Y1 + noise_i(noise));
+        p[3] = clamp(V + noise_i(noise * 0.75));
+      }
+    return f;
+  }
+  YuyvView view(const std::vector<std::uint8_t>& f) const { return {f.data(), w, h, 2 * w}; }
+};
+
+int count(const Image<std::uint8_t>& m, int x0, int x1, int y0, int y1) {
+  int n = 0;
+  for (int y = y0; y < y1; ++y)
+    for (int x = x0; x < x1; ++x) n += m.at(x, y) != 0;
+  return n;
+}
+
+BackgroundModel learned(Synth& s, BackgroundConfig cfg = {}) {
+  BackgroundModel bg;
+  REQUIRE(bg.init(s.w, s.h, cfg).ok());
+  for (int i = 0; i < 200; ++i) {
+    auto f = s.frame(false, false);
+    REQUIRE(bg.learn(s.view(f)).ok());
+  }
+  REQUIRE(bg.finish_learning().ok());
+  return bg;
+}
+
+}  // namespace
+
+TEST_CASE("learning: fixed-point mean and the paper's threshold") {
+  Synth s;
+  s.noise = 0;  // exact values
+  BackgroundConfig cfg;
+  cfg.alpha_tol = 0.5;
+  cfg.min_threshold = 0;
+  BackgroundModel bg;
+  REQUIRE(bg.init(s.w, s.h, cfg).ok());
+  // Alternate two values per byte: mean = midpoint, T = 0.5 * half range.
+  std::vector<std::uint8_t> a(static_cast<std::size_t>(s.w) * s.h * 2, 100), b(a.size(), 110);
+  for (int i = 0; i < 10; ++i) REQUIRE(bg.learn(s.view(i % 2 ? b : a)).ok());
+  REQUIRE(bg.finish_learning().ok());
+  CHECK(bg.mean_q8()[0] == 105 * 256);
+  CHECK(bg.threshold_q8()[0] == static_cast<std::uint16_t>(0.5 * 5 * 256));
+  CHECK(bg.learned_frames() == 10);
+}
+
+TEST_CASE("classification: the person is foreground, the noisy background is not, shadows are background") {
+  Synth s;
+  BackgroundModel bg = learned(s);
+  Image<std::uint8_t> mask(s.w, s.h);
+  auto f = s.frame(true, true, 0.5);
+  SilhouetteStats st;
+  REQUIRE(bg.classify(s.view(f), mask.view(), &st).ok());
+  const int person = count(mask, 10, 30, 8, 40);
+  CHECK(person == 20 * 32);
+  const int total = count(mask, 0, s.w, 0, s.h);
+  CHECK(total - person <= 5);  // false positives outside the person
+  CHECK(count(mask, 36, 56, 30, 44) == 0);  // the shadow patch
+  CHECK(st.shadow_pixels > 100);  // those where the first test made them foreground
+  CHECK(st.foreground_pixels == total);
+  CHECK(st.x0 == 10);
+  CHECK(st.x1 == 29);
+  CHECK(st.y0 == 8);
+  CHECK(st.y1 == 39);
+}
+
+TEST_CASE("shadow rules: the paper's literal T_s test keeps only faint shadows; off keeps none") {
+  Synth s, s2, s3;
+  BackgroundConfig cfg;
+  cfg.shadow_rule = ShadowRule::kPaper;
+  cfg.min_blob_area = 0;
+  cfg.max_hole_area = 0;
+  BackgroundModel paper = learned(s, cfg);
+  Image<std::uint8_t> mask(s.w, s.h);
+  auto dark = s.frame(false, true, 0.5);
+  REQUIRE(paper.classify(s.view(dark), mask.view()).ok());
+  const int paper_dark = count(mask, 36, 56, 30, 44);
+  cfg.shadow_rule = ShadowRule::kChromatic;
+  BackgroundModel chroma = learned(s2, cfg);
+  REQUIRE(chroma.classify(s.view(dark), mask.view()).ok());
+  const int chroma_dark = count(mask, 36, 56, 30, 44);
+  cfg.shadow_rule = ShadowRule::kOff;
+  BackgroundModel off = learned(s3, cfg);
+  REQUIRE(off.classify(s.view(dark), mask.view()).ok());
+  const int off_dark = count(mask, 36, 56, 30, 44);
+  CHECK(chroma_dark <= 4);  // noise at the edge of the chroma interval
+  CHECK(paper_dark > 100);       // a 50 % shadow is far beyond 1.2 T_Y
+  CHECK(off_dark >= paper_dark);
+}
+
+TEST_CASE("adaptive update follows a slow illumination change of the background") {
+  Synth s;
+  BackgroundConfig cfg;
+  cfg.adaptation_alpha = 0.1;
+  BackgroundModel bg = learned(s, cfg);
+  Image<std::uint8_t> mask(s.w, s.h);
+  const std::uint16_t before = bg.mean_q8()[0];
+  // Brighten by 4 % in small steps: the model follows, the mask stays empty.
+  int last_fp = 0;
+  for (int i = 1; i <= 40; ++i) {
+    auto f = s.frame(false, false, 0.5, 1.0 + 0.001 * i);
+    REQUIRE(bg.classify(s.view(f), mask.view()).ok());
+    last_fp = count(mask, 0, s.w, 0, s.h);
+  }
+  CHECK(bg.mean_q8()[0] > before + 256);  // pixel (0,0): Y 90 -> ~93
+  CHECK(last_fp <= 5);
+  // Without adaptation the same drift produces false foreground.
+  cfg.adapt = false;
+  Synth s2;
+  BackgroundModel fixed = learned(s2, cfg);
+  const std::uint16_t fixed_before = fixed.mean_q8()[0];
+  auto f = s.frame(false, false, 0.5, 1.06);
+  REQUIRE(fixed.classify(s.view(f), mask.view()).ok());
+  CHECK(fixed.mean_q8()[0] == fixed_before);
+}
+
+TEST_CASE("post-processing removes specks, fills small holes, keeps the rest") {
+  MaskPostProcessor pp;
+  REQUIRE(pp.init(40, 30).ok());
+  Image<std::uint8_t> m(40, 30, 0);
+  for (int y = 5; y < 25; ++y)
+    for (int x = 5; x < 25; ++x) m.at(x, y) = 255;
+  for (int y = 10; y < 12; ++y)
+    for (int x = 10; x < 12; ++x) m.at(x, y) = 0;  // small hole (4 px)
+  for (int y = 14; y < 22; ++y)
+    for (int x = 14; x < 22; ++x) m.at(x, y) = 0;  // large hole (64 px)
+  m.at(32, 3) = 255;                                // speck
+  m.at(33, 4) = 255;                                // (8-connected to it)
+  for (int y = 26; y < 30; ++y)
+    for (int x = 30; x < 40; ++x) m.at(x, y) = 255;  // blob at the border (40 px)
+  SilhouetteStats st;
+  pp.apply(m.view(), 10, 20, st);
+  CHECK(m.at(32, 3) == 0);
+  CHECK(m.at(33, 4) == 0);
+  CHECK(st.specks_removed == 1);
+  CHECK(m.at(10, 10) == 255);
+  CHECK(m.at(15, 15) == 0);
+  CHECK(st.holes_filled == 1);
+  CHECK(m.at(35, 28) == 255);
+  CHECK(st.foreground_pixels == 400 - 64 + 40);
+  CHECK(m.at(0, 0) == 0);
+}
+
+TEST_CASE("bad input: sizes, strides, order of calls, parameters") {
+  BackgroundModel bg;
+  CHECK_FALSE(bg.init(63, 48, {}).ok());  // odd width (YUYV pairs)
+  CHECK_FALSE(bg.init(0, 48, {}).ok());
+  BackgroundConfig cfg;
+  cfg.alpha_shadow = 0.5;
+  CHECK_FALSE(bg.init(64, 48, cfg).ok());
+  cfg = {};
+  cfg.adaptation_alpha = 0.9;
+  CHECK_FALSE(bg.init(64, 48, cfg).ok());
+  REQUIRE(bg.init(64, 48, {}).ok());
+  std::vector<std::uint8_t> f(64 * 48 * 2, 100), small(32 * 24 * 2, 100);
+  Image<std::uint8_t> mask(64, 48), small_mask(32, 24);
+  auto st = bg.classify({f.data(), 64, 48, 128}, mask.view());
+  REQUIRE_FALSE(st.ok());
+  CHECK(st.error().text().find("not learned") != std::string::npos);
+  CHECK_FALSE(bg.finish_learning().ok());
+  st = bg.learn({small.data(), 32, 24, 64});
+  REQUIRE_FALSE(st.ok());
+  CHECK(st.error().text().find("32x24") != std::string::npos);
+  CHECK_FALSE(bg.learn({f.data(), 64, 48, 100}).ok());  // stride < 2 * width: not YUYV
+  CHECK_FALSE(bg.learn({nullptr, 64, 48, 128}).ok());
+  REQUIRE(bg.learn({f.data(), 64, 48, 128}).ok());
+  REQUIRE(bg.finish_learning().ok());
+  CHECK(bg.classify({f.data(), 64, 48, 128}, mask.view()).ok());
+  CHECK_FALSE(bg.classify({f.data(), 64, 48, 128}, small_mask.view()).ok());
+  CHECK(BackgroundModel::check_format("YUYV", 640, 480, 640, 480).ok());
+  CHECK_FALSE(BackgroundModel::check_format("MJPG", 640, 480, 640, 480).ok());
+  CHECK_FALSE(BackgroundModel::check_format("YUYV", 320, 240, 640, 480).ok());
+}
