@@ -22,6 +22,9 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 # cross-build runs these under qemu-aarch64).
 option(HULLCAP_CORE_ONLY "Build only core/ and its tests" OFF)
 option(HULLCAP_BUILD_TESTS "Build the tests" ON)
+# HULLCAP_FIRMWARE_ONLY: core, hal, board and hullcapd without OpenCV, tools
+# or tests (the ARM cross-build of the box's program, board/aarch64/).
+option(HULLCAP_FIRMWARE_ONLY "Build only what hullcapd needs (no OpenCV, tools, tests)" OFF)
 
 include(cmake/Hullcap.cmake)
 
@@ -29,15 +32,19 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 add_subdirectory(core)
 if(NOT HULLCAP_CORE_ONLY)
-  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video videoio objdetect aruco)
+  if(NOT HULLCAP_FIRMWARE_ONLY)
+    find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video videoio objdetect aruco)
+  endif()
   find_package(Threads REQUIRED)
   add_subdirectory(hal)
   add_subdirectory(board)
   add_subdirectory(firmware)
-  add_subdirectory(tools)
+  if(NOT HULLCAP_FIRMWARE_ONLY)
+    add_subdirectory(tools)
+  endif()
 endif()
 
-if(HULLCAP_BUILD_TESTS)
+if(HULLCAP_BUILD_TESTS AND NOT HULLCAP_FIRMWARE_ONLY)
   enable_testing()
   add_subdirectory(tests)
 endif()

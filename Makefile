@@ -21,10 +21,12 @@ configure: setup
 build: configure
 	@cmake --build $(BUILD_DIR) -j $(JOBS)
 
-# The main job on the embedded default. Until the firmware exists it is the
-# studio rendering the paper's linear walk.
+# The main job on the embedded default: hullcapd on the simulated board (the
+# studio's cameras performing the paper's linear walk in a loop), joint angles
+# to a candump log, a summary line per second; ends by itself after 20 s
+# (RUN_ARGS="--seconds 0" runs until Ctrl-C; docs/firmware.md).
 run: build
-	@$(BUILD_DIR)/bin/hullcap studio --sequence linear_walk --out $(BUILD_DIR)/run/linear_walk $(RUN_ARGS)
+	@mkdir -p $(BUILD_DIR)/run && $(BUILD_DIR)/bin/hullcapd --sim --seconds 20 --can-log $(BUILD_DIR)/run/joint-angles.log $(RUN_ARGS) && echo "make run: joint angles in $(BUILD_DIR)/run/joint-angles.log (decode: $(BUILD_DIR)/bin/hullcap decode $(BUILD_DIR)/run/joint-angles.log)"
 
 test: build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) --timeout 1200
@@ -35,9 +37,10 @@ test-board: build
 	@cd $(BUILD_DIR) && ctest -R 'system/test_emulated_board' --output-on-failure --timeout 900
 
 # core/ and its unit tests cross-built for aarch64 (Debian's
-# g++-aarch64-linux-gnu) and run under qemu-aarch64-static (board/aarch64/).
+# g++-aarch64-linux-gnu) and run under qemu-aarch64-static, plus hullcapd
+# cross-built without OpenCV (HULLCAP_FIRMWARE_ONLY) (board/aarch64/).
 test-arm: setup
-	@bash board/aarch64/build-and-test.sh $(BUILD_DIR)-aarch64
+	@bash board/aarch64/build-and-test.sh $(BUILD_DIR)-aarch64 --firmware
 
 clean:
 	@rm -rf $(BUILD_DIR)
