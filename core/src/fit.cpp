@@ -49,6 +49,7 @@ void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
     ws.segment_t[s] = t.translation();
     ws.obe_centre_world[s] = t * ws.obe[s].center_local;
   }
+  if (ws.config.model_weight > 0 && ws.hull.valid) body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
   if (with_twists) {
     if (ws.numeric_twists) {
       numeric_twists(ws.shape, pose, ws.twist_v, ws.twist_w);
@@ -72,13 +73,17 @@ inline double segment_distance(const FitWorkspace& ws, Stage stage, int s, const
   return d;
 }
 
-// Closest segment (smallest signed distance) of voxel c.
-inline int closest_segment(const FitWorkspace& ws, Stage stage, const Vector3d& c, double& best_d) {
-  best_d = 1e300;
-  int best = 0;
+// Closest segment (smallest signed distance) of voxel c. `guess` (the
+// voxel's segment at the previous iteration) is tried first so that the
+// bounding-sphere test rejects most other segments.
+inline int closest_segment(const FitWorkspace& ws, Stage stage, const Vector3d& c, int guess, double& best_d) {
+  int best = guess;
+  best_d = segment_distance(ws, stage, guess, c, nullptr);
   for (int s = 0; s < kSegments; ++s) {
-    const double lower = (c - ws.obe_centre_world[s]).norm() - ws.cull_radius[s];
-    if (lower > best_d) continue;
+    if (s == guess) continue;
+    // d_s >= |c - centre_s| - R_s: skip when that bound exceeds best_d.
+    const double reach = best_d + ws.cull_radius[s];
+    if (reach <= 0 || (c - ws.obe_centre_world[s]).squaredNorm() > reach * reach) continue;
     const double d = segment_distance(ws, stage, s, c, nullptr);
     if (d < best_d) {
       best_d = d;
@@ -91,6 +96,156 @@ inline int closest_segment(const FitWorkspace& ws, Stage stage, const Vector3d& 
 inline double residual_scale(const FitWorkspace& ws, int s, double d) {
   return ws.sqrt_weight[s] * (d < 0 ? ws.config.inside_weight : 1.0);
 }
+
+// Robust data residual r = k d f(d), f = 1 / sqrt(1 + (d / sigma)^2);
+// dr/dd = k f^3. Returns r, sets the derivative factor.
+inline double robust_residual(const FitWorkspace& ws, int s, double d, double& dr_dd) {
+  const double k = residual_scale(ws, s, d);
+  const double sigma = ws.robust_active ? ws.config.robust_scale_m : 0.0;
+  if (sigma <= 0) {
+    dr_dd = k;
+    return k * d;
+  }
+  const double u = d / sigma;
+  const double f = 1.0 / std::sqrt(1.0 + u * u);
+  dr_dd = k * f * f * f;
+  return k * d * f;
+}
+
+// ---- the visual hull grid (model -> data term)
+
+// Voxel spacing of the data: the smallest non-zero coordinate step between
+// consecutive centres (carvers emit rows of the grid), else the configured one.
+double estimate_spacing(std::span<const Eigen::Vector3f> voxels, double fallback) {
+  double best = 1e300;
+  const std::size_t n = std::min<std::size_t>(voxels.size(), 4096);
+  for (std::size_t i = 1; i < n; ++i) {
+    for (int k = 0; k < 3; ++k) {
+      const double step = std::abs(static_cast<double>(voxels[i][k]) - voxels[i - 1][k]);
+      if (step > 1e-4 && step < best) best = step;
+    }
+  }
+  if (best > 0.004 && best < 0.5 && best < 1.6 * fallback && best > 0.4 * fallback) return best;
+  if (best > 0.004 && best < 0.5 && best < 1e299) return best;
+  return fallback;
+}
+
+void build_hull(FitWorkspace& ws, std::span<const Eigen::Vector3f> voxels) {
+  FitWorkspace::HullGrid& g = ws.hull;
+  g.valid = false;
+  if (ws.config.model_weight <= 0 || voxels.empty()) return;
+  const double cell = estimate_spacing(voxels, ws.config.voxel_size_m);
+  Eigen::Vector3d lo = voxels[0].cast<double>(), hi = lo;
+  for (const Eigen::Vector3f& v : voxels) {
+    lo = lo.cwiseMin(v.cast<double>());
+    hi = hi.cwiseMax(v.cast<double>());
+  }
+  const int margin = 4;
+  g.cell = cell;
+  g.origin = lo - Eigen::Vector3d::Constant(margin * cell);
+  g.nx = static_cast<int>(std::lround((hi.x() - lo.x()) / cell)) + 2 * margin + 1;
+  g.ny = static_cast<int>(std::lround((hi.y() - lo.y()) / cell)) + 2 * margin + 1;
+  g.nz = static_cast<int>(std::lround((hi.z() - lo.z()) / cell)) + 2 * margin + 1;
+  const long cells = static_cast<long>(g.nx) * g.ny * g.nz;
+  if (cells > static_cast<long>(g.distance.size())) return;  // over capacity: no model term this frame
+  std::fill(g.state.begin(), g.state.begin() + cells, 0);
+  const int sx = 1, sy = g.nx;
+  const long sz = static_cast<long>(g.nx) * g.ny;
+  for (const Eigen::Vector3f& v : voxels) {
+    const Eigen::Vector3d q = (v.cast<double>() - g.origin) / cell;
+    const int ix = static_cast<int>(std::lround(q.x())), iy = static_cast<int>(std::lround(q.y())),
+              iz = static_cast<int>(std::lround(q.z()));
+    g.state[ix + static_cast<long>(iy) * sy + iz * sz] = 1;
+  }
+  // Exterior: flood fill (6-neighbours) from the grid's border, which the
+  // margin keeps clear of the hull. A shell of boundary voxels is closed for
+  // 6-connected paths, so its inside stays unknown (= inside the hull).
+  long head = 0, tail = 0;
+  g.queue[tail++] = 0;
+  g.state[0] = 2;
+  while (head < tail) {
+    const long c = g.queue[head++];
+    const int ix = static_cast<int>(c % g.nx), iy = static_cast<int>((c / g.nx) % g.ny), iz = static_cast<int>(c / sz);
+    const long nb[6] = {ix > 0 ? c - sx : -1,          ix + 1 < g.nx ? c + sx : -1, iy > 0 ? c - sy : -1,
+                        iy + 1 < g.ny ? c + sy : -1,   iz > 0 ? c - sz : -1,         iz + 1 < g.nz ? c + sz : -1};
+    for (long n : nb) {
+      if (n < 0 || g.state[n] != 0) continue;
+      g.state[n] = 2;
+      g.queue[tail++] = static_cast<std::int32_t>(n);
+    }
+  }
+  // Chamfer distance (26 neighbours, weights 1, sqrt 2, sqrt 3) to the hull.
+  const float big = 1e9f;
+  for (long c = 0; c < cells; ++c) g.distance[c] = g.state[c] == 2 ? big : 0.0f;
+  const float w1 = static_cast<float>(cell), w2 = static_cast<float>(cell * std::sqrt(2.0)),
+              w3 = static_cast<float>(cell * std::sqrt(3.0));
+  for (int pass = 0; pass < 2; ++pass) {
+    const int step = pass == 0 ? 1 : -1;
+    const int z0 = pass == 0 ? 0 : g.nz - 1, y0 = pass == 0 ? 0 : g.ny - 1, x0 = pass == 0 ? 0 : g.nx - 1;
+    for (int iz = z0; iz >= 0 && iz < g.nz; iz += step)
+      for (int iy = y0; iy >= 0 && iy < g.ny; iy += step)
+        for (int ix = x0; ix >= 0 && ix < g.nx; ix += step) {
+          const long c = ix + static_cast<long>(iy) * sy + iz * sz;
+          float d = g.distance[c];
+          if (d == 0.0f) continue;
+          // The 13 neighbours already visited in this pass direction.
+          for (int dz = -1; dz <= 0; ++dz)
+            for (int dy = -1; dy <= 1; ++dy)
+              for (int dx = -1; dx <= 1; ++dx) {
+                if (dz == 0 && (dy > 0 || (dy == 0 && dx >= 0))) continue;
+                const int jx = ix + step * dx, jy = iy + step * dy, jz = iz + step * dz;
+                if (jx < 0 || jy < 0 || jz < 0 || jx >= g.nx || jy >= g.ny || jz >= g.nz) continue;
+                const int order = (dx != 0) + (dy != 0) + (dz != 0);
+                const float w = order == 1 ? w1 : order == 2 ? w2 : w3;
+                d = std::min(d, g.distance[jx + static_cast<long>(jy) * sy + jz * sz] + w);
+              }
+          g.distance[c] = d;
+        }
+  }
+  g.valid = true;
+}
+
+// Distance outside the hull at p (0 inside), trilinear, with its gradient.
+inline double hull_distance(const FitWorkspace& ws, const Vector3d& p, Vector3d* grad) {
+  const FitWorkspace::HullGrid& g = ws.hull;
+  Vector3d q = (p - g.origin) / g.cell;
+  const Vector3d lim(g.nx - 1.000001, g.ny - 1.000001, g.nz - 1.000001);
+  const Vector3d qc = q.cwiseMax(Vector3d::Zero()).cwiseMin(lim);
+  const Vector3d outside = (q - qc) * g.cell;  // beyond the grid: add the straight distance
+  const int ix = static_cast<int>(qc.x()), iy = static_cast<int>(qc.y()), iz = static_cast<int>(qc.z());
+  const double fx = qc.x() - ix, fy = qc.y() - iy, fz = qc.z() - iz;
+  const long sy = g.nx, sz = static_cast<long>(g.nx) * g.ny;
+  const long i0 = ix + iy * sy + iz * sz;
+  const float* v = g.distance.data();
+  const double c000 = v[i0], c100 = v[i0 + 1], c010 = v[i0 + sy], c110 = v[i0 + 1 + sy];
+  const double c001 = v[i0 + sz], c101 = v[i0 + 1 + sz], c011 = v[i0 + sy + sz], c111 = v[i0 + 1 + sy + sz];
+  const double c00 = c000 + fx * (c100 - c000), c10 = c010 + fx * (c110 - c010);
+  const double c01 = c001 + fx * (c101 - c001), c11 = c011 + fx * (c111 - c011);
+  const double c0 = c00 + fy * (c10 - c00), c1 = c01 + fy * (c11 - c01);
+  // One cell of tolerance: the grid marks voxel centres, which lie up to
+  // half a voxel inside the hull's surface, and trilinear reads ramp over a cell.
+  double d = c0 + fz * (c1 - c0) - g.cell;
+  const double out = outside.norm();
+  if (d + out <= 0) {
+    if (grad) grad->setZero();
+    return 0.0;
+  }
+  if (d < 0) d = 0;
+  if (grad) {
+    if (out > 0) {
+      *grad = outside / out;
+    } else {
+      const double dz = c1 - c0;
+      const double dy = (1 - fz) * (c10 - c00) + fz * (c11 - c01);
+      const double dx = (1 - fz) * ((1 - fy) * (c100 - c000) + fy * (c110 - c010)) +
+                        fz * ((1 - fy) * (c101 - c001) + fy * (c111 - c011));
+      *grad = Vector3d(dx, dy, dz) / g.cell;
+    }
+  }
+  return d + out;
+}
+
+bool model_term_on(const FitWorkspace& ws) { return ws.config.model_weight > 0 && ws.hull.valid; }
 
 int used_count(const FitWorkspace& ws, std::span<const Eigen::Vector3f> voxels) {
   return std::min<int>(static_cast<int>(voxels.size()), ws.config.max_voxels);
@@ -110,11 +265,20 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
   double cost = 0;
   for (int i = 0; i < n; ++i) {
     double d;
-    const int s = closest_segment(ws, stage, voxel_at(voxels, i, n), d);
+    const int s = closest_segment(ws, stage, voxel_at(voxels, i, n), ws.assignment[i], d);
     ws.assignment[i] = static_cast<std::uint8_t>(s);
     ws.distance[i] = static_cast<float>(d);
-    const double r = residual_scale(ws, s, d) * d;
+    double unused;
+    const double r = robust_residual(ws, s, d, unused);
     cost += r * r;
+  }
+  if (model_term_on(ws)) {
+    double sum = 0;
+    for (int v = 0; v < ws.mesh->vertex_count; ++v) {
+      const double h = hull_distance(ws, ws.vertices[v], nullptr);
+      sum += h * h;
+    }
+    cost += ws.config.model_weight * sum;
   }
   return cost;
 }
@@ -144,20 +308,38 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       s = ws.assignment[i];
     } else {
       double dmin;
-      s = closest_segment(ws, stage, c, dmin);
+      s = closest_segment(ws, stage, c, ws.assignment[i], dmin);
       ws.assignment[i] = static_cast<std::uint8_t>(s);
     }
     Vector3d grad;
     const double d = segment_distance(ws, stage, s, c, &grad);
     ws.distance[i] = static_cast<float>(d);
-    const double scale = residual_scale(ws, s, d);
-    const double r = scale * d;
+    double scale;
+    const double r = robust_residual(ws, s, d, scale);
     cost += r * r;
     Vec6 phi;
     phi.head<3>() = -scale * grad;
     phi.tail<3>() = -scale * c.cross(grad);
     a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
     b[s] += phi * r;
+  }
+  if (model_term_on(ws)) {
+    // Mesh vertices move with their segment: d p / d q_k = v_k + w_k x p.
+    const double sw = std::sqrt(ws.config.model_weight);
+    for (int v = 0; v < ws.mesh->vertex_count; ++v) {
+      const Vector3d& p = ws.vertices[v];
+      Vector3d grad;
+      const double h = hull_distance(ws, p, &grad);
+      if (h <= 0) continue;
+      const int s = ws.mesh->vertex_segment[v];
+      const double r = sw * h;
+      cost += r * r;
+      Vec6 phi;
+      phi.head<3>() = sw * grad;
+      phi.tail<3>() = sw * p.cross(grad);
+      a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
+      b[s] += phi * r;
+    }
   }
   h.setZero();
   g.setZero();
@@ -188,6 +370,32 @@ void clamp_pose(Pose& q) { body::clamp_to_bounds(q); }
 bool at_lower(const Pose& q, int k) { return !wraps(k) && q[k] <= body::kDofTable[k].min + 1e-12; }
 bool at_upper(const Pose& q, int k) { return !wraps(k) && q[k] >= body::kDofTable[k].max - 1e-12; }
 
+double prior_cost(const FitWorkspace& ws, const Pose& q) {
+  double c = 0;
+  for (int k = 3; k < kDofs; ++k) {
+    const double dt = q[k] - ws.temporal_target[k];
+    c += ws.temporal_weight[k] * dt * dt + ws.axial_weight[k] * q[k] * q[k];
+  }
+  return c;
+}
+void prior_add(const FitWorkspace& ws, const Pose& q, Hessian& h, Eigen::Matrix<double, kDofs, 1>& g) {
+  for (int k = 3; k < kDofs; ++k) {
+    h(k, k) += ws.temporal_weight[k] + ws.axial_weight[k];
+    g[k] += ws.temporal_weight[k] * (q[k] - ws.temporal_target[k]) + ws.axial_weight[k] * q[k];
+  }
+}
+void set_priors(FitWorkspace& ws, const Pose* temporal_target) {
+  ws.temporal_weight.fill(0);
+  ws.axial_weight.fill(0);
+  if (temporal_target) {
+    ws.temporal_target = *temporal_target;
+    for (int k = 3; k < kDofs; ++k) ws.temporal_weight[k] = wraps(k) ? 0.0 : ws.config.temporal_prior_weight;
+  }
+  for (int k : {body::kLumbarRotation, body::kNeckRotation, body::kShoulderLRotation, body::kShoulderRRotation,
+                body::kHipLRotation, body::kHipRRotation})
+    ws.axial_weight[k] = ws.config.axial_prior_weight;
+}
+
 // Projected Levenberg-Marquardt. Returns iterations run.
 int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& q, int iterations,
            const std::array<bool, kDofs>* mask) {
@@ -197,7 +405,8 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
   int it = 0;
   clamp_pose(q);
   for (; it < iterations; ++it) {
-    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
+    prior_add(ws, q, h, g);
     if (cost <= 0) break;
     std::array<bool, kDofs> free{};
     for (int k = 0; k < kDofs; ++k) {
@@ -223,10 +432,19 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
           a(k, k) += lambda * (h(k, k) + 1e-9);
         }
       }
-      const Eigen::Matrix<double, kDofs, 1> delta = a.ldlt().solve(b);
+      Eigen::Matrix<double, kDofs, 1> delta = a.ldlt().solve(b);
+      // Trust region: no DOF moves more than max_step per iteration (near a
+      // gimbal configuration the system is ill-conditioned and an unbounded
+      // step jumps to an equivalent but twisted limb pose).
+      double ratio = 1.0;
+      for (int k = 0; k < kDofs; ++k) {
+        const double limit = k < 3 ? ws.config.max_step_m : ws.config.max_step_rad;
+        if (std::abs(delta[k]) * ratio > limit) ratio = limit / std::abs(delta[k]);
+      }
+      delta *= ratio;
       Pose trial = q + delta;
       clamp_pose(trial);
-      new_cost = evaluate_cost(ws, stage, voxels, trial);
+      new_cost = evaluate_cost(ws, stage, voxels, trial) + prior_cost(ws, trial);
       if (std::isfinite(new_cost) && new_cost < cost) {
         q = trial;
         accepted = true;
@@ -257,7 +475,8 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
   int it = 0;
   clamp_pose(q);
   for (; it < iterations; ++it) {
-    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
+    prior_add(ws, q, h, g);
     if (cost <= 0) break;
     Eigen::Matrix<double, kDofs, 1> dir;
     for (int k = 0; k < kDofs; ++k) {
@@ -269,7 +488,7 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
     for (int attempt = 0; attempt < 8; ++attempt) {
       Pose trial = q + step * 0.25 * dir;
       clamp_pose(trial);
-      new_cost = evaluate_cost(ws, stage, voxels, trial);
+      new_cost = evaluate_cost(ws, stage, voxels, trial) + prior_cost(ws, trial);
       if (new_cost < cost) {
         q = trial;
         accepted = true;
@@ -312,6 +531,13 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   ws->mesh = std::make_unique<body::BodyMesh>();
   ws->assignment.assign(static_cast<std::size_t>(config.max_voxels), 0);
   ws->distance.assign(static_cast<std::size_t>(config.max_voxels), 0.0f);
+  ws->vertices.assign(body::kMaxMeshVertices, Vector3d::Zero());
+  if (config.model_weight > 0) {
+    if (config.max_grid_cells < 1000) return make_error("fit", "max_grid_cells", "must be at least 1000");
+    ws->hull.distance.assign(static_cast<std::size_t>(config.max_grid_cells), 0.0f);
+    ws->hull.state.assign(static_cast<std::size_t>(config.max_grid_cells), 0);
+    ws->hull.queue.assign(static_cast<std::size_t>(config.max_grid_cells), 0);
+  }
   for (int s = 0; s < kSegments; ++s) ws->sqrt_weight[s] = std::sqrt(config.segment_weights[s]);
   // DOF chains: the DOFs of a segment and of all its ancestors.
   for (int s = 0; s < kSegments; ++s) {
@@ -363,6 +589,13 @@ int PoseFitter::fit_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, 
                           const std::array<bool, kDofs>* dof_mask) {
   if (!ws_ || voxels.empty() || iterations <= 0) return 0;
   if (stage == Stage::kMesh && !ws_->tables_built) stage = Stage::kObe;
+  build_hull(*ws_, voxels);
+  set_priors(*ws_, nullptr);
+  return run_stage(stage, voxels, pose, iterations, dof_mask);
+}
+
+int PoseFitter::run_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& pose, int iterations,
+                          const std::array<bool, kDofs>* dof_mask) {
   if (ws_->config.optimizer == Optimizer::kGradient)
     return run_gradient(*ws_, stage, voxels, pose, iterations, dof_mask);
   return run_lm(*ws_, stage, voxels, pose, iterations, dof_mask);
@@ -371,11 +604,19 @@ int PoseFitter::fit_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, 
 double PoseFitter::cost(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose) {
   if (!ws_) return 0;
   if (stage == Stage::kMesh && !ws_->tables_built) stage = Stage::kObe;
+  build_hull(*ws_, voxels);
   return evaluate_cost(*ws_, stage, voxels, pose);
 }
 
 void PoseFitter::evaluate(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose, FitReport& report) {
+  if (ws_) build_hull(*ws_, voxels);
+  evaluate_built(stage, voxels, pose, report);
+}
+
+void PoseFitter::evaluate_built(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose,
+                                FitReport& report) {
   report.voxels_per_segment.fill(0);
+  report.model_outside = 0;
   report.voxels_used = 0;
   report.cost = 0;
   report.rms_m = 0;
@@ -396,6 +637,15 @@ void PoseFitter::evaluate(Stage stage, std::span<const Eigen::Vector3f> voxels, 
   report.voxels_used = n;
   report.rms_m = std::sqrt(sq / n);
   report.coverage = static_cast<double>(covered) / n;
+  if (model_term_on(ws)) {
+    int outside = 0;
+    for (int v = 0; v < ws.mesh->vertex_count; ++v)
+      outside += hull_distance(ws, ws.vertices[v], nullptr) > ws.config.coverage_radius_m ? 1 : 0;
+    report.model_outside = static_cast<double>(outside) / ws.mesh->vertex_count;
+  }
+  const FitConfig& cfg = ws.config;
+  report.lost = report.rms_m > cfg.loss_rms_m || report.coverage < cfg.loss_min_coverage ||
+                report.model_outside > cfg.loss_max_outside;
 }
 
 Status PoseFitter::fit(std::span<const Eigen::Vector3f> voxels, const Pose& start, Pose& out, FitReport& report) {
@@ -409,17 +659,18 @@ Status PoseFitter::fit(std::span<const Eigen::Vector3f> voxels, const Pose& star
   }
   const FitConfig& cfg = ws_->config;
   const bool full = cfg.mode == FitMode::kFull && ws_->tables_built;
+  build_hull(*ws_, voxels);
+  set_priors(*ws_, &out);
   int it = 0;
   if (cfg.optimizer == Optimizer::kGradient) {
-    it += fit_stage(Stage::kObe, voxels, out, cfg.gradient_iterations);
-    if (full) it += fit_stage(Stage::kMesh, voxels, out, cfg.gradient_iterations);
+    it += run_stage(Stage::kObe, voxels, out, cfg.gradient_iterations, nullptr);
+    if (full) it += run_stage(Stage::kMesh, voxels, out, cfg.gradient_iterations, nullptr);
   } else {
-    it += fit_stage(Stage::kObe, voxels, out, full ? cfg.full_mode_obe_iterations : cfg.obe_iterations);
-    if (full) it += fit_stage(Stage::kMesh, voxels, out, cfg.mesh_iterations);
+    it += run_stage(Stage::kObe, voxels, out, full ? cfg.full_mode_obe_iterations : cfg.obe_iterations, nullptr);
+    if (full) it += run_stage(Stage::kMesh, voxels, out, cfg.mesh_iterations, nullptr);
   }
-  evaluate(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
+  evaluate_built(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
   report.iterations = it;
-  report.lost = report.rms_m > cfg.loss_rms_m || report.coverage < cfg.loss_min_coverage;
   return {};
 }
 
@@ -428,17 +679,23 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
   if (!ws_) return 0;
   if (stage == Stage::kMesh && !ws_->tables_built) stage = Stage::kObe;
   FitWorkspace& ws = *ws_;
+  build_hull(ws, voxels);
   evaluate_cost(ws, stage, voxels, assignment_pose);
   const int n = used_count(ws, voxels);
   prepare(ws, pose, false);
-  residuals.resize(n);
+  const int m = model_term_on(ws) ? ws.mesh->vertex_count : 0;
+  residuals.resize(n + m);
   for (int i = 0; i < n; ++i) {
     const int s = ws.assignment[i];
     const double d = segment_distance(ws, stage, s, voxel_at(voxels, i, n), nullptr);
     // The inside/outside factor is that of the assignment pose (fixed).
-    residuals[i] = residual_scale(ws, s, ws.distance[i]) * d;
+    const double k = residual_scale(ws, s, ws.distance[i]);
+    const double sigma = ws.robust_active ? ws.config.robust_scale_m : 0.0;
+    residuals[i] = k * d / (sigma > 0 ? std::sqrt(1.0 + (d / sigma) * (d / sigma)) : 1.0);
   }
-  return n;
+  for (int v = 0; v < m; ++v)
+    residuals[n + v] = std::sqrt(ws.config.model_weight) * hull_distance(ws, ws.vertices[v], nullptr);
+  return n + m;
 }
 
 int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose,
@@ -446,25 +703,40 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
   if (!ws_) return 0;
   if (stage == Stage::kMesh && !ws_->tables_built) stage = Stage::kObe;
   FitWorkspace& ws = *ws_;
+  build_hull(ws, voxels);
   evaluate_cost(ws, stage, voxels, pose);
   prepare(ws, pose, true);
   const int n = used_count(ws, voxels);
-  residuals.resize(n);
-  jacobian.setZero(n, kDofs);
+  const int m = model_term_on(ws) ? ws.mesh->vertex_count : 0;
+  residuals.resize(n + m);
+  jacobian.setZero(n + m, kDofs);
   for (int i = 0; i < n; ++i) {
     const Vector3d c = voxel_at(voxels, i, n);
     const int s = ws.assignment[i];
     Vector3d grad;
     const double d = segment_distance(ws, stage, s, c, &grad);
-    const double scale = residual_scale(ws, s, d);
-    residuals[i] = scale * d;
+    double scale;
+    residuals[i] = robust_residual(ws, s, d, scale);
     const Vector3d cxg = c.cross(grad);
     for (int a = 0; a < ws.chain_length[s]; ++a) {
       const int k = ws.chain[s][a];
       jacobian(i, k) = -scale * (grad.dot(ws.twist_v[k]) + cxg.dot(ws.twist_w[k]));
     }
   }
-  return n;
+  const double sw = std::sqrt(ws.config.model_weight);
+  for (int v = 0; v < m; ++v) {
+    const Vector3d& p = ws.vertices[v];
+    Vector3d grad;
+    residuals[n + v] = sw * hull_distance(ws, p, &grad);
+    if (residuals[n + v] <= 0) continue;
+    const int s = ws.mesh->vertex_segment[v];
+    const Vector3d pxg = p.cross(grad);
+    for (int a = 0; a < ws.chain_length[s]; ++a) {
+      const int k = ws.chain[s][a];
+      jacobian(n + v, k) = sw * (grad.dot(ws.twist_v[k]) + pxg.dot(ws.twist_w[k]));
+    }
+  }
+  return n + m;
 }
 
 Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
@@ -476,6 +748,9 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
     return {};
   }
   const FitConfig& cfg = ws_->config;
+  build_hull(*ws_, voxels);
+  set_priors(*ws_, nullptr);
+  ws_->robust_active = false;  // the search: every voxel pulls
   // Find the person: the centroid on the floor plane and the lowest voxel.
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   double zmin = 1e300;
@@ -509,12 +784,13 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
     }
   }
   const bool full = cfg.mode == FitMode::kFull && ws_->tables_built;
+  ws_->robust_active = true;  // then the robust refinement, as in tracking
+  iterations += run_lm(*ws_, Stage::kObe, voxels, best, cfg.obe_iterations, nullptr);
   if (full) iterations += run_lm(*ws_, Stage::kMesh, voxels, best, cfg.mesh_iterations * 2, nullptr);
   out = best;
-  evaluate(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
+  evaluate_built(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
   report.iterations = iterations;
   report.initialized = true;
-  report.lost = report.rms_m > cfg.loss_rms_m || report.coverage < cfg.loss_min_coverage;
   return {};
 }
 

@@ -49,7 +49,8 @@ struct FitWorkspace {
   // DOFs that move each segment (its own and its ancestors'), in order.
   std::array<std::array<std::int8_t, body::kDofs>, body::kSegments> chain{};
   std::array<int, body::kSegments> chain_length{};
-  bool numeric_twists = false;  // fall back when the analytic twists disagree with FK
+  bool numeric_twists = false;
+  bool robust_active = true;    // off during the initialisation search (far voxels must pull)  // fall back when the analytic twists disagree with FK
 
   // Per pose (filled by prepare()).
   body::Skeleton skeleton;
@@ -57,6 +58,22 @@ struct FitWorkspace {
   std::array<Eigen::Vector3d, body::kSegments> segment_t;      // world position of the origin
   std::array<Eigen::Vector3d, body::kSegments> obe_centre_world;
   std::array<Eigen::Vector3d, body::kDofs> twist_v, twist_w;  // point velocity v + w x p per unit DOF
+
+  // The visual hull as a grid (per frame): 0 inside, distance outside.
+  struct HullGrid {
+    Eigen::Vector3d origin = Eigen::Vector3d::Zero();  // centre of cell (0, 0, 0)
+    double cell = 0.04;
+    int nx = 0, ny = 0, nz = 0;
+    bool valid = false;
+    std::vector<float> distance;
+    std::vector<std::uint8_t> state;   // 0 unknown, 1 hull, 2 exterior
+    std::vector<std::int32_t> queue;
+  } hull;
+  std::vector<Eigen::Vector3d> vertices;  // posed mesh vertices (per pose)
+  // Priors of the current fit: cost sum_k w_k (q_k - target_k)^2, two terms.
+  body::Pose temporal_target = body::Pose::Zero();
+  std::array<double, body::kDofs> temporal_weight{};
+  std::array<double, body::kDofs> axial_weight{};
 
   // Per voxel (capacity max_voxels).
   std::vector<std::uint8_t> assignment;

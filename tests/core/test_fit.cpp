@@ -86,13 +86,15 @@ TEST_CASE("analytic twists agree with forward-kinematics differences") {
 namespace {
 
 // Jacobian of the residuals (fixed assignment) against central differences.
-void check_jacobian(fit::FitMode mode, fit::PoseFitter::Stage stage) {
+void check_jacobian(fit::FitMode mode, fit::PoseFitter::Stage stage, double model_weight = 0) {
   const body::BodyShape shape = body::default_body_shape();
   const body::Pose truth = fit_test::walking_pose();
   const auto voxels = fit_test::exact_volume(shape, truth, 0.05);
   REQUIRE(voxels.size() > 200);
   fit::FitConfig cfg;
   cfg.mode = mode;
+  cfg.model_weight = model_weight;
+  cfg.voxel_size_m = 0.05;
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(shape, cfg));
   // A pose away from the solution, off every bound.
@@ -103,7 +105,12 @@ void check_jacobian(fit::FitMode mode, fit::PoseFitter::Stage stage) {
   Eigen::VectorXd r;
   Eigen::MatrixXd j;
   const int n = fitter.residuals_and_jacobian(stage, voxels, q, r, j);
-  REQUIRE(n == static_cast<int>(voxels.size()));
+  if (model_weight > 0) {
+    REQUIRE(n > static_cast<int>(voxels.size()));  // voxel rows, then one row per mesh vertex
+    CHECK(r.tail(n - voxels.size()).maxCoeff() > 0);  // some vertices are outside the hull
+  } else {
+    REQUIRE(n == static_cast<int>(voxels.size()));
+  }
   Eigen::MatrixXd num(n, body::kDofs);
   for (int k = 0; k < body::kDofs; ++k) {
     const double h = k < 3 ? 1e-6 : 1e-6;
@@ -121,7 +128,7 @@ void check_jacobian(fit::FitMode mode, fit::PoseFitter::Stage stage) {
     INFO("DOF " << body::kDofTable[k].name);
     const double scale = std::max(1e-9, num.col(k).norm());
     const double err = (j.col(k) - num.col(k)).norm() / scale;
-    CHECK(err < (stage == fit::PoseFitter::Stage::kObe ? 1e-5 : 0.05));
+    CHECK(err < (stage == fit::PoseFitter::Stage::kObe && model_weight == 0 ? 1e-5 : 0.05));
   }
 }
 
@@ -133,6 +140,10 @@ TEST_CASE("OBE stage Jacobian matches numeric differentiation") {
 
 TEST_CASE("mesh stage Jacobian matches numeric differentiation") {
   check_jacobian(fit::FitMode::kFull, fit::PoseFitter::Stage::kMesh);
+}
+
+TEST_CASE("model-to-hull term Jacobian matches numeric differentiation") {
+  check_jacobian(fit::FitMode::kObe, fit::PoseFitter::Stage::kObe, 2.0);
 }
 
 TEST_CASE("every DOF bound is honoured, by both optimisers") {

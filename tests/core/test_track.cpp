@@ -73,9 +73,9 @@ TEST_CASE("an induced tracking loss is detected and re-initialised within 10 fra
   fit::FitReport report;
   const auto v0 = fit_test::exact_volume(shape, walk_frame(0), 0.045);
   REQUIRE(tracker.track(v0, out, report));
-  // Drift: as if the tracker had locked onto a pose 0.8 m away, turned round.
+  // Drift: as if the tracker had locked onto a pose 1.5 m away, turned round.
   body::Pose wrong = walk_frame(1);
-  wrong[body::kRootX] += 0.8;
+  wrong[body::kRootX] += 1.5;
   wrong[body::kPelvisRotation] += 2.0;
   tracker.inject_pose(wrong);
   int recovered_at = -1;

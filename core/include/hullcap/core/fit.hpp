@@ -61,12 +61,28 @@ struct FitConfig {
   int max_voxels = 65536;                 // capacity, sized at init
   std::array<double, body::kSegments> segment_weights = default_segment_weights();
   double inside_weight = 0.5;             // r(d) = inside_weight * d for d < 0
+  // Robust data term: r = d / sqrt(1 + (d / robust_scale_m)^2), so that far
+  // voxels (phantom volumes of the visual hull) stop pulling; 0: plain d.
+  double robust_scale_m = 0.05;
+  // Model -> data term: every mesh vertex of the model outside the visual
+  // hull costs model_weight * (its distance to the hull)^2. The true pose
+  // has no cost here even when the hull has phantom volumes.
+  double model_weight = 0.0;             // off by default: no accuracy gain measured (docs/fitting.md)
+  // Priors (cost per rad^2): the axial rotations (lumbar, neck, shoulder and
+  // hip rotation), which the volume barely shows, are pulled weakly to 0;
+  // every angle weakly to the frame's start (prediction) when tracking.
+  double axial_prior_weight = 0.1;
+  double temporal_prior_weight = 0.1;
+  double voxel_size_m = 0.04;             // voxel spacing; estimated from the data when possible
+  int max_grid_cells = 1 << 20;           // hull distance grid capacity (sized at init)
   // Iteration budget per frame (tracking) and per stage.
   int obe_iterations = 12;
   int mesh_iterations = 6;
   int full_mode_obe_iterations = 4;       // OBE iterations before the mesh stage (full mode)
   int gradient_iterations = 200;          // the paper's method (reference)
   double stop_relative_delta = 1e-4;      // stop when |dD| < this * D
+  double max_step_rad = 0.2;              // LM trust region per iteration: angles
+  double max_step_m = 0.08;               // and the root position
   // Tracking.
   bool predict_constant_velocity = true;
   double prediction_gain = 0.7;           // fraction of last frame's velocity
@@ -74,8 +90,10 @@ struct FitConfig {
   int init_iterations = 25;               // LM iterations per init hypothesis
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
-  double loss_rms_m = 0.045;
-  double loss_min_coverage = 0.80;
+  // and share of model vertices farther than coverage_radius_m outside the hull.
+  double loss_rms_m = 0.08;
+  double loss_min_coverage = 0.30;
+  double loss_max_outside = 0.10;
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
@@ -90,6 +108,7 @@ struct FitReport {
   double cost = 0;             // D at the solution (weighted, m^2)
   double rms_m = 0;            // RMS of the unweighted distances of outside voxels
   double coverage = 0;         // share of voxels within coverage_radius_m
+  double model_outside = 0;    // share of model vertices > coverage_radius_m outside the hull
   std::array<int, body::kSegments> voxels_per_segment{};
 };
 
@@ -128,7 +147,8 @@ class PoseFitter {
                 FitReport& report);
 
   // For tests: residuals r_i and their 32-column Jacobian at a pose, with the
-  // voxel-to-segment assignment held fixed. rows = min(voxels, max_voxels).
+  // voxel-to-segment assignment held fixed. Rows: min(voxels, max_voxels)
+  // voxel residuals, then (model term on) one per mesh vertex.
   int residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels,
                              const body::Pose& pose, Eigen::VectorXd& residuals,
                              Eigen::MatrixXd& jacobian);
@@ -142,6 +162,10 @@ class PoseFitter {
   Status initialize(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
 
  private:
+  int run_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, body::Pose& pose, int iterations,
+                const std::array<bool, body::kDofs>* dof_mask);
+  void evaluate_built(Stage stage, std::span<const Eigen::Vector3f> voxels, const body::Pose& pose,
+                      FitReport& report);
   std::unique_ptr<FitWorkspace> ws_;
 };
 
