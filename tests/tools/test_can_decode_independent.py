@@ -9,6 +9,7 @@ with a one-line error naming the line."""
 import csv
 import math
 import os
+import shutil
 import subprocess
 import sys
 import warnings
@@ -135,6 +136,27 @@ def run_case(db, fd):
                 check(abs(float(row_o[col]) - float(row_t[name])) <= step / 2 + 1e-6, "%s: hullcap decode %s" % (tag, name))
 
 
+def bvh_export():
+    """hullcap decode --bvh: a BVH that an independent reader (assimp) opens."""
+    log = os.path.join(TMP, "can_independent_classic.log")
+    bvh = os.path.join(TMP, "can_independent_classic.bvh")
+    r = subprocess.run([HULLCAP, "decode", log, "--bvh", bvh, "--quiet"], capture_output=True, text=True)
+    check(r.returncode == 0, "decode --bvh failed: %s" % r.stderr.strip())
+    if r.returncode != 0:
+        return
+    text = open(bvh).read()
+    check(text.startswith("HIERARCHY"), "BVH header")
+    check("Frames: 300" in text, "BVH frame count")
+    check("Frame Time: 0.04" in text, "BVH frame time from the timestamps")
+    assimp = shutil.which("assimp")
+    if assimp:
+        a = subprocess.run([assimp, "info", bvh], capture_output=True, text=True)
+        check(a.returncode == 0 and "Animations:         1" in a.stdout, "assimp cannot read the BVH: %s" % a.stdout[-300:])
+        print("decode --bvh: assimp reads it (%s)" % " ".join(l.strip() for l in a.stdout.splitlines() if l.startswith("Nodes")))
+    else:
+        print("decode --bvh: assimp not installed, structure checked only")
+
+
 def malformed_logs():
     cases = {
         "bad_id.log": ("(1670000000.000001) can0 1G3#00\n", "line 1"),
@@ -164,6 +186,7 @@ def main():
     check(fdf and fdf[0].is_fd, "HullcapPoseFD is not marked as a CAN FD frame in the DBC")
     run_case(db, fd=False)
     run_case(db, fd=True)
+    bvh_export()
     malformed_logs()
     if failures:
         print("%d failures" % len(failures))

@@ -3,6 +3,7 @@
 // angles with units).
 #include <time.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -10,6 +11,7 @@
 
 #include "command.hpp"
 #include "hullcap/core/can_protocol.hpp"
+#include "hullcap/core/motion_export.hpp"
 #include "hullcap/hal/can_bus.hpp"
 #include "hullcap/hal/file_io.hpp"
 
@@ -88,8 +90,10 @@ int run_decode(Args& args) {
         "live SocketCAN interface: one line per pose with the main joint angles (deg) and\n"
         "root position (mm) (--all: every DOF), a summary (groups, lost, incomplete,\n"
         "malformed frames, heartbeats, events) at the end. --csv writes every DOF with its\n"
-        "unit in the column name; --bvh writes the motion as BVH (when the motion export\n"
-        "module is built in).\n");
+        "unit in the column name; --bvh writes the motion as BVH (the 32-DOF model, one\n"
+        "channel per DOF, core/motion_export.hpp) for a performer of --height metres\n"
+        "(default 1.80: the shape is not on the bus); frame rate from the timestamps;\n"
+        "a DOF not available keeps its previous value.\n");
     return 0;
   }
   const auto iface = args.value("iface");
@@ -99,16 +103,18 @@ int run_decode(Args& args) {
   const long base = args.integer("base-id", 0, 0x7EE).value_or(can::kDefaultBaseId);
   const bool all = args.flag("all");
   const bool quiet = args.flag("quiet");
+  const double height = args.number("height", 1.0, 2.5).value_or(1.80);
   if (!args.finish()) return usage_error(args, args.error());
   if (iface && !args.positional().empty()) return usage_error(args, "give a LOG file or --iface, not both");
   if (!iface && args.positional().size() != 1) return usage_error(args, "give one LOG file (or --iface IFACE)");
-  if (bvh_path) return usage_error(args, "--bvh: the BVH writer (core/motion_export.hpp) is not in this build yet; use --csv");
 
   can::ProtocolConfig config;
   config.base_id = static_cast<std::uint32_t>(base);
   can::GroupDecoder decoder(config);
   std::string csv = csv_header();
   long printed = 0;
+  std::vector<body::Pose> poses;
+  std::vector<std::uint32_t> ticks;
   auto on_frame = [&](const can::CanFrame& f) {
     if (!decoder.feed(f)) {
       if (decoder.events() > 0 && can::classify(config, f) == can::MessageKind::kEvent && !quiet) {
@@ -123,6 +129,13 @@ int run_decode(Args& args) {
       print_group(decoder.group(), all);
     }
     csv += csv_row(decoder.group());
+    if (bvh_path) {
+      body::Pose p = decoder.group().pose;
+      for (int d = 0; d < body::kDofs; ++d)
+        if (std::isnan(p[d])) p[d] = poses.empty() ? 0.0 : poses.back()[d];
+      poses.push_back(p);
+      ticks.push_back(decoder.group().status.timestamp_ticks);
+    }
   };
 
   long frames = 0;
@@ -155,6 +168,21 @@ int run_decode(Args& args) {
                decoder.malformed_frames(), decoder.heartbeats(), decoder.events());
   if (csv_path) {
     if (Status st = hal::write_file_atomic(*csv_path, csv); !st) return input_error(st.error().text());
+  }
+  if (bvh_path) {
+    if (poses.empty()) return input_error(std::string(iface ? *iface : args.positional()[0]) + ": no complete pose group to export");
+    // frame rate: the median interval of the device timestamps
+    double fps = 25.0;
+    std::vector<std::uint32_t> dt;
+    for (size_t i = 1; i < ticks.size(); ++i) dt.push_back(ticks[i] - ticks[i - 1]);
+    if (!dt.empty()) {
+      std::nth_element(dt.begin(), dt.begin() + static_cast<long>(dt.size() / 2), dt.end());
+      const double median_s = dt[dt.size() / 2] * can::kTimestampTickS;
+      if (median_s > 0.001 && median_s < 10) fps = 1.0 / median_s;
+    }
+    const std::string text = motion_export::format_model_bvh(body::default_body_shape(height), poses, fps);
+    if (Status st = hal::write_file_atomic(*bvh_path, text); !st) return input_error(st.error().text());
+    std::fprintf(stderr, "decode: %zu poses at %.2f fps written to %s\n", poses.size(), fps, bvh_path->c_str());
   }
   return 0;
 }
