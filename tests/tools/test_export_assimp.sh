@@ -35,6 +35,10 @@ rows=$(($(wc -l < "$tmp/walk.csv") - 1))
 [ "$rows" -eq 42 ] || fail "CSV has $rows rows, expected 42"
 awk -F, 'NR > 1 && NF != 34 { bad = 1 } END { exit bad }' "$tmp/walk.csv" || fail "a CSV row without 34 columns"
 
+# The picture of the motion is a PNG.
+"$bin" export --sequence run --sheet "$tmp/run.png" --sheet-frames 3 >/dev/null || fail "export --sheet"
+[ "$(head -c 8 "$tmp/run.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] || fail "--sheet did not write a PNG"
+
 # A plain BVH window (the Daz convention) exports too.
 "$bin" export --motion "${HULLCAP_SHARED_DIR:?}/data/mocap/cmu_88_09_stretch_cartwheel.bvh" --start 0.5 --frames 10 \
   --bvh "$tmp/stretch.bvh" || fail "export of a plain BVH"

@@ -227,7 +227,8 @@ Pose rest_pose(const BodyShape& shape, double x = 0, double y = 0);
 int dof_index(std::string_view name);
 int segment_index(std::string_view name);
 
-// Clamp every DOF into its bounds (angles of unbounded DOF wrapped to (-pi, pi]).
+// Clamp every DOF into its bounds (angles of unbounded DOF wrapped to (-pi, pi];
+// a non-finite value becomes 0, then clamped).
 void clamp_to_bounds(Pose& pose);
 
 }  // namespace hullcap::body
