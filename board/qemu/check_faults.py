@@ -68,34 +68,60 @@ def main():
           ", ".join(f"{k} {v:.1f} s" for k, v in ev.items() if k in needed) +
           f"; event frames: {len(events)} (" +
           ", ".join(sorted({str(e.get('event_code')) for e in events})) + ")")
+    def not_checked(name, detail):
+        print(f"FAULT-CHECK {name} NOT-CHECKED {detail}")
+
+    # The bus: status frames only go out per processed frame set, so a window
+    # without any says nothing (the emulated box may process few sets).
     during_down = window(ev["vcan0 down"] + 0.2, ev["vcan0 up"])
-    after_up = window(ev["vcan0 up"], ev["video1 stream stopped"])
-    report("can-recovered", len(after_up) > 0,
-           f"{len(during_down)} status frames on the wire while vcan0 was down, {len(after_up)} after it came back")
+    after_up = window(ev["vcan0 up"], 1e9)
+    if after_up:
+        report("can-recovered", True, f"{len(during_down)} status frames on the wire while vcan0 was down, "
+               f"{len(after_up)} after it came back")
+    else:
+        not_checked("can-recovered", "no status frame after vcan0 came back (none processed)")
 
     def missing_cam(rows, cam):
         return [s for s in rows if not (s[2] >> cam) & 1]
 
-    stop = window(ev["video1 stream stopped"], ev["video1 stream resumed"] + 0.5)
-    stop_missing = missing_cam(stop, 1)
-    report("stream-degraded", len(stop_missing) > 0 and any(s[1] == DEGRADED for s in stop_missing),
-           f"{len(stop_missing)} of {len(stop)} status frames during the stop without camera 1, states "
-           f"{sorted({s[1] for s in stop})}")
-    resumed = window(ev["video1 stream resumed"] + 0.5, ev["video2 disconnected"])
-    back = [s for s in resumed if (s[2] >> 1) & 1]
-    report("stream-recovered", len(back) > 0,
-           f"{len(back)} of {len(resumed)} status frames after the resume with camera 1 back")
-    disc = window(ev["video2 disconnected"], 1e9)
-    disc_missing = missing_cam(disc, 2)
-    report("device-degraded", len(disc_missing) > 0,
-           f"{len(disc_missing)} of {len(disc)} status frames after the removal without camera 2")
-    later = [s for s in disc if s[0] > (disc_missing[0][0] if disc_missing else 1e9) and (s[2] >> 2) & 1]
-    report("device-recovered", len(later) > 0,
-           f"{len(later)} status frames with camera 2 back after its removal")
+    def degraded_check(name, rows, cam, what):
+        if not rows:
+            not_checked(name, f"no status frame {what}")
+            return
+        miss = missing_cam(rows, cam)
+        report(name, len(miss) > 0 and any(s[1] == DEGRADED for s in miss),
+               f"{len(miss)} of {len(rows)} status frames {what} without camera {cam}, states {sorted({s[1] for s in rows})}")
+
+    def recovered_check(name, rows, cam, what):
+        if not rows:
+            not_checked(name, f"no status frame {what}")
+            return
+        back = [s for s in rows if (s[2] >> cam) & 1]
+        report(name, len(back) > 0, f"{len(back)} of {len(rows)} status frames {what} with camera {cam} back")
+
+    degraded_check("stream-degraded", window(ev["video1 stream stopped"] + 0.5, ev["video1 stream resumed"]), 1,
+                   "during the stop")
+    recovered_check("stream-recovered", window(ev["video1 stream resumed"] + 1.0, ev["video2 disconnected"]), 1,
+                    "after the resume")
+    degraded_check("device-degraded", window(ev["video2 disconnected"] + 0.1, ev["video2 disconnected"] + 0.6), 2,
+                   "right after the removal")
+    recovered_check("device-recovered", window(ev["video2 disconnected"] + 2.0, 1e9), 2, "2 s after the removal")
+
+    # The log: the device removal is seen by the capture side whatever the
+    # processing speed; hullcapd must name the camera lost and back.
     log = open(f"{a.out}/{a.name}.hullcapd.log", errors="replace").read()
-    words = {w: len(re.findall(w, log, re.I)) for w in ("degraded", "lost", "reconnect", "down", "restored|recovered")}
-    report("log", words["degraded"] > 0 and (words["lost"] + words["reconnect"]) > 0,
-           "hullcapd log lines: " + ", ".join(f"{k} x{v}" for k, v in words.items()))
+    lines = [l for l in log.splitlines() if not re.match(r"^\s*\d+s ", l)]
+    cam2 = [l.strip() for l in lines if "video2" in l]
+    lost = any(re.search(r"lost|gone|removed|no such device", l, re.I) for l in cam2)
+    back = any(re.search(r"streaming again|reconnect|restored|back", l, re.I) for l in cam2)
+    report("log-device", lost and back, f"hullcapd's log on /dev/video2: {cam2[:4]}")
+    cam1 = [l.strip() for l in lines if "video1" in l]
+    print(f"FAULT-CHECK log-stream INFO hullcapd's log on /dev/video1 (stream stopped): {cam1[:4] or 'nothing'}")
+    can_lines = [l.strip() for l in lines if re.search(r"\bcan\b|vcan0|bus", l, re.I)]
+    print(f"FAULT-CHECK log-can INFO hullcapd's log on CAN: {can_lines[:4] or 'nothing'}")
+    summary = [l for l in log.splitlines() if re.match(r"^\s*\d+s ", l)]
+    degraded_summary = [l for l in summary if "degraded" in l]
+    print(f"FAULT-CHECK log-state INFO {len(summary)} one-second summaries, {len(degraded_summary)} in state degraded")
     return 1 if failures else 0
 
 

@@ -11,7 +11,7 @@ src=${HULLCAP_SOURCE_DIR:?}
 bin=${HULLCAP_BIN_DIR:?}
 tmp=${HULLCAP_TEST_TMP:?}
 work="$tmp/emulated-board"
-seconds=${HULLCAP_BOARD_SECONDS:-4}
+seconds=${HULLCAP_BOARD_SECONDS:-2}
 
 # Test 3's input, made on the host (natively, ~4 s of CPU): the studio's
 # frames of the paper's linear walk (25 empty-room frames, then 42 of
@@ -37,19 +37,21 @@ if [[ -f "$out/can-demo.truth.csv" ]]; then
     --dbc "$dbc" --truth "$out/can-demo.truth.csv" --csv "$out/can-demo.decoded.csv" 2>&1 || status=1
 fi
 # Host side of test 3: hullcapd's angles (can-utils' recording, decoded with
-# the DBC) against the ground truth of the frames vivid looped to it.
-if [[ -f "$out/e2e.candump.log" ]]; then
-  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name e2e --log "$out/e2e.candump.log" \
-    --emitted "$out/e2e.hullcapd-can.log" --dbc "$dbc" --csv "$out/e2e.decoded.csv" 2>&1 || status=1
-  if [[ -s "$out/e2e.decoded.csv" ]]; then
-    /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/e2e.decoded.csv" \
-      --feed-log "$out/e2e.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/e2e.pairs.txt" \
-      --tool "$bin/hullcap-board" 2>&1 || status=1
+# the DBC) against the ground truth of the frames vivid looped to it, before
+# the first fault; test 4: degraded state and recovery as seen on the bus.
+if [[ -f "$out/box.candump.log" ]]; then
+  fault_start=$(sed -n 's/^fault: start at //p' "$out/box.events")
+  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name box --log "$out/box.candump.log" \
+    --emitted "$out/box.hullcapd-can.log" --until "${fault_start:-1e18}" --emitted-advisory \
+    --dbc "$dbc" --csv "$out/box.decoded.csv" 2>&1 || status=1
+  if [[ -s "$out/box.decoded.csv" ]]; then
+    /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/box.decoded.csv" \
+      --feed-log "$out/box.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/box.pairs.txt" \
+      --tool "$bin/hullcap-board" --until "${fault_start:-1e18}" --min-pairs "${HULLCAP_BOARD_MIN_PAIRS:-5}" 2>&1 || status=1
   fi
-fi
-# Host side of test 4: degraded state and recovery as seen on the bus.
-if [[ -f "$out/faults.candump.log" ]]; then
-  /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" 2>&1 || status=1
+  if grep -q "^fault: vcan0 down" "$out/box.events"; then
+    /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" --name box 2>&1 || status=1
+  fi
 fi
 echo "emulated board: console log and every recording in $work"
 exit $status

@@ -8,6 +8,7 @@
 //       [--dv-timings 1280x720p25] [--width 640 --height 480] [--seconds S]
 //       [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]
 //       [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]
+//       [--repeat K]
 //   hullcap vivid-feed --check-capture FILE --width 640 --height 480
 //       (frames captured from a --pattern feed: each must be some pattern frame)
 //   hullcap vivid-feed --posture-error PAIRS
@@ -449,6 +450,7 @@ int run_vivid_feed(Args& args) {
         "           [--empty N] [--frames N] [--fps 25] [--dv-timings 1280x720p25] [--width 640 --height 480]\n"
         "           [--seconds S] [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]\n"
         "           [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]\n"
+        "           [--repeat K]\n"
         "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
         "       hullcap vivid-feed --posture-error PAIRS   (lines of 32 decoded + 32 true DOF, deg / mm)\n"
         "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
@@ -460,6 +462,7 @@ int run_vivid_feed(Args& args) {
         "--ready-file FILE: created once every node streams.\n"
         "--hold-empty FILE: loop the empty room until FILE exists, then the motion.\n"
         "--loop-motion: play the motion forth and back until --seconds.\n"
+        "--repeat K: show each motion frame for K ticks (slow motion).\n"
         "--capture: set the same DV timings on these capture nodes first (the loop needs them equal).\n");
     return 0;
   }
@@ -485,6 +488,7 @@ int run_vivid_feed(Args& args) {
   const std::string ready_file = args.value_or("ready-file", "");
   const std::string hold_file = args.value_or("hold-empty", "");
   const bool loop_motion = args.flag("loop-motion");
+  const long repeat = args.integer("repeat", 1, 1000).value_or(1);
   if (!args.finish()) return usage_error(args, args.error());
   if (!out_list && render_to.empty()) return usage_error(args, "--out /dev/videoN[,...] (or --render-to DIR) is required");
   if (pattern && (!render_to.empty() || !from_dir.empty()))
@@ -606,7 +610,9 @@ int run_vivid_feed(Args& args) {
       if (holding && empties > 0) {
         frame = n % empties;
       } else {
-        const std::uint64_t k = n - motion_start;  // frames since the empty part ended (or started)
+        // Ticks since the empty part ended (or started); with --repeat K each
+        // motion frame stays K ticks (slow motion for a slow consumer).
+        const std::uint64_t k = (n - motion_start) / std::uint64_t(repeat);
         if (hold_file.empty() && k < empties) frame = k;
         else {
           const std::uint64_t m = hold_file.empty() ? k - empties : k;

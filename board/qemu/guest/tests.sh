@@ -47,6 +47,10 @@ can_up() {
   /sbin/ip link set vcan0 up
 }
 
+# Large socket receive buffers: candump, starved under software emulation,
+# must not lose frames (SocketCAN drops on a full receive queue).
+echo 8388608 > /proc/sys/net/core/rmem_max
+echo 8388608 > /proc/sys/net/core/rmem_default
 t0=$(now)
 if can_up; then
   mark drivers-can PASS "vcan0 up mtu=$(cat /sys/class/net/vcan0/mtu)"
@@ -96,7 +100,7 @@ if wants can; then
     sleep 0.3
     if hullcap-board can-demo --iface vcan0 --frames $((seconds * 25)) --rate 25 \
          --truth $out/can-demo.truth.csv > $out/can-demo.stdout 2>&1; then
-      sleep 0.3; kill $dump; wait $dump 2>/dev/null
+      sleep 1; kill $dump; wait $dump 2>/dev/null
       lines=$(wc -l < $out/can-demo.candump.log)
       mark can-demo PASS "project SocketCAN sender on vcan0, candump recorded $lines frames (decoded on the host)"
     else
@@ -154,47 +158,27 @@ if wants loop; then
   fi
 fi
 
-# ---- test 3: hullcapd end to end through vivid's loop ----------------------
-# The studio's frames (rendered on the host into /share/in/frames) go into
-# the output nodes; hullcapd captures them from the capture nodes with the
-# project's V4L2 backend, learns the background from the empty room (held
-# until it has), tracks the walk, and sends joint angles on vcan0; candump
-# records them; the host compares them with the ground truth.
+# ---- tests 3 and 4: hullcapd on vivid's loop, then faults --------------------
+# One hullcapd run (its start-up and background learning cost ~30 s under
+# software emulation, so both tests share it):
+#  3. The studio's frames (rendered on the host into /share/in/frames) go
+#     into the output nodes; hullcapd captures them from the capture nodes
+#     with the project's V4L2 backend, learns the background from the empty
+#     room (held until it has), then tracks the walk (slow motion: each frame
+#     shown `hullcap_repeat` ticks, because emulated hullcapd processes only a
+#     few frame sets per second) and sends joint angles on vcan0; candump
+#     records them; the host compares them with the ground truth.
+#  4. Then, still running: vcan0 down and up again; camera 1's stream stops
+#     (vivid drops every buffer: percentage_of_dropped_buffers=100) and resumes; camera 2's
+#     device is removed (vivid's disconnect control: the node goes away until
+#     every file handle is closed, then comes back). hullcapd must report the
+#     degraded state on CAN and in its log, recover, and exit 0 on SIGTERM.
 cam_specs=v4l2:/dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4
-hullcapd_args="--cameras $cam_specs --calibration /share/in/paper-5cam.rig --can-iface vcan0 --log-level info"
-run_box() {  # run_box NAME SECONDS [extra hullcapd args]: feed + candump + hullcapd
-  name=$1; secs=$2; shift 2
-  rm -f /tmp/feed-ready /tmp/go
-  hullcap-board vivid-feed --from /share/in/frames --out $outs --capture $caps --seconds 900 \
-    --hold-empty /tmp/go --loop-motion --log $out/$name.feed.log --ready-file /tmp/feed-ready \
-    > $out/$name.feed.stderr 2>&1 &
-  feed=$!
-  for n in $(seq 100); do [ -e /tmp/feed-ready ] && break; sleep 0.1; done
-  candump -D -L vcan0 > $out/$name.candump.log 2>/dev/null &
-  dump=$!
-  echo "box: hullcapd start at $(now)" > $out/$name.events
-  hullcapd $hullcapd_args --can-log $out/$name.hullcapd-can.log --seconds $secs "$@" > $out/$name.hullcapd.log 2>&1 &
-  box=$!
-  # Release the walk once the background is learned (or after 60 s).
-  for n in $(seq 600); do
-    grep -q "learn-background -> " $out/$name.hullcapd.log 2>/dev/null && break
-    [ -d /proc/$box ] || break
-    sleep 0.1
-  done
-  touch /tmp/go
-  echo "box: motion released at $(now)" >> $out/$name.events
-}
-finish_box() {  # finish_box NAME: wait for hullcapd, stop candump and the feed
-  name=$1
-  wait $box; box_status=$?
-  sleep 0.3
-  kill $dump; wait $dump 2>/dev/null
-  kill $feed; wait $feed 2>/dev/null
-  echo "box: hullcapd exit $box_status at $(now)" >> $out/$name.events
-}
+motion_s=${hullcap_motion_seconds:-40}
+repeat=${hullcap_repeat:-50}
 box_summary() {  # frame sets processed and the states seen, from hullcapd's log
-  sets=$(sed -n 's/.*stopped after \([0-9]*\) frame sets.*/\1/p' $out/$1.hullcapd.log | tail -1)
-  states=$(sed -n 's/.*state \([a-z-]*\) -> \([a-z-]*\).*/\2/p' $out/$1.hullcapd.log | tr '\n' ',' | sed 's/,$//')
+  sets=$(sed -n 's/.*stopped after \([0-9]*\) frame sets.*/\1/p' $out/box.hullcapd.log | tail -1)
+  states=$(sed -n 's/.*state \([a-z-]*\) -> \([a-z-]*\).*/\2/p' $out/box.hullcapd.log | tr '\n' ',' | sed 's/,$//')
   echo "sets=${sets:-?} states=${states:-none}"
 }
 box_ready() {
@@ -203,48 +187,60 @@ box_ready() {
   if [ ! -f /share/in/frames/frames.txt ]; then echo "no rendered frames in /share/in/frames"; return 1; fi
   return 0
 }
-if wants loop; then
-  if why=$(box_ready); then
-    if loop_setup; then
-      run_box e2e ${hullcap_box_seconds:-20}
-      finish_box e2e
-      if [ $box_status = 0 ]; then mark hullcapd-e2e PASS "exit 0, $(box_summary e2e) (angles checked on the host)"
-      else mark hullcapd-e2e FAIL "hullcapd exit $box_status, $(box_summary e2e): $(tail -1 $out/e2e.hullcapd.log)"; fi
-      rmmod vivid
-    else
-      mark hullcapd-e2e FAIL "vivid loop set-up failed"
-    fi
+if wants loop || wants faults; then
+  if ! why=$(box_ready); then
+    wants loop && mark hullcapd-e2e SKIP "$why"
+    wants faults && mark hullcapd-faults SKIP "$why"
+  elif ! loop_setup; then
+    mark hullcapd-e2e FAIL "vivid loop set-up failed"
   else
-    mark hullcapd-e2e SKIP "$why"
-  fi
-fi
-
-# ---- test 4: faults on real drivers ----------------------------------------
-# While hullcapd runs on the loop: vcan0 down and up again; camera 1's
-# stream stops (vivid drops every buffer: perc_dropped=100) and resumes;
-# camera 2's device is removed (vivid's disconnect control: the node goes
-# away until every file handle is closed, then comes back).
-if wants faults; then
-  if why=$(box_ready); then
-    if loop_setup; then
-      run_box faults ${hullcap_fault_seconds:-30}
+    rm -f /tmp/feed-ready /tmp/go
+    hullcap-board vivid-feed --from /share/in/frames --out $outs --capture $caps --seconds 900 \
+      --hold-empty /tmp/go --loop-motion --repeat $repeat --log $out/box.feed.log --ready-file /tmp/feed-ready \
+      > $out/box.feed.stderr 2>&1 &
+    feed=$!
+    for n in $(seq 100); do [ -e /tmp/feed-ready ] && break; sleep 0.1; done
+    candump -D -L vcan0 > $out/box.candump.log 2>/dev/null &
+    dump=$!
+    echo "box: hullcapd start at $(now)" > $out/box.events
+    hullcapd --cameras $cam_specs --calibration /share/in/paper-5cam.rig --can-iface vcan0 --learn-frames 25 \
+      --log-level info --can-log $out/box.hullcapd-can.log --seconds 900 > $out/box.hullcapd.log 2>&1 &
+    box=$!
+    # Release the walk once the background is learned (or after 90 s).
+    for n in $(seq 900); do
+      grep -q "learn-background -> " $out/box.hullcapd.log 2>/dev/null && break
+      [ -d /proc/$box ] || break
+      sleep 0.1
+    done
+    touch /tmp/go
+    echo "box: motion released at $(now)" >> $out/box.events
+    sleep $motion_s
+    echo "fault: start at $(now)" >> $out/box.events
+    if wants faults; then
       (
-        t=$(now); echo "fault: start at $t"
-        sleep 4; echo "fault: vcan0 down at $(now)"; /sbin/ip link set vcan0 down
-        sleep 2; echo "fault: vcan0 up at $(now)"; /sbin/ip link set vcan0 up
-        sleep 3; echo "fault: video1 stream stopped at $(now)"; v4l2-ctl -d /dev/video1 -c perc_dropped=100
-        sleep 3; echo "fault: video1 stream resumed at $(now)"; v4l2-ctl -d /dev/video1 -c perc_dropped=0
-        sleep 3; echo "fault: video2 disconnected at $(now)"; v4l2-ctl -d /dev/video2 -c disconnect=1 2>&1
-      ) >> $out/faults.events 2>&1
-      finish_box faults
-      if [ $box_status = 0 ]; then mark hullcapd-faults PASS "exit 0 (no crash), $(box_summary faults) (states on CAN checked on the host)"
-      else mark hullcapd-faults FAIL "hullcapd exit $box_status, $(box_summary faults): $(tail -1 $out/faults.hullcapd.log)"; fi
-      rmmod vivid
-    else
-      mark hullcapd-faults FAIL "vivid loop set-up failed"
+        echo "fault: vcan0 down at $(now)"; /sbin/ip link set vcan0 down
+        sleep 3; echo "fault: vcan0 up at $(now)"; /sbin/ip link set vcan0 up
+        sleep 5; echo "fault: video1 stream stopped at $(now)"; v4l2-ctl -d /dev/video1 -c percentage_of_dropped_buffers=100
+        sleep 5; echo "fault: video1 stream resumed at $(now)"; v4l2-ctl -d /dev/video1 -c percentage_of_dropped_buffers=0
+        sleep 5; echo "fault: video2 disconnected at $(now)"; v4l2-ctl -d /dev/video2 -c disconnect=1 2>&1
+        sleep 10; echo "fault: end at $(now)"
+      ) >> $out/box.events 2>&1
     fi
-  else
-    mark hullcapd-faults SKIP "$why"
+    alive=no; [ -d /proc/$box ] && alive=yes
+    kill -TERM $box 2>/dev/null
+    wait $box; box_status=$?
+    sleep 1
+    kill $dump; wait $dump 2>/dev/null
+    kill $feed; wait $feed 2>/dev/null
+    echo "box: hullcapd exit $box_status (alive before SIGTERM: $alive) at $(now)" >> $out/box.events
+    if [ $alive = yes ] && [ $box_status = 0 ]; then
+      verdict=PASS; detail="ran until SIGTERM, exit 0"
+    else
+      verdict=FAIL; detail="alive before SIGTERM: $alive, exit $box_status: $(tail -1 $out/box.hullcapd.log)"
+    fi
+    wants loop && mark hullcapd-e2e $verdict "$detail, $(box_summary) (angles checked on the host)"
+    wants faults && mark hullcapd-faults $verdict "$detail through the faults (states on CAN checked on the host)"
+    rmmod vivid
   fi
 fi
 
