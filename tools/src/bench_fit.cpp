@@ -1,0 +1,100 @@
+// `hullcap bench --stage fit`: posture fitting per frame, warm-started, on
+// the voxels of a real motion (linear_walk rendered in the studio with its
+// ground-truth masks, carved at 40 mm), obe and full mode, and the paper's
+// gradient method for comparison. Also counts allocations in the loop.
+
+#include <cstdio>
+#include <vector>
+
+#include "bench.hpp"
+#include "eval_pipeline.hpp"
+#include "hullcap/core/alloc_counter.hpp"
+#include "hullcap/core/carve.hpp"
+#include "hullcap/core/fit.hpp"
+#include "hullcap/hal/rig_file.hpp"
+#include "hullcap/sim/motion_source.hpp"
+
+namespace hullcap::tools {
+namespace {
+
+int bench_fit(bench::Context& ctx) {
+  auto rig = hal::load_rig_file(ctx.shared_dir + "/benchmark/paper_rig.json");
+  if (!rig) return input_error(rig.error().text());
+  auto motion = sim::load_benchmark_sequence("linear_walk", ctx.shared_dir);
+  if (!motion) return input_error(motion.error().text());
+  if (ctx.quick && motion->poses.size() > 6) motion->poses.resize(6);
+  eval::RenderOptions ro;
+  ro.from_images = false;  // the fit's input only; silhouettes are benchmarked in their own stage
+  auto seq = eval::render_sequence(*rig, *motion, ro, nullptr);
+  if (!seq) return input_error(seq.error().text());
+
+  CarveConfig cc;
+  cc.voxel_size_m = 0.040;
+  Carver carver;
+  if (auto st = carver.init(*rig, cc); !st) return input_error(st.error().text());
+  VoxelSet vs;
+  if (auto st = vs.init(carver.recommended_capacity()); !st) return input_error(st.error().text());
+  std::vector<std::vector<Eigen::Vector3f>> frames;
+  for (const auto& masks : seq->masks) {
+    std::vector<ConstMaskView> views;
+    for (const auto& m : masks) views.push_back(m.view());
+    if (auto st = carver.carve(views, 0xffffffffu >> (32 - views.size()), vs); !st) return input_error(st.error().text());
+    frames.emplace_back(vs.centers().begin(), vs.centers().end());
+  }
+  long voxel_sum = 0;
+  for (const auto& f : frames) voxel_sum += static_cast<long>(f.size());
+
+  struct Variant {
+    const char* label;
+    const char* key;
+    fit::FitMode mode;
+    fit::Optimizer optimizer;
+  };
+  const Variant variants[] = {
+      {"fit obe (LM, 40 mm, warm)", "fit_obe_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt},
+      {"fit full (LM, 40 mm, warm)", "fit_full_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt},
+      {"fit obe (paper gradient, 40 mm)", "fit_obe_gradient_ms", fit::FitMode::kObe, fit::Optimizer::kGradient},
+  };
+  for (const Variant& v : variants) {
+    fit::FitConfig cfg;
+    cfg.mode = v.mode;
+    cfg.optimizer = v.optimizer;
+    fit::PostureTracker tracker;
+    if (auto st = tracker.init(seq->shape, cfg); !st) return input_error(st.error().text());
+    body::Pose pose;
+    fit::FitReport report;
+    std::vector<double> ms;
+    const int target = v.optimizer == fit::Optimizer::kGradient ? std::min(ctx.frames, 40) : ctx.frames;
+    std::uint64_t allocations = 0;
+    int reinits = 0;
+    while (static_cast<int>(ms.size()) < target) {
+      // Each pass over the clip starts with an initialisation (not timed).
+      tracker.reset();
+      if (auto st = tracker.track(frames[0], pose, report); !st) return input_error(st.error().text());
+      for (std::size_t f = 1; f < frames.size() && static_cast<int>(ms.size()) < target; ++f) {
+        alloc::Scope scope;
+        bench::Stopwatch sw;
+        (void)tracker.track(frames[f], pose, report);
+        ms.push_back(sw.elapsed_ms());
+        allocations += scope.count();
+        reinits += report.initialized ? 1 : 0;
+      }
+    }
+    const auto s = bench::summarize(ms);
+    ctx.print(v.label, s);
+    JsonValue j = s.to_json();
+    j.set("allocations", static_cast<double>(allocations));
+    j.set("reinitializations", reinits);
+    j.set("mean_voxels", static_cast<double>(voxel_sum) / frames.size());
+    ctx.json.set(v.key, j);
+  }
+  std::printf("  (%zu frames of linear_walk, %.0f voxels per frame on average)\n", frames.size(),
+              static_cast<double>(voxel_sum) / frames.size());
+  return 0;
+}
+
+}  // namespace
+
+HULLCAP_BENCH_STAGE("fit", "posture fitting per frame (obe, full, paper gradient)", 30, bench_fit);
+
+}  // namespace hullcap::tools

@@ -1,0 +1,361 @@
+// The evaluation pipeline of `hullcap eval` (eval_pipeline.hpp).
+
+#include "eval_pipeline.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "hullcap/core/carve.hpp"
+#include "hullcap/core/silhouette.hpp"
+#include "hullcap/hal/file_io.hpp"
+#include "hullcap/sim/studio.hpp"
+
+namespace hullcap::tools::eval {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+struct Xorshift {
+  std::uint64_t s;
+  explicit Xorshift(std::uint64_t seed) : s(seed * 0x9E3779B97F4A7C15ull + 1) {}
+  std::uint64_t next() {
+    s ^= s << 13;
+    s ^= s >> 7;
+    s ^= s << 17;
+    return s;
+  }
+  double uniform() { return static_cast<double>(next() >> 11) * (1.0 / 9007199254740992.0); }
+};
+
+}  // namespace
+
+Summary summarize(const std::vector<double>& values) {
+  Summary s;
+  s.frames = static_cast<int>(values.size());
+  if (values.empty()) return s;
+  double sum = 0;
+  s.max = -1e300;
+  s.min = 1e300;
+  for (double v : values) {
+    sum += v;
+    s.max = std::max(s.max, v);
+    s.min = std::min(s.min, v);
+  }
+  s.mean = sum / values.size();
+  double var = 0;
+  for (double v : values) var += (v - s.mean) * (v - s.mean);
+  s.std = values.size() > 1 ? std::sqrt(var / (values.size() - 1)) : 0;
+  return s;
+}
+
+Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthMotion& motion,
+                                         const RenderOptions& options, ProgressBar* progress) {
+  RenderedSequence seq;
+  seq.name = motion.name;
+  seq.shape = motion.shape;
+  seq.truth = motion.poses;
+  seq.retarget_mean_mm = motion.retarget_mean_mm;
+  if (motion.poses.empty()) return make_error(motion.name, "", "the motion has no frames");
+  sim::StudioOptions studio_options;
+  studio_options.seed = options.seed;
+  sim::Studio studio;
+  if (auto st = studio.init(rig, motion.shape, studio_options); !st) return st.error();
+  const int cams = studio.camera_count();
+  std::vector<BackgroundModel> models(cams);
+  std::vector<std::vector<std::uint8_t>> yuyv(cams);
+  for (int c = 0; c < cams; ++c) {
+    yuyv[c].resize(studio.frame_bytes(c));
+    if (options.from_images) {
+      BackgroundConfig bc;
+      bc.learning_frames = options.learn_frames;
+      if (auto st = models[c].init(studio.width(c), studio.height(c), bc); !st) return st.error();
+      models[c].begin_learning();
+      for (int i = 0; i < options.learn_frames; ++i) {
+        studio.render_empty(c, i, yuyv[c].data());
+        const YuyvView view{yuyv[c].data(), studio.width(c), studio.height(c), 2 * static_cast<std::ptrdiff_t>(studio.width(c))};
+        if (auto st = models[c].learn(view); !st) return st.error();
+      }
+      if (auto st = models[c].finish_learning(); !st) return st.error();
+    }
+  }
+  const int frames = static_cast<int>(motion.poses.size());
+  seq.masks.resize(frames);
+  double render_ms = 0, silhouette_ms = 0;
+  long agree = 0, total = 0;
+  for (int f = 0; f < frames; ++f) {
+    seq.masks[f].resize(cams);
+    for (int c = 0; c < cams; ++c) {
+      const int w = studio.width(c), h = studio.height(c);
+      Image<std::uint8_t> truth_mask(w, h);
+      seq.masks[f][c].reset(w, h);
+      auto t0 = Clock::now();
+      studio.render(c, motion.poses[f], options.learn_frames + f, yuyv[c].data(), truth_mask.view(), MaskView{});
+      render_ms += ms_since(t0);
+      if (options.from_images) {
+        const YuyvView view{yuyv[c].data(), w, h, 2 * static_cast<std::ptrdiff_t>(w)};
+        auto t1 = Clock::now();
+        if (auto st = models[c].classify(view, seq.masks[f][c].view()); !st) return st.error();
+        silhouette_ms += ms_since(t1);
+        const std::uint8_t* a = truth_mask.data();
+        const std::uint8_t* b = seq.masks[f][c].data();
+        for (long i = 0; i < static_cast<long>(w) * h; ++i) agree += (a[i] != 0) == (b[i] != 0) ? 1 : 0;
+        total += static_cast<long>(w) * h;
+      } else {
+        seq.masks[f][c] = std::move(truth_mask);
+      }
+    }
+    if (progress) progress->update(f + 1);
+  }
+  seq.ms_render_per_frame = render_ms / frames;
+  seq.ms_silhouette_per_frame = silhouette_ms / frames;
+  seq.mask_agreement = total ? static_cast<double>(agree) / total : 1.0;
+  return seq;
+}
+
+Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const RunOptions& options,
+                          ProgressBar* progress) {
+  RunResult result;
+  const int frames = static_cast<int>(seq.truth.size());
+  if (frames == 0 || seq.masks.empty()) return make_error(seq.name, "", "no frames");
+  const int cams = static_cast<int>(seq.masks[0].size());
+  CarveConfig cc;
+  cc.voxel_size_m = options.voxel_m;
+  Carver carver;
+  if (auto st = carver.init(rig, cc); !st) return st.error();
+  VoxelSet voxels;
+  if (auto st = voxels.init(carver.recommended_capacity()); !st) return st.error();
+  fit::FitConfig fc = options.fit_config;
+  fc.mode = options.mode;
+  fit::PostureTracker tracker;
+  if (auto st = tracker.init(seq.shape, fc); !st) return st.error();
+
+  static body::BodyMesh mesh;  // ~100 KB: not on the stack
+  body::build_mesh(seq.shape, mesh);
+  std::vector<Eigen::Vector3d> v_true(mesh.vertex_count), v_est(mesh.vertex_count);
+  body::Skeleton sk;
+
+  // Scratch masks for the noise runs, and the box's post-processing.
+  std::vector<Image<std::uint8_t>> noisy(cams);
+  std::vector<MaskPostProcessor> post(cams);
+  if (options.mask_noise > 0)
+    for (int c = 0; c < cams; ++c) {
+      noisy[c].reset(seq.masks[0][c].width(), seq.masks[0][c].height());
+      if (auto st = post[c].init(noisy[c].width(), noisy[c].height()); !st) return st.error();
+    }
+  Xorshift rng(options.noise_seed);
+  const BackgroundConfig defaults;
+
+  std::vector<double> errors, angles, carve_ms, fit_ms;
+  std::vector<ConstMaskView> views(cams);
+  const int drop_start = options.drop_start >= 0 ? options.drop_start : std::max(0, frames / 2 - options.drop_frames / 2);
+  for (int f = 0; f < frames; ++f) {
+    std::uint32_t enabled = 0;
+    for (int c = 0; c < cams; ++c) {
+      if (!((options.cameras >> c) & 1u)) continue;
+      if (c == options.drop_camera && f >= drop_start && f < drop_start + options.drop_frames) continue;
+      enabled |= 1u << c;
+    }
+    for (int c = 0; c < cams; ++c) {
+      if (options.mask_noise > 0) {
+        const Image<std::uint8_t>& src = seq.masks[f][c];
+        Image<std::uint8_t>& dst = noisy[c];
+        const long n = static_cast<long>(src.width()) * src.height();
+        for (long i = 0; i < n; ++i) {
+          std::uint8_t v = src.data()[i];
+          if (rng.uniform() < options.mask_noise) v = v ? kBackground : kForeground;
+          dst.data()[i] = v;
+        }
+        SilhouetteStats stats;
+        post[c].apply(dst.view(), defaults.min_blob_area, defaults.max_hole_area, stats);
+        views[c] = static_cast<const Image<std::uint8_t>&>(dst).view();
+      } else {
+        views[c] = seq.masks[f][c].view();
+      }
+    }
+    auto t0 = Clock::now();
+    if (auto st = carver.carve(views, enabled, voxels); !st) return st.error();
+    const double t_carve = ms_since(t0);
+    if (f == options.induce_loss_frame) {
+      body::Pose wrong = seq.truth[f];
+      wrong[body::kRootX] += 1.5;
+      wrong[body::kPelvisRotation] += 2.0;
+      body::clamp_to_bounds(wrong);
+      tracker.inject_pose(wrong);
+    }
+    body::Pose pose;
+    fit::FitReport report;
+    auto t1 = Clock::now();
+    if (auto st = tracker.track(voxels.centers(), pose, report); !st) return st.error();
+    const double t_fit = ms_since(t1);
+
+    body::forward_kinematics(seq.shape, seq.truth[f], sk);
+    body::pose_mesh(mesh, sk, v_true);
+    body::forward_kinematics(seq.shape, pose, sk);
+    body::pose_mesh(mesh, sk, v_est);
+    double sum = 0;
+    for (int i = 0; i < mesh.vertex_count; ++i) sum += (v_true[i] - v_est[i]).norm();
+    if (const char* dump = std::getenv("HULLCAP_EVAL_DUMP")) {
+      // Developer aid: voxel centres and the true pose of every frame.
+      std::string bytes;
+      const int count = static_cast<int>(voxels.size());
+      bytes.append(reinterpret_cast<const char*>(&count), sizeof count);
+      bytes.append(reinterpret_cast<const char*>(seq.truth[f].data()), sizeof(double) * body::kDofs);
+      bytes.append(reinterpret_cast<const char*>(voxels.centers().data()), sizeof(Eigen::Vector3f) * count);
+      (void)hal::write_file_atomic(std::string(dump) + "/" + seq.name + "_" + std::to_string(f) + ".bin", bytes);
+    }
+    FrameResult fr;
+    fr.error_mm = 1000.0 * sum / mesh.vertex_count;
+    double asum = 0;
+    for (int k = 3; k < body::kDofs; ++k)
+      asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
+    fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+    fr.ms_carve = t_carve;
+    fr.ms_fit = t_fit;
+    fr.voxels = static_cast<int>(voxels.size());
+    fr.iterations = report.iterations;
+    fr.lost = report.lost;
+    fr.initialized = report.initialized;
+    fr.rms_mm = 1000.0 * report.rms_m;
+    fr.coverage = report.coverage;
+    {
+      fit::FitReport truth_report;
+      const auto stage = options.mode == fit::FitMode::kFull ? fit::PoseFitter::Stage::kMesh : fit::PoseFitter::Stage::kObe;
+      tracker.fitter().evaluate(stage, voxels.centers(), seq.truth[f], truth_report);
+      fr.truth_rms_mm = 1000.0 * truth_report.rms_m;
+      fr.truth_coverage = truth_report.coverage;
+      fr.truth_cost = truth_report.cost;
+      fr.fit_cost = report.cost;
+    }
+    result.frames.push_back(fr);
+    errors.push_back(fr.error_mm);
+    angles.push_back(fr.angle_deg);
+    carve_ms.push_back(t_carve);
+    if (f > 0 && !report.initialized) fit_ms.push_back(t_fit);  // warm-started frames
+    if (report.initialized && f > 0) ++result.reinitializations;
+    if (report.lost) ++result.losses;
+    if (options.induce_loss_frame >= 0 && f >= options.induce_loss_frame && result.recovery_frames < 0 &&
+        fr.error_mm < 30.0)
+      result.recovery_frames = f - options.induce_loss_frame;
+    if (progress) progress->update(f + 1);
+  }
+  result.error_mm = summarize(errors);
+  result.angle_deg = summarize(angles);
+  result.ms_silhouette = seq.ms_silhouette_per_frame;
+  result.ms_carve_median = median(carve_ms);
+  result.ms_fit_median = median(fit_ms);
+  double s = 0;
+  for (double v : fit_ms) s += v;
+  result.ms_fit_mean = fit_ms.empty() ? 0 : s / fit_ms.size();
+  return result;
+}
+
+JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, const RunResult& r) {
+  JsonValue o = JsonValue::new_object();
+  o.set("sequence", seq.name);
+  o.set("voxel_mm", options.voxel_m * 1000.0);
+  o.set("mode", options.mode == fit::FitMode::kFull ? "full" : "obe");
+  o.set("frames", r.error_mm.frames);
+  o.set("mean_mm", r.error_mm.mean);
+  o.set("max_mm", r.error_mm.max);
+  o.set("min_mm", r.error_mm.min);
+  o.set("std_mm", r.error_mm.std);
+  o.set("angle_mean_deg", r.angle_deg.mean);
+  o.set("angle_max_deg", r.angle_deg.max);
+  o.set("angle_min_deg", r.angle_deg.min);
+  o.set("angle_std_deg", r.angle_deg.std);
+  JsonValue ms = JsonValue::new_object();
+  ms.set("silhouettes", r.ms_silhouette);
+  ms.set("carve", r.ms_carve_median);
+  ms.set("fit", r.ms_fit_median);
+  ms.set("total", r.ms_silhouette + r.ms_carve_median + r.ms_fit_median);
+  o.set("ms_per_frame", ms);
+  o.set("fit_ms_mean", r.ms_fit_mean);
+  o.set("reinitializations", r.reinitializations);
+  o.set("losses_detected", r.losses);
+  o.set("mask_agreement", seq.mask_agreement);
+  o.set("retarget_mean_mm", seq.retarget_mean_mm);
+  if (options.induce_loss_frame >= 0) o.set("recovery_frames", r.recovery_frames);
+  JsonValue per = JsonValue::new_array();
+  for (const FrameResult& f : r.frames) per.push(f.error_mm);
+  o.set("error_mm_per_frame", per);
+  return o;
+}
+
+std::string result_csv(const RunResult& r) {
+  std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost\n";
+  char line[256];
+  for (std::size_t i = 0; i < r.frames.size(); ++i) {
+    const FrameResult& f = r.frames[i];
+    std::snprintf(line, sizeof line, "%zu,%.3f,%.4f,%d,%d,%.3f,%.3f,%d,%d,%.2f,%.3f,%.2f,%.3f,%.5f,%.5f\n", i, f.error_mm,
+                  f.angle_deg, f.voxels, f.iterations, f.ms_carve, f.ms_fit, f.lost ? 1 : 0, f.initialized ? 1 : 0,
+                  f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost);
+    s += line;
+  }
+  return s;
+}
+
+Status plot_errors(const std::string& path, const std::string& title, const std::vector<PlotSeries>& series,
+                   const std::string& y_label) {
+  const int w = 900, h = 420, left = 70, right = 20, top = 40, bottom = 50;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::size_t n = 0;
+  double ymax = 10;
+  for (const auto& s : series) {
+    n = std::max(n, s.values.size());
+    for (double v : s.values) ymax = std::max(ymax, v);
+  }
+  ymax = std::ceil(ymax / 10.0) * 10.0;
+  if (n < 2) n = 2;
+  const auto px = [&](double i) { return left + static_cast<int>(std::lround(i * (w - left - right) / (n - 1.0))); };
+  const auto py = [&](double v) { return h - bottom - static_cast<int>(std::lround(v * (h - top - bottom) / ymax)); };
+  const cv::Scalar grid(225, 225, 225), ink(40, 40, 40);
+  const int ysteps = 5;
+  for (int k = 0; k <= ysteps; ++k) {
+    const double v = ymax * k / ysteps;
+    cv::line(img, {left, py(v)}, {w - right, py(v)}, grid, 1);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    cv::putText(img, buf, {8, py(v) + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  const int xstep = n > 60 ? 10 : 5;
+  for (std::size_t i = 0; i < n; i += xstep) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%zu", i);
+    cv::putText(img, buf, {px(i) - 6, h - bottom + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  cv::rectangle(img, {left, top}, {w - right, h - bottom}, ink, 1);
+  cv::putText(img, title, {left, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, ink, 1, cv::LINE_AA);
+  cv::putText(img, "frame", {w / 2 - 20, h - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.5, ink, 1, cv::LINE_AA);
+  cv::putText(img, y_label, {left + 5, top + 15}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  const cv::Scalar colours[] = {{200, 80, 30}, {40, 150, 40}, {30, 30, 200}, {160, 60, 160}, {0, 140, 200}, {90, 90, 90}};
+  for (std::size_t k = 0; k < series.size(); ++k) {
+    const cv::Scalar col = colours[k % 6];
+    std::vector<cv::Point> pts;
+    for (std::size_t i = 0; i < series[k].values.size(); ++i) pts.emplace_back(px(i), py(series[k].values[i]));
+    if (pts.size() >= 2) cv::polylines(img, pts, false, col, 2, cv::LINE_AA);
+    const int ly = top + 18 + 18 * static_cast<int>(k);
+    cv::line(img, {w - right - 190, ly - 4}, {w - right - 165, ly - 4}, col, 2);
+    cv::putText(img, series[k].label, {w - right - 160, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  // Encode and write atomically (old file or new, never half).
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", img, png)) return make_error(path, "", "PNG encoding failed");
+  return hal::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
+}  // namespace hullcap::tools::eval

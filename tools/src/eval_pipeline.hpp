@@ -1,0 +1,119 @@
+#pragma once
+// The evaluation behind `hullcap eval`: render a ground-truth motion in the
+// virtual studio, run the box's pipeline on it (background model learned
+// from empty studio frames -> silhouettes -> carving -> fitting) and compare
+// the recovered poses with the truth (paper section 5.1).
+//
+//   auto seq = eval::render_sequence(rig, motion, render_options, &bar);   // images -> masks, once
+//   eval::RunOptions run; run.voxel_m = 0.035; run.mode = fit::FitMode::kFull;
+//   auto result = eval::run_fit(rig, *seq, run);                          // carve + fit + compare
+//
+// The masks of a sequence are kept, so several voxel sizes and modes reuse
+// one rendering (silhouettes do not depend on them).
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "cli.hpp"
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/core/fit.hpp"
+#include "hullcap/core/image.hpp"
+#include "hullcap/core/json.hpp"
+#include "hullcap/core/result.hpp"
+#include "hullcap/core/rig.hpp"
+#include "hullcap/sim/motion_source.hpp"
+
+namespace hullcap::tools::eval {
+
+struct RenderOptions {
+  bool from_images = true;  // false: the studio's ground-truth masks
+  int learn_frames = 60;    // empty frames for the background model
+  std::uint64_t seed = 1;
+};
+
+struct RenderedSequence {
+  std::string name;
+  body::BodyShape shape;
+  std::vector<body::Pose> truth;
+  std::vector<std::vector<Image<std::uint8_t>>> masks;  // [frame][camera]
+  double ms_render_per_frame = 0;      // studio (not part of the box)
+  double ms_silhouette_per_frame = 0;  // background model, all cameras
+  double mask_agreement = 1;           // share of pixels where the silhouette equals the truth
+  double retarget_mean_mm = 0;
+};
+
+Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthMotion& motion,
+                                         const RenderOptions& options, ProgressBar* progress);
+
+struct RunOptions {
+  double voxel_m = 0.035;
+  fit::FitMode mode = fit::FitMode::kFull;
+  std::uint32_t cameras = 0xffffffffu;  // bit i: camera i used
+  // A camera missing for some frames (robustness run); -1: none.
+  int drop_camera = -1;
+  int drop_start = 0;   // -1: centred in the sequence
+  int drop_frames = 0;
+  // Silhouette noise: share of pixels flipped per mask (then the box's
+  // speck/hole post-processing runs, as it would on real silhouettes).
+  double mask_noise = 0;
+  std::uint64_t noise_seed = 7;
+  // Induced tracking loss: at this frame the tracker is moved to a wrong pose.
+  int induce_loss_frame = -1;
+  fit::FitConfig fit_config{};  // mode is overridden by `mode`
+};
+
+struct FrameResult {
+  double error_mm = 0;   // mean distance of corresponding mesh vertices
+  double angle_deg = 0;  // mean absolute angular error over the 29 angles
+  double ms_carve = 0;
+  double ms_fit = 0;
+  int voxels = 0;
+  int iterations = 0;
+  bool lost = false;
+  bool initialized = false;
+  double rms_mm = 0;    // fit residual (outside voxels)
+  double coverage = 0;  // share of voxels near the model
+  double truth_rms_mm = 0;    // the same for the true pose (what the hull allows)
+  double truth_coverage = 0;
+  double truth_cost = 0, fit_cost = 0;
+};
+
+struct Summary {
+  int frames = 0;
+  double mean = 0, max = 0, min = 0, std = 0;
+};
+Summary summarize(const std::vector<double>& values);
+
+struct RunResult {
+  std::vector<FrameResult> frames;
+  Summary error_mm;
+  Summary angle_deg;
+  double ms_silhouette = 0;  // per frame, from the rendering
+  double ms_carve_median = 0;
+  double ms_fit_median = 0;
+  double ms_fit_mean = 0;
+  int reinitializations = 0;
+  int losses = 0;
+  // Induced loss: frames after the induced loss until the error is back
+  // under 30 mm (-1: never; 0: recovered on that very frame).
+  int recovery_frames = -1;
+};
+
+Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const RunOptions& options,
+                          ProgressBar* progress = nullptr);
+
+// The summary as JSON (keys frames, mean_mm, max_mm, min_mm, std_mm,
+// angle_mean_deg, ms_per_frame, ...) and the per-frame CSV.
+JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, const RunResult& result);
+std::string result_csv(const RunResult& result);
+
+// Per-frame error diagram (like the paper's Diagrams 1-4): one line per run.
+struct PlotSeries {
+  std::string label;
+  std::vector<double> values;
+};
+Status plot_errors(const std::string& path, const std::string& title, const std::vector<PlotSeries>& series,
+                   const std::string& y_label = "posture error (mm)");
+
+}  // namespace hullcap::tools::eval
