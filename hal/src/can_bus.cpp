@@ -365,8 +365,10 @@ class FdCanBus final : public CanBus {
       return;
     }
     if (old >= 0) ::close(old);
-    ++counters_.reopens;
+    // Counted once the interface is back and up (while it stays down the
+    // fresh socket is kept, and the next attempt checks again).
     if (state_ == BusState::kActive) {
+      ++counters_.reopens;
       ++counters_.recoveries;
     }
   }
