@@ -74,7 +74,7 @@ const char* kHelp =
     "                        recorded unless that command is given\n"
     "\n"
     "Running:\n"
-    "  --seconds N           run N seconds, then shut down cleanly (default: until SIGTERM / Ctrl-C)\n"
+    "  --seconds N           run N seconds, then shut down cleanly (0 or absent: until SIGTERM / Ctrl-C)\n"
     "  --quiet               no one-line-per-second summary\n"
     "  --log-level L         error|warning|info|debug (default info)\n"
     "  --rt-priority N       SCHED_FIFO priority of the processing thread (capture N+1); 0 = off\n"
@@ -193,7 +193,7 @@ int parse_args(int argc, char** argv, Options& o) {
     else if (name == "--log-level") { if (!need(o.log_level)) return usage("--log-level needs a level"); }
     else if (name == "--mode") { if (!need(o.mode)) return usage("--mode needs obe or full"); }
     else if (name == "--baud") { if ((rc = number(9600, 4000000, d))) return rc; o.baud = int(d); }
-    else if (name == "--seconds") { if ((rc = number(0.1, 1e7, d))) return rc; o.seconds = d; }
+    else if (name == "--seconds") { if ((rc = number(0, 1e7, d))) return rc; o.seconds = d; }
     else if (name == "--voxel-mm") { if ((rc = number(25, 60, d))) return rc; o.voxel_mm = d; }
     else if (name == "--learn-frames") { if ((rc = number(1, 10000, d))) return rc; o.learn_frames = int(d); }
     else if (name == "--rt-priority") { if ((rc = number(0, 99, d))) return rc; o.rt_priority = int(d); }
@@ -363,6 +363,11 @@ int main(int argc, char** argv) {
   bool restart = true;
   while (restart && !g_stop) {
     restart = false;
+    if (feed && feed->clock_started()) {
+      // A restart learns the background again: the sim's performer leaves.
+      std::uint64_t frame = std::uint64_t(std::max<std::int64_t>(0, feed->frame_at(hal::monotonic_ns()))) + 2;
+      feed->show_empty(frame, cfg.learn_frames + 10);
+    }
     fw::Pipeline box;
     Status init = box.init(cfg, bus.get(), rig);
     if (!init.ok()) {

@@ -178,7 +178,6 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   if (auto st = record_ring_.init(4, camera_count_, sizes); !st.ok()) return fail(st.error());
   latency_log_.clear();
   if (config.latency_log_capacity > 0) latency_log_.reserve(std::size_t(config.latency_log_capacity));
-  calibration_ok_ = true;
 
   // Cameras: a camera that cannot be opened now is retried by the capture
   // thread (unplugged at boot is not a fault while enough others work).
@@ -230,6 +229,7 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   }
   learned_sets_ = 0;
   for (auto& bg : backgrounds_) bg.begin_learning();
+  calibration_ok_ = true;  // everything sized, every camera object exists
   transition(BoxState::kLearnBackground, config.learn_at_boot ? "configuration and calibration loaded" :
                                                                 "waiting for `background learn`");
   return {};

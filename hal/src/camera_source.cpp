@@ -9,7 +9,7 @@ namespace hullcap::hal {
 // Defined by the backends in this folder.
 Result<std::unique_ptr<CameraSource>> make_v4l2_camera(std::string_view location);
 Result<std::unique_ptr<CameraSource>> make_replay_camera(std::string_view location);
-#if defined(HULLCAP_HAVE_LIBCAMERA) && defined(HULLCAP_LIBCAMERA_BACKEND)
+#if defined(HULLCAP_HAVE_LIBCAMERA)
 Result<std::unique_ptr<CameraSource>> make_libcamera_camera(std::string_view location);
 #endif
 
@@ -68,7 +68,7 @@ bool register_camera_backend(std::string_view scheme, CameraFactory factory) {
 void register_builtin_camera_backends() {
   register_camera_backend("v4l2", &make_v4l2_camera);
   register_camera_backend("replay", &make_replay_camera);
-#if defined(HULLCAP_HAVE_LIBCAMERA) && defined(HULLCAP_LIBCAMERA_BACKEND)
+#if defined(HULLCAP_HAVE_LIBCAMERA)
   register_camera_backend("libcamera", &make_libcamera_camera);
 #endif
 }
@@ -127,6 +127,12 @@ Result<std::vector<std::string>> split_camera_specs(std::string_view list) {
   }
   return out;
 }
+
+#if !defined(HULLCAP_HAVE_LIBCAMERA)
+Result<std::vector<std::string>> libcamera_camera_ids() {
+  return make_error("libcamera", "", "hal was built without libcamera");
+}
+#endif
 
 double mean_luminance(const YuyvView& image, int step) {
   if (image.data == nullptr || image.width <= 0 || image.height <= 0) return 0.0;

@@ -151,6 +151,11 @@ Result<std::unique_ptr<CameraSource>> open_camera(std::string_view spec);
 // Comma-separated specs; "v4l2:/dev/video0,/dev/video1" repeats the scheme.
 Result<std::vector<std::string>> split_camera_specs(std::string_view list);
 
+// Ids of the cameras libcamera enumerates (an error when hal was built
+// without libcamera or its camera manager does not start). An empty list is
+// not an error: no camera is attached.
+Result<std::vector<std::string>> libcamera_camera_ids();
+
 // ---- helpers for backends and replay ---------------------------------------
 
 // Mean luminance (Y) of a YUYV frame, sampling every `step`-th pixel pair.
