@@ -766,18 +766,52 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
   std::array<bool, kDofs> torso{};
   for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
 
-  double best_cost = 1e300;
-  Pose best = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+  // Hypotheses: headings x leg configurations (which leg is forward is
+  // ambiguous from a standing start), screened with a short fit; the best
+  // few are refined with the full budget.
+  constexpr int kLegConfigs = 3;
+  constexpr int kKeep = 3;
+  const double leg_swing[kLegConfigs] = {0.0, 0.45, -0.45};
+  std::array<double, kKeep> keep_cost;
+  std::array<Pose, kKeep> keep_pose;
+  keep_cost.fill(1e300);
+  for (auto& p : keep_pose) p = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
   int iterations = 0;
+  const int screen_iterations = std::max(4, cfg.init_iterations / 3);
   for (int h = 0; h < cfg.init_headings; ++h) {
-    Pose q = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
-    q[body::kRootZ] = root_z;
-    q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
-    // Arms slightly away from the body so that they can find their voxels.
-    q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
-    iterations += run_lm(*ws_, Stage::kObe, voxels, q, 6, &torso);
+    for (int l = 0; l < kLegConfigs; ++l) {
+      Pose q = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+      q[body::kRootZ] = root_z;
+      q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
+      // Arms slightly away from the body so that they can find their voxels.
+      q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
+      q[body::kHipLFlexion] = leg_swing[l];
+      q[body::kHipRFlexion] = -leg_swing[l];
+      q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
+      iterations += run_lm(*ws_, Stage::kObe, voxels, q, 4, &torso);
+      iterations += run_lm(*ws_, Stage::kObe, voxels, q, screen_iterations, nullptr);
+      const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
+      // Insert into the kept list (sorted, ascending cost).
+      for (int k = 0; k < kKeep; ++k) {
+        if (c < keep_cost[k]) {
+          for (int m = kKeep - 1; m > k; --m) {
+            keep_cost[m] = keep_cost[m - 1];
+            keep_pose[m] = keep_pose[m - 1];
+          }
+          keep_cost[k] = c;
+          keep_pose[k] = q;
+          break;
+        }
+      }
+    }
+  }
+  double best_cost = 1e300;
+  Pose best = keep_pose[0];
+  for (int k = 0; k < kKeep; ++k) {
+    if (keep_cost[k] >= 1e300) continue;
+    Pose q = keep_pose[k];
     iterations += run_lm(*ws_, Stage::kObe, voxels, q, cfg.init_iterations, nullptr);
-    const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q);
+    const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
     if (c < best_cost) {
       best_cost = c;
       best = q;

@@ -65,6 +65,7 @@ int bench_fit(bench::Context& ctx) {
     fit::FitReport report;
     std::vector<double> ms;
     const int target = v.optimizer == fit::Optimizer::kGradient ? std::min(ctx.frames, 40) : ctx.frames;
+    ms.reserve(static_cast<std::size_t>(target));  // so that only the tracker's allocations are counted
     std::uint64_t allocations = 0;
     int reinits = 0;
     while (static_cast<int>(ms.size()) < target) {

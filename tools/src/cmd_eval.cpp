@@ -312,7 +312,7 @@ int run_paper_tables(Args& args) {
     if (int rc = do_runs(ps.name, runs, res, seq); rc) return rc;
     const int n = static_cast<int>(seq.truth.size());
     md += "## " + std::string(ps.table) + ": " + ps.title + " (" + std::to_string(n) + " frames, paper: " +
-          fmt("%.0f", ps.name == std::string("circular_walk") ? 80 : 42) + ")\n\n";
+          fmt("%.0f", ps.name == std::string("circular_walk") ? 80 : ps.name == std::string("gymnastic") ? 40 : 42) + ")\n\n";
     md += "| Voxel | Mode | Mean | Max | Min | St. dev. | paper Mean | paper Max | paper Min | paper St. dev. |\n";
     md += "|---|---|---|---|---|---|---|---|---|---|\n";
     for (int k = 0; k < 3; ++k) {
