@@ -206,8 +206,8 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
     return make_error(kSource, "alpha_tol", "must be in (0, 4], got " + num(config.alpha_tol));
   if (!(config.alpha_shadow >= 1 && config.alpha_shadow <= 8))
     return make_error(kSource, "alpha_shadow", "must be in [1, 8], got " + num(config.alpha_shadow));
-  if (!(config.adaptation_alpha >= 0 && config.adaptation_alpha <= 0.5))
-    return make_error(kSource, "adaptation_alpha", "must be in [0, 0.5], got " + num(config.adaptation_alpha));
+  if (!(config.adaptation_alpha >= 0 && config.adaptation_alpha <= 0.25))
+    return make_error(kSource, "adaptation_alpha", "must be in [0, 0.25], got " + num(config.adaptation_alpha));
   if (config.learning_frames < 1 || config.learning_frames > 65535)
     return make_error(kSource, "learning_frames", "must be in [1, 65535], got " + std::to_string(config.learning_frames));
   if (!(config.min_threshold >= 0 && config.min_threshold <= 64))
@@ -218,8 +218,10 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
     return make_error(kSource, "shadow_max_ratio", "must be in (shadow_min_ratio, 1], got " + num(config.shadow_max_ratio));
   if (!(config.shadow_chroma_slack >= 0 && config.shadow_chroma_slack <= 64))
     return make_error(kSource, "shadow_chroma_slack", "must be in [0, 64] levels, got " + num(config.shadow_chroma_slack));
-  if (!(config.luma_only_factor >= 0 && config.luma_only_factor <= 64))
-    return make_error(kSource, "luma_only_factor", "must be in [0, 64], got " + num(config.luma_only_factor));
+  if (!(config.luma_only_factor == 0 || (config.luma_only_factor >= 1 && config.luma_only_factor <= 8)))
+    return make_error(kSource, "luma_only_factor", "must be 0 (off) or in [1, 8], got " + num(config.luma_only_factor));
+  if (config.update_interval < 1 || config.update_interval > 16)
+    return make_error(kSource, "update_interval", "must be in [1, 16], got " + std::to_string(config.update_interval));
   if (config.min_blob_area < 0 || config.max_hole_area < 0)
     return make_error(kSource, "post-processing", "areas must not be negative");
   config_ = config;
@@ -227,16 +229,22 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
   height_ = height;
   const std::size_t bytes = static_cast<std::size_t>(width) * height * 2;
   mean_q8_.assign(bytes, 0);
-  thr_q8_.assign(bytes, 0);
-  thr_s_q8_.assign(bytes, 0);
-  thr_l_q8_.assign(bytes, 0xFFFF);
+  cand_.assign(static_cast<std::size_t>(width) / 2 + 8, 0);
+  frame_counter_ = 0;
+  thr_q2_.assign(bytes, 0);
   sum_.assign(bytes, 0);
   min_.assign(bytes, 255);
   max_.assign(bytes, 0);
   flags_.assign(static_cast<std::size_t>(width) * 2, 0);
   shadow_.assign(static_cast<std::size_t>(width) * height, 0);
+  shadow_rows_.assign(static_cast<std::size_t>(height), 0);
+  alpha_shadow_q4_ = static_cast<std::uint16_t>(std::lround(config.alpha_shadow * 16.0));
+  luma_factor_q4_ = static_cast<std::uint16_t>(std::lround(config.luma_only_factor * 16.0));
   update_.assign(static_cast<std::size_t>(width) * 2, 0);
-  alpha_q16_ = static_cast<std::int32_t>(std::lround(config.adaptation_alpha * 65536.0));
+  // Per-update alpha for an update every update_interval frames.
+  alpha_q16_ = static_cast<std::int32_t>(
+      std::lround((1.0 - std::pow(1.0 - config.adaptation_alpha, config.update_interval)) * 65536.0));
+  alpha_q16_ = std::min(alpha_q16_, 32767);
   min_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_min_ratio * 256.0));
   max_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_max_ratio * 256.0));
   slack_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_chroma_slack * 256.0));
@@ -307,11 +315,7 @@ Status BackgroundModel::finish_learning() {
     double t = config_.alpha_tol * std::max(up, down);
     t = std::max(t, floor_q8);
     mean_q8_[i] = static_cast<std::uint16_t>(std::min<std::uint32_t>(mu, 65535u));
-    thr_q8_[i] = static_cast<std::uint16_t>(std::min(65535.0, std::round(t)));
-    thr_s_q8_[i] = static_cast<std::uint16_t>(std::min(65535.0, std::round(t * config_.alpha_shadow)));
-    thr_l_q8_[i] = config_.luma_only_factor > 0
-                       ? static_cast<std::uint16_t>(std::min(65535.0, std::round(t * config_.luma_only_factor)))
-                       : std::uint16_t{0xFFFF};
+    thr_q2_[i] = static_cast<std::uint8_t>(std::min(255.0, std::round(t / 64.0)));  // Q8 -> Q2
   }
   ready_ = true;
   return {};
@@ -330,52 +334,72 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   const ShadowRule rule = config_.shadow_rule;
   int shadow_count = 0;
   std::uint8_t* flags = flags_.data();
+  const std::uint16_t ash = alpha_shadow_q4_;
+  const std::uint16_t lf = luma_factor_q4_ ? luma_factor_q4_ : 1;
+  const std::uint32_t big_mask = luma_factor_q4_ ? 1u : 0u;
 
   for (int y = 0; y < height_; ++y) {
-    const std::uint8_t* p = frame.row(y);
+    const std::uint8_t* __restrict p = frame.row(y);
     const std::size_t off = static_cast<std::size_t>(y) * n;
-    const std::uint16_t* mu = mean_q8_.data() + off;
-    const std::uint16_t* t = thr_q8_.data() + off;
-    const std::uint16_t* ts = thr_s_q8_.data() + off;
-    const std::uint16_t* tl = thr_l_q8_.data() + off;
-    // Pass 1 (vectorizes: 16-bit lanes): per YUYV byte, bit0 = (1) fails with
-    // T, bit1 = darker than the mean, bit2 = (1) fails with alpha_shadow * T,
-    // bit3 = fails with luma_only_factor * T.
+    const std::uint16_t* __restrict mu = mean_q8_.data() + off;
+    const std::uint8_t* __restrict t = thr_q2_.data() + off;
+    // Pass 1 (16-bit lanes; vectorizes): per YUYV byte, bit0 = (1) fails
+    // with T, bit1 = darker than the mean, bit2 = fails with alpha_shadow * T,
+    // bit3 = fails with luma_only_factor * T. Differences compared in Q2.
     for (int i = 0; i < n; ++i) {
       const std::uint16_t pq = static_cast<std::uint16_t>(p[i] << 8);
-      const std::uint16_t d = pq > mu[i] ? static_cast<std::uint16_t>(pq - mu[i]) : static_cast<std::uint16_t>(mu[i] - pq);
-      flags[i] = static_cast<std::uint8_t>((d >= t[i]) | ((pq < mu[i]) << 1) | ((d >= ts[i]) << 2) | ((d >= tl[i]) << 3));
+      const std::uint16_t m = mu[i];
+      const std::uint16_t hi = pq > m ? pq : m, lo = pq > m ? m : pq;
+      const std::uint16_t d = static_cast<std::uint16_t>(static_cast<std::uint16_t>(hi - lo) >> 6);  // Q2
+      const std::uint16_t ti = t[i];
+      const std::uint16_t d16 = static_cast<std::uint16_t>(d << 4);
+      flags[i] = static_cast<std::uint8_t>((d >= ti) | ((pq < m) << 1) | ((d16 >= static_cast<std::uint16_t>(ti * ash)) << 2) |
+                                           ((d16 >= static_cast<std::uint16_t>(ti * lf)) << 3));
     }
     // Pass 2: per pixel pair, the paper's rule on 32-bit words of flags.
-    std::uint8_t* m = mask.row(y);
-    std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
+    std::uint8_t* __restrict mrow = mask.row(y);
+    std::uint32_t candidates = 0;
     for (int j = 0; j < pairs; ++j) {
       std::uint32_t w;
       std::memcpy(&w, flags + 4 * j, 4);
       const std::uint32_t fy0 = w & 1u, fu = (w >> 8) & 1u, fy1 = (w >> 16) & 1u, fv = (w >> 24) & 1u;
       const std::uint32_t uv_any = fu | fv;
-      const std::uint32_t big0 = (w >> 3) & 1u, big1 = (w >> 19) & 1u;
+      const std::uint32_t big0 = (w >> 3) & big_mask, big1 = (w >> 19) & big_mask;
       // 4:2:2: the pair shares U and V. When only one pixel's Y fails, a
       // chroma difference is that pixel's (the camera averaged it in), so the
       // other, whose Y matches the background, is not made foreground by it.
       const std::uint32_t uv_both = fu & fv;
       const std::uint32_t fg0 = (uv_both & (fy0 | (fy1 ^ 1u))) | (fy0 & uv_any) | big0;
       const std::uint32_t fg1 = (uv_both & (fy1 | (fy0 ^ 1u))) | (fy1 & uv_any) | big1;
-      m[2 * j] = static_cast<std::uint8_t>(0u - fg0);
-      m[2 * j + 1] = static_cast<std::uint8_t>(0u - fg1);
-      sh[2 * j] = 0;
-      sh[2 * j + 1] = 0;
+      const std::uint16_t out = static_cast<std::uint16_t>((0u - fg0) & 0xFFu) | static_cast<std::uint16_t>((0u - fg1) & 0xFF00u);
+      std::memcpy(mrow + 2 * j, &out, 2);
+      const std::uint32_t cand = ((fg0 & (w >> 1)) | (fg1 & (w >> 17))) & 1u;
+      cand_[j] = static_cast<std::uint8_t>(cand);
+      candidates |= cand;
     }
-    if (rule == ShadowRule::kOff) continue;
-    // Shadow test on the foreground pixels that are darker than expected.
+    std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
+    if (shadow_rows_[y]) {
+      std::memset(sh, 0, static_cast<std::size_t>(width_));
+      shadow_rows_[y] = 0;
+    }
+    if (rule == ShadowRule::kOff || !(candidates & 1u)) continue;
+    // Shadow test on the foreground pixels that are darker than expected
+    // (skipping 8 pairs at a time where there is none).
+    const std::uint8_t* cand = cand_.data();
     for (int j = 0; j < pairs; ++j) {
+      if ((j & 7) == 0 && j + 8 <= pairs && load64(cand + j) == 0) {
+        j += 7;
+        continue;
+      }
+      if (!cand[j]) continue;
       std::uint32_t w;
       std::memcpy(&w, flags + 4 * j, 4);
-      const bool dark0 = m[2 * j] && (w & 2u);
-      const bool dark1 = m[2 * j + 1] && (w & (2u << 16));
+      const bool dark0 = mrow[2 * j] && (w & 2u);
+      const bool dark1 = mrow[2 * j + 1] && (w & (2u << 16));
       if (!dark0 && !dark1) continue;
       const std::uint8_t* pp = p + 4 * j;
       const std::uint16_t* mp = mu + 4 * j;
+      const std::uint8_t* tp = t + 4 * j;
       // Paper: similar colour = U and V within alpha_shadow * T.
       const bool chroma_close = !(w & (4u << 8)) && !(w & (4u << 24));
       for (int k = 0; k < 2; ++k) {
@@ -384,8 +408,8 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
         bool shadow = false;
         if (chroma_close && !(w & (4u << (8 * yi)))) shadow = true;  // T_s test on Y passes
         if (!shadow && rule == ShadowRule::kChromatic) {
-          // Darkening by r = (pY - 16) / (muY - 16): expected chroma
-          // 128 + r (mu_c - 128); all in Q8, 64-bit products.
+          // Darkening by r = (pY - 16) / (muY - 16): each chroma offset must
+          // lie between r (mu_c - 128) and mu_c - 128. Q8, 64-bit products.
           const std::int64_t a = static_cast<std::int64_t>(pp[yi]) - 16;         // levels
           const std::int64_t b = static_cast<std::int64_t>(mp[yi]) - 16 * 256;   // Q8
           if (a >= 0 && b > 0 && a * 65536 >= static_cast<std::int64_t>(min_ratio_q8_) * b &&
@@ -397,14 +421,16 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
               const std::int64_t darkened = (a * 256 * mc) / b;                        // r (mu_c - 128), Q8
               const std::int64_t lo = std::min(darkened, mc), hi = std::max(darkened, mc);
               const std::int64_t dev = pc < lo ? lo - pc : (pc > hi ? pc - hi : 0);
-              if (dev >= static_cast<std::int64_t>(ts[4 * j + c]) + slack_q8_) ok = false;
+              const std::int64_t tol = static_cast<std::int64_t>(tp[c]) * 64;  // T_c, Q8
+              if (dev >= tol + slack_q8_) ok = false;
             }
             shadow = ok;
           }
         }
         if (shadow) {
-          m[2 * j + k] = kBackground;
+          mrow[2 * j + k] = kBackground;
           sh[2 * j + k] = 1;
+          shadow_rows_[y] = 1;
           ++shadow_count;
         }
       }
@@ -424,28 +450,36 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
 
   // Adaptive update of the background pixels (not shadows, not foreground).
   if (config_.adapt && alpha_q16_ > 0) {
-    std::uint8_t* upd = update_.data();
+    std::uint8_t* __restrict upd = update_.data();
     const std::int32_t a = alpha_q16_;
-    for (int y = 0; y < height_; ++y) {
+    const int k = config_.update_interval;
+    for (int y = static_cast<int>(frame_counter_ % static_cast<std::uint32_t>(k)); y < height_; y += k) {
       const std::uint8_t* m = mask.row(y);
       const std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
+      const bool any_shadow = shadow_rows_[y] != 0;
+      // Per pair: 0xFF for the bytes to update (Y of a background pixel, U
+      // and V when both pixels of the pair are background).
       for (int j = 0; j < pairs; ++j) {
-        const std::uint8_t b0 = static_cast<std::uint8_t>((m[2 * j] | sh[2 * j]) == 0);
-        const std::uint8_t b1 = static_cast<std::uint8_t>((m[2 * j + 1] | sh[2 * j + 1]) == 0);
-        upd[4 * j] = b0;
-        upd[4 * j + 1] = b0 & b1;
-        upd[4 * j + 2] = b1;
-        upd[4 * j + 3] = b0 & b1;
+        std::uint16_t mm, ss = 0;
+        std::memcpy(&mm, m + 2 * j, 2);
+        if (any_shadow) std::memcpy(&ss, sh + 2 * j, 2);
+        const std::uint32_t busy = static_cast<std::uint32_t>(mm | static_cast<std::uint16_t>(ss * 0xFF));
+        const std::uint32_t b0 = (busy & 0xFFu) ? 0u : 0xFFu, b1 = (busy & 0xFF00u) ? 0u : 0xFFu;
+        const std::uint32_t both = b0 & b1;
+        const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
+        std::memcpy(upd + 4 * j, &word, 4);
       }
-      const std::uint8_t* p = frame.row(y);
-      std::uint16_t* mu = mean_q8_.data() + static_cast<std::size_t>(y) * n;
+      const std::uint8_t* __restrict p = frame.row(y);
+      std::uint16_t* __restrict mu = mean_q8_.data() + static_cast<std::size_t>(y) * n;
       for (int i = 0; i < n; ++i) {
         const std::int32_t d = (static_cast<std::int32_t>(p[i]) << 8) - static_cast<std::int32_t>(mu[i]);
         const std::int32_t step = (d * a + (1 << 15)) >> 16;
-        mu[i] = static_cast<std::uint16_t>(static_cast<std::int32_t>(mu[i]) + (upd[i] ? step : 0));
+        const std::int32_t next = static_cast<std::int32_t>(mu[i]) + (step & -static_cast<std::int32_t>(upd[i] & 1u));
+        mu[i] = static_cast<std::uint16_t>(next);
       }
     }
   }
+  ++frame_counter_;
   if (stats_out) *stats_out = stats;
   return {};
 }

@@ -98,7 +98,7 @@ TEST_CASE("learning: fixed-point mean and the paper's threshold") {
   for (int i = 0; i < 10; ++i) REQUIRE(bg.learn(s.view(i % 2 ? b : a)).ok());
   REQUIRE(bg.finish_learning().ok());
   CHECK(bg.mean_q8()[0] == 105 * 256);
-  CHECK(bg.threshold_q8()[0] == static_cast<std::uint16_t>(0.5 * 5 * 256));
+  CHECK(bg.threshold_q2()[0] == static_cast<std::uint8_t>(0.5 * 5 * 4));
   CHECK(bg.learned_frames() == 10);
 }
 
@@ -106,7 +106,7 @@ TEST_CASE("classification: the person is foreground, the noisy background is not
   Synth s;
   BackgroundModel bg = learned(s);
   Image<std::uint8_t> mask(s.w, s.h);
-  auto f = s.frame(true, true, 0.5);
+  auto f = s.frame(true, true, 0.65);
   SilhouetteStats st;
   REQUIRE(bg.classify(s.view(f), mask.view(), &st).ok());
   const int person = count(mask, 10, 30, 8, 40);
@@ -130,7 +130,7 @@ TEST_CASE("shadow rules: the paper's literal T_s test keeps only faint shadows; 
   cfg.max_hole_area = 0;
   BackgroundModel paper = learned(s, cfg);
   Image<std::uint8_t> mask(s.w, s.h);
-  auto dark = s.frame(false, true, 0.5);
+  auto dark = s.frame(false, true, 0.65);
   REQUIRE(paper.classify(s.view(dark), mask.view()).ok());
   const int paper_dark = count(mask, 36, 56, 30, 44);
   cfg.shadow_rule = ShadowRule::kChromatic;
@@ -141,8 +141,8 @@ TEST_CASE("shadow rules: the paper's literal T_s test keeps only faint shadows; 
   BackgroundModel off = learned(s3, cfg);
   REQUIRE(off.classify(s.view(dark), mask.view()).ok());
   const int off_dark = count(mask, 36, 56, 30, 44);
-  CHECK(chroma_dark <= 4);  // noise at the edge of the chroma interval
-  CHECK(paper_dark > 100);       // a 50 % shadow is far beyond 1.2 T_Y
+  CHECK(chroma_dark <= 14);  // < 5 % of the 280 shadow pixels (noise at the edge of the chroma interval)
+  CHECK(paper_dark > 100);       // a 35 % darkening is far beyond 1.2 T_Y
   CHECK(off_dark >= paper_dark);
 }
 

@@ -54,32 +54,36 @@ enum class ShadowRule : std::uint8_t {
   kPaper,
   // Default: "similar colour but darker" read as a darkening of the expected
   // colour: luma ratio r = (p_Y - 16) / (mu_Y - 16) in [shadow_min_ratio, 1)
-  // and each chroma offset p_c - 128 between r (mu_c - 128) and mu_c - 128
-  // (a shadow lowers the chroma at most as much as the luma) within
-  // alpha_shadow * T_c + shadow_chroma_slack; then it is shadow
-  // (background). The paper's T_s test on Y is kept for faint shadows.
+  // in [shadow_min_ratio, shadow_max_ratio] and each chroma offset p_c - 128
+  // between r (mu_c - 128) and mu_c - 128 (a shadow lowers the chroma at
+  // most as much as the luma) within T_c + shadow_chroma_slack; then it is
+  // shadow (background). The paper's T_s test on Y is kept for faint shadows.
   kChromatic,
 };
 
 struct BackgroundConfig {
   double alpha_tol = 0.9;          // tolerance factor of T_c (paper: < 1)
-  double alpha_shadow = 1.2;       // T_s = alpha_shadow * T_Y (paper: 1.2)
-  double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}
+  double alpha_shadow = 1.2;       // T_s = alpha_shadow * T_Y (paper: 1.2); [1, 8]
+  double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}; [0, 0.25]
   int learning_frames = 200;       // empty frames the caller means to give (info/validation)
   double min_threshold = 2.0;      // floor of T_c in 8-bit levels
   // Extension (0 = the paper's rule exactly): a pixel whose Y alone fails by
   // more than luma_only_factor * T_Y is foreground too (unless it passes the
   // shadow test). The paper's rule misses grey clothes in front of a grey
   // floor, where only the luma differs.
-  double luma_only_factor = 1.5;
+  double luma_only_factor = 1.5;   // 0 or 1 .. 8
   ShadowRule shadow_rule = ShadowRule::kChromatic;
-  double shadow_min_ratio = 0.35;  // darkest shadow accepted (luma ratio)
+  double shadow_min_ratio = 0.5;   // darkest shadow accepted (luma ratio; bracket the room's ambient share)
   double shadow_max_ratio = 0.75;  // faintest shadow accepted by the chromatic test (luma ratio)
   double shadow_chroma_slack = 0.0;  // extra chroma tolerance in levels (kChromatic)
   // Post-processing (0 disables each).
   int min_blob_area = 60;          // foreground components smaller than this are removed
   int max_hole_area = 400;         // enclosed background holes up to this are filled
   bool adapt = true;               // run the adaptive update in classify()
+  // The update runs on every update_interval-th row per frame (rows taken in
+  // turn, alpha raised to 1 - (1 - alpha)^interval): the same filter per
+  // pixel at a quarter of the memory traffic. 1 = every row, every frame.
+  int update_interval = 4;
 };
 
 // What classify() saw in one frame.
@@ -151,10 +155,11 @@ class BackgroundModel {
   int height() const { return height_; }
   const BackgroundConfig& config() const { return config_; }
 
-  // Model inspection (Q8 fixed point, YUYV byte layout: index 2 * (y * width + x)
-  // + k, k = 0 Y0, 1 U, 2 Y1, 3 V within each pixel pair).
+  // Model inspection (YUYV byte layout: index 2 * (y * width + x) + k,
+  // k = 0 Y0, 1 U, 2 Y1, 3 V within each pixel pair). Means in Q8 (value *
+  // 256), thresholds T_c in Q2 (value * 4, at most 63.75 levels).
   const std::vector<std::uint16_t>& mean_q8() const { return mean_q8_; }
-  const std::vector<std::uint16_t>& threshold_q8() const { return thr_q8_; }
+  const std::vector<std::uint8_t>& threshold_q2() const { return thr_q2_; }
 
  private:
   BackgroundConfig config_{};
@@ -163,15 +168,18 @@ class BackgroundModel {
   bool ready_ = false;
   // Per YUYV byte (2 * width * height).
   std::vector<std::uint16_t> mean_q8_;
-  std::vector<std::uint16_t> thr_q8_;     // T_c
-  std::vector<std::uint16_t> thr_s_q8_;   // alpha_shadow * T_c
-  std::vector<std::uint16_t> thr_l_q8_;   // luma_only_factor * T_c (0xFFFF: off)
+  std::vector<std::uint8_t> thr_q2_;      // T_c in Q2 (alpha_shadow, luma factor applied on the fly)
   std::vector<std::uint32_t> sum_;        // learning
   std::vector<std::uint8_t> min_, max_;   // learning
   // Per row scratch: per YUYV byte bit0 = (1) fails, bit1 = darker than mu.
   std::vector<std::uint8_t> flags_;
   std::vector<std::uint8_t> shadow_;  // per pixel: the shadow rule made it background
+  std::vector<std::uint8_t> shadow_rows_;  // per row: shadow_ has marks to clear
   std::vector<std::uint8_t> update_;  // per row scratch: YUYV bytes to adapt
+  std::vector<std::uint8_t> cand_;    // per row scratch: pairs to test for shadow
+  std::uint32_t frame_counter_ = 0;
+  std::uint16_t alpha_shadow_q4_ = 19;
+  std::uint16_t luma_factor_q4_ = 24;
   MaskPostProcessor post_;
   std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
   std::int32_t min_ratio_q8_ = 0;
