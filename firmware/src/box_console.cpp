@@ -26,6 +26,7 @@ std::string summary_line(const PipelineStatus& s) {
   std::string line = fmt("%6.0fs %-16s fps %5.1f  latency %5.1f/%5.1f/%5.1f ms (med/p99/max)  cpu %3.0f%%  cams %d/%d",
                          s.uptime_s, box_state_name(s.state), s.fps, s.latency.median_ms, s.latency.p99_ms,
                          s.latency.max_ms, s.cpu_percent, ok, s.camera_count);
+  if (s.state == BoxState::kTracking || s.state == BoxState::kDegraded) line += fmt("  voxels %d", s.voxels);
   if (s.sets_dropped) line += fmt("  dropped %llu", static_cast<unsigned long long>(s.sets_dropped));
   if (s.state == BoxState::kLearnBackground) line += fmt("  background %d sets", s.background_learned_sets);
   if (s.state == BoxState::kFault) line += fmt("  (%s)", s.fault_reason.data());

@@ -505,7 +505,11 @@ void Pipeline::update_second_stats(std::int64_t now_ns) {
 void Pipeline::processing_loop() {
   apply_thread_policy(config_.processing_cpu, config_.rt_priority, "hullcap-process");
   while (!stop_.load(std::memory_order_relaxed)) {
-    sets_ready_.try_acquire_for(std::chrono::milliseconds(20));
+    // One set per turn, so that camera events, commands, the heartbeat and
+    // the statistics are handled even when sets keep coming faster than
+    // they are processed (the ring then drops the oldest).
+    if (!calibration_ok_ || ring_.queued() == 0) sets_ready_.try_acquire_for(std::chrono::milliseconds(20));
+    else (void)sets_ready_.try_acquire();
     std::int64_t now = hal::monotonic_ns();
     // Camera state changes seen by the capture thread -> events, state.
     for (int k = 0; k < camera_count_; ++k) {
@@ -524,10 +528,7 @@ void Pipeline::processing_loop() {
       transition(BoxState::kLearnBackground, "background learning requested");
     }
     if (calibration_ok_) {
-      while (const FrameSet* set = ring_.acquire()) {
-        if (stop_.load(std::memory_order_relaxed)) break;
-        process_set(*set);
-      }
+      if (const FrameSet* set = ring_.acquire()) process_set(*set);
       ring_.release();
     }
     now = hal::monotonic_ns();

@@ -172,6 +172,8 @@ class Pipeline {
   double processing_cpu_seconds() const { return processing_cpu_s_.load(); }
   double capture_cpu_seconds() const { return capture_cpu_s_.load(); }
   std::uint64_t sets_processed() const { return sets_processed_.load(); }
+  // Frame sets the capture thread grouped and queued (processed or dropped).
+  std::uint64_t sets_captured() const { return ring_.published(); }
   // Test hook: called by the processing thread after each processed set
   // with its reference timestamp (no allocation expected from it).
   void set_on_processed(void (*fn)(void* user, const FrameSet& set, const body::Pose& pose, bool valid), void* user) {

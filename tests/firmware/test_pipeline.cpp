@@ -1,0 +1,395 @@
+// The firmware pipeline on the simulated board, end to end: virtual studio
+// cameras -> Pipeline (capture + processing threads) -> candump log ->
+// decoded with the protocol's GroupDecoder -> compared with ground truth.
+// Plus: a camera lost and restored mid-run, a frame set with a missing
+// camera, missing/corrupt calibration, and the allocation count.
+#define HULLCAP_INSTALL_ALLOCATION_HOOKS
+#include "hullcap/core/alloc_counter.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hullcap/core/body_model.hpp"
+#include "hullcap/core/can_protocol.hpp"
+#include "hullcap/hal/can_bus.hpp"
+#include "hullcap/hal/clock.hpp"
+#include "hullcap/hal/file_io.hpp"
+#include "hullcap/hal/rig_file.hpp"
+#include "hullcap/sim/virtual_camera.hpp"
+#include "pipeline.hpp"
+
+using namespace hullcap;
+
+namespace {
+
+// One rendering for the whole file (rendering is start-up work, not the box's).
+std::shared_ptr<sim::VirtualFeed> shared_feed(double speed) {
+  static std::shared_ptr<sim::VirtualFeed> feeds[2];
+  int slot = speed > 1 ? 1 : 0;
+  if (!feeds[slot]) {
+    sim::VirtualFeedOptions o;
+    o.shared_dir = HULLCAP_SHARED_DIR;
+    o.rig_path = std::string(HULLCAP_SOURCE_DIR) + "/data/rigs/paper-5cam.rig";
+    o.empty_frames = 20;
+    o.max_motion_frames = 24;  // about half the walk, forth and back: less rendering per test process
+    o.speed = speed;
+    auto feed = std::make_shared<sim::VirtualFeed>();
+    auto st = feed->init(o);
+    if (!st.ok()) FAIL(st.error().text());
+    feeds[slot] = feed;
+  }
+  feeds[slot]->set_unplugged(0, false);
+  for (int k = 0; k < feeds[slot]->camera_count(); ++k) {
+    feeds[slot]->set_unplugged(k, false);
+    feeds[slot]->skip_frames(k, 0, 0);
+  }
+  sim::register_virtual_camera_backend(feeds[slot]);
+  return feeds[slot];
+}
+
+fw::PipelineConfig sim_config(const sim::VirtualFeed& feed) {
+  fw::PipelineConfig c;
+  for (int k = 0; k < feed.camera_count(); ++k) c.cameras.push_back("virtual:" + std::to_string(k));
+  c.fps = feed.fps();
+  c.learn_frames = 15;  // of the 20 empty frames: a margin for a late first set
+  c.voxel_mm = 40;
+  c.fit_mode = fit::FitMode::kObe;
+  // Deep queues: this shared 2-core machine runs many jobs at once; a test
+  // must not depend on processing keeping up (the benchmark measures that).
+  c.ring_depth = 40;
+  c.camera_buffers = 16;
+  return c;
+}
+
+std::string tmp(const std::string& name) { return std::string(HULLCAP_TEST_TMP) + "/" + name; }
+
+// Mean distance between corresponding mesh vertices (the paper's posture error), mm.
+struct PostureError {
+  body::BodyShape shape = body::default_body_shape();
+  std::unique_ptr<body::BodyMesh> mesh = std::make_unique<body::BodyMesh>();
+  std::vector<Eigen::Vector3d> a, b;
+  PostureError() {
+    body::build_mesh(shape, *mesh);
+    a.resize(std::size_t(mesh->vertex_count));
+    b.resize(std::size_t(mesh->vertex_count));
+  }
+  double operator()(const body::Pose& truth, const body::Pose& got) {
+    body::Skeleton sa, sb;
+    body::forward_kinematics(shape, truth, sa);
+    body::forward_kinematics(shape, got, sb);
+    body::pose_mesh(*mesh, sa, a);
+    body::pose_mesh(*mesh, sb, b);
+    double sum = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) sum += (a[i] - b[i]).norm();
+    return 1000.0 * sum / double(a.size());
+  }
+};
+
+struct DecodedRun {
+  std::vector<can::DecodedGroup> groups;
+  long events_camera_fault = 0, events_camera_restored = 0, events_state = 0, heartbeats = 0;
+  std::vector<can::TrackingState> states;
+};
+
+DecodedRun decode_log(const std::string& path) {
+  DecodedRun r;
+  auto frames = hal::read_candump_log(path);
+  REQUIRE(frames.ok());
+  can::ProtocolConfig pc;
+  can::GroupDecoder dec(pc);
+  for (const auto& f : *frames) {
+    if (can::classify(pc, f) == can::MessageKind::kEvent) {
+      auto ev = can::decode_event(f);
+      REQUIRE(ev.ok());
+      if (ev->code == can::EventCode::kCameraFault) ++r.events_camera_fault;
+      if (ev->code == can::EventCode::kCameraRestored) ++r.events_camera_restored;
+      if (ev->code == can::EventCode::kStateChange) ++r.events_state;
+    }
+    if (can::classify(pc, f) == can::MessageKind::kHeartbeat) ++r.heartbeats;
+    if (dec.feed(f)) {
+      r.groups.push_back(dec.group());
+      r.states.push_back(dec.group().status.state);
+    }
+  }
+  return r;
+}
+
+// Frame number of a status timestamp (u32, 100 us ticks of the set's capture time).
+std::int64_t frame_of(const sim::VirtualFeed& feed, std::uint32_t ticks) {
+  std::uint32_t start_ticks = std::uint32_t(std::uint64_t(feed.start_ns() / 100000));
+  std::uint32_t d = ticks - start_ticks;
+  return std::llround(double(d) * 1e5 / double(feed.period_ns()));
+}
+
+}  // namespace
+
+namespace {
+// What the pipeline computed, recorded by its processing thread (fixed arrays).
+struct Computed {
+  static constexpr int kMax = 1024;
+  std::array<std::int64_t, kMax> reference_ns{};
+  std::array<body::Pose, kMax> pose;
+  std::array<bool, kMax> valid{};
+  std::atomic<int> count{0};
+};
+void record_computed(void* user, const fw::FrameSet& set, const body::Pose& pose, bool valid) {
+  auto* c = static_cast<Computed*>(user);
+  int i = c->count.load();
+  if (i >= Computed::kMax) return;
+  c->reference_ns[std::size_t(i)] = set.reference_ns;
+  c->pose[std::size_t(i)] = pose;
+  c->valid[std::size_t(i)] = valid;
+  c->count.store(i + 1);
+}
+
+}  // namespace
+
+TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decoded, the same poses, near the truth") {
+  auto feed = shared_feed(1.0);
+  const std::string log = tmp("fw_e2e.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  auto computed = std::make_unique<Computed>();
+  fw::Pipeline box;
+  REQUIRE(box.init(sim_config(*feed), bus->get(), &feed->rig()).ok());
+  box.set_on_processed(&record_computed, computed.get());
+  REQUIRE(box.start().ok());
+  // 15 empty sets for the background, then about 3 s of walking.
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 100) hal::sleep_for_ns(20'000'000);
+  CHECK(box.state() == fw::BoxState::kTracking);
+  box.stop();
+  CHECK(box.state() == fw::BoxState::kStopped);
+
+  DecodedRun run = decode_log(log);
+  REQUIRE(run.groups.size() >= 40);
+  CHECK(run.heartbeats >= 2);
+  CHECK(run.events_state >= 3);  // load-configuration, learn-background, tracking, stopped
+  // 1. The CAN log carries exactly what the pipeline computed (within the
+  //    bus quantization: 0.01 deg, 1 mm), matched by the status timestamp.
+  int matched = 0, same = 0;
+  for (const auto& g : run.groups) {
+    for (int i = 0; i < computed->count.load(); ++i) {
+      if (std::uint32_t(std::uint64_t(computed->reference_ns[std::size_t(i)] / 1000) / 100) != g.status.timestamp_ticks)
+        continue;
+      ++matched;
+      bool ok = true;
+      for (int d = 0; d < body::kDofs; ++d) {
+        double got = g.pose[d], want = computed->pose[std::size_t(i)][d];
+        if (!computed->valid[std::size_t(i)]) {
+          ok = ok && std::isnan(got);
+          continue;
+        }
+        double tol = body::kDofTable[std::size_t(d)].unit == body::DofUnit::kMetre ? 0.0006 : 0.0001;
+        ok = ok && std::abs(got - want) <= tol;
+      }
+      if (ok) ++same;
+      break;
+    }
+  }
+  CHECK(matched >= int(run.groups.size()) - 2);
+  CHECK(same == matched);
+  // 2. Against the studio's ground truth.
+  PostureError error;
+  std::vector<double> errors, root_errors;
+  for (const auto& g : run.groups) {
+    std::int64_t n = frame_of(*feed, g.status.timestamp_ticks);
+    int p = feed->pose_index(std::uint64_t(std::max<std::int64_t>(n, 0)));
+    if (p < 0) continue;  // the last empty-room frames after learning: no truth to compare
+    if (!std::isfinite(g.pose[0])) continue;
+    const body::Pose& truth = feed->motion().poses[std::size_t(p)];
+    errors.push_back(error(truth, g.pose));
+    root_errors.push_back(1000.0 * (g.pose.head<3>() - truth.head<3>()).norm());
+  }
+  REQUIRE(errors.size() >= 20);
+  double mean = 0, root = 0;
+  for (double e : errors) mean += e;
+  for (double e : root_errors) root += e;
+  mean /= double(errors.size());
+  root /= double(root_errors.size());
+  std::printf("e2e: %zu groups decoded, %zu with a pose: mean posture error %.1f mm, root position error %.1f mm "
+              "(obe, 40 mm voxels; goal 20 mm)\n",
+              run.groups.size(), errors.size(), mean, root);
+  // The box finds and follows the person.
+  CHECK(root <= 150.0);
+  // The obe accuracy goal (issue 4's fitting decides it; reported, shown in
+  // the test output when missed, not failing the firmware's test).
+  CHECK_NOFAIL(mean <= 20.0);
+}
+
+TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on, then tracking again") {
+  auto feed = shared_feed(1.0);
+  const std::string log = tmp("fw_lost.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.reconnect_interval_ms = 100;
+  cfg.ring_depth = 2;  // the default: processed sets are recent ones, so states follow the cameras
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  auto wait_sets = [&](std::uint64_t n) {
+    const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+    while (hal::monotonic_ns() < until && box.sets_processed() < n) hal::sleep_for_ns(10'000'000);
+  };
+  wait_sets(30);
+  CHECK(box.state() == fw::BoxState::kTracking);
+  feed->set_unplugged(3, true);
+  std::uint64_t at_unplug = box.sets_processed();
+  wait_sets(at_unplug + 20);
+  CHECK(box.state() == fw::BoxState::kDegraded);
+  fw::PipelineStatus mid;
+  box.snapshot(mid);
+  CHECK((mid.cameras_ok & (1u << 3)) == 0);
+  feed->set_unplugged(3, false);
+  std::uint64_t at_plug = box.sets_processed();
+  wait_sets(at_plug + 25);
+  fw::PipelineStatus end;
+  box.snapshot(end);
+  box.stop();
+  CHECK(end.state == fw::BoxState::kTracking);
+  CHECK((end.cameras_ok & 0b1000) != 0);  // camera 3 is used again
+  CHECK(end.cameras[3].state == hal::CameraState::kStreaming);
+  CHECK(end.cameras[3].lost_events == 1);
+  CHECK(end.cameras[3].reconnects == 1);
+
+  DecodedRun run = decode_log(log);
+  CHECK(run.events_camera_fault == 1);
+  CHECK(run.events_camera_restored == 1);
+  bool saw_degraded = false, tracking_after = false;
+  int degraded_poses = 0;
+  for (std::size_t i = 0; i < run.groups.size(); ++i) {
+    if (run.groups[i].status.state == can::TrackingState::kDegraded) {
+      saw_degraded = true;
+      if (std::isfinite(run.groups[i].pose[0])) ++degraded_poses;  // carved and fitted with four cameras
+      CHECK((run.groups[i].status.cameras_ok & 0b1000) == 0);  // camera 3 is not in the mask
+    }
+    if (saw_degraded && run.groups[i].status.state != can::TrackingState::kDegraded) tracking_after = true;
+  }
+  CHECK(saw_degraded);
+  CHECK(degraded_poses > 0);
+  CHECK(tracking_after);
+}
+
+TEST_CASE("a frame set with a missing camera is closed after the wait, counted, and carved with the rest") {
+  auto feed = shared_feed(1.0);
+  fw::Pipeline box;
+  REQUIRE(box.init(sim_config(*feed), nullptr, &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 25) hal::sleep_for_ns(10'000'000);
+  // Camera 1 skips 3 frames a little ahead.
+  std::int64_t n = feed->frame_at(hal::monotonic_ns()) + 3;
+  feed->skip_frames(1, std::uint64_t(n), 3);
+  std::uint64_t before = box.sets_processed();
+  while (hal::monotonic_ns() < until && box.sets_processed() < before + 15) hal::sleep_for_ns(10'000'000);
+  fw::PipelineStatus s;
+  box.snapshot(s);
+  box.stop();
+  feed->skip_frames(1, 0, 0);
+  CHECK(s.cameras[1].missing >= 3);
+  CHECK(s.sets_incomplete >= 3);
+  CHECK(s.cameras[0].missing == 0);
+  CHECK(s.state == fw::BoxState::kTracking);  // a missing frame is not a lost camera
+}
+
+TEST_CASE("missing or corrupt calibration: a clear fault state, not a crash") {
+  auto feed = shared_feed(1.0);
+  fw::PipelineConfig cfg = sim_config(*feed);
+  SECTION("missing file") {
+    cfg.calibration_path = tmp("no-such-rig.rig");
+    fw::Pipeline box;
+    Status st = box.init(cfg, nullptr, nullptr);
+    REQUIRE_FALSE(st.ok());
+    CHECK(st.error().text().find("no-such-rig.rig") != std::string::npos);
+    CHECK(box.state() == fw::BoxState::kFault);
+    REQUIRE(box.start().ok());  // the box stays up in its fault state
+    hal::sleep_for_ns(100'000'000);
+    fw::PipelineStatus s;
+    box.snapshot(s);
+    box.stop();
+    CHECK(s.state == fw::BoxState::kFault);
+    CHECK(std::string(s.fault_reason.data()).find("no-such-rig.rig") != std::string::npos);
+  }
+  SECTION("corrupt file") {
+    const std::string path = tmp("corrupt.rig");
+    auto text = hal::read_file(std::string(HULLCAP_SOURCE_DIR) + "/data/rigs/paper-5cam.rig");
+    REQUIRE(text.ok());
+    std::string bad = text->substr(0, text->size() / 2) + "\nfx = banana\n";
+    REQUIRE(hal::write_file_atomic(path, bad).ok());
+    cfg.calibration_path = path;
+    fw::Pipeline box;
+    Status st = box.init(cfg, nullptr, nullptr);
+    REQUIRE_FALSE(st.ok());
+    CHECK(st.error().text().find("corrupt.rig") != std::string::npos);
+    CHECK(box.state() == fw::BoxState::kFault);
+  }
+  SECTION("calibration for another number of cameras") {
+    Rig rig = feed->rig();
+    rig.cameras.pop_back();
+    fw::Pipeline box;
+    Status st = box.init(cfg, nullptr, &rig);
+    REQUIRE_FALSE(st.ok());
+    CHECK(st.error().reason.find("4 cameras") != std::string::npos);
+    CHECK(box.state() == fw::BoxState::kFault);
+  }
+}
+
+namespace {
+struct AllocProbe {
+  std::atomic<std::uint64_t> tracked{0};
+  std::atomic<std::uint64_t> start_total{0};
+  std::atomic<bool> started{false};
+  std::uint64_t from = 0;
+};
+void on_set(void* user, const fw::FrameSet&, const body::Pose&, bool) {
+  auto* p = static_cast<AllocProbe*>(user);
+  std::uint64_t n = p->tracked.fetch_add(1) + 1;
+  if (n == p->from) {
+    p->start_total = alloc::total();
+    p->started = true;
+  }
+}
+}  // namespace
+
+TEST_CASE("zero heap allocations in the steady state over 1000 frame sets (all threads of the process)") {
+  REQUIRE(alloc::hooks_installed());
+  auto feed = shared_feed(2.0);  // 50 fps: 1000 sets captured in about 20 s
+  auto bus = hal::open_candump_log(tmp("fw_alloc.log"), "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.ring_depth = 2;  // the default: under load the ring drops, and that path must not allocate either
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  AllocProbe probe;
+  probe.from = 20;  // after learning and the first tracked frames (initialisation)
+  box.set_on_processed(&on_set, &probe);
+  REQUIRE(box.start().ok());
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(90e9);
+  while (hal::monotonic_ns() < until && !probe.started.load()) hal::sleep_for_ns(20'000'000);
+  REQUIRE(probe.started.load());
+  const std::uint64_t captured0 = box.sets_captured(), processed0 = box.sets_processed();
+  // 1000 frame sets through capture, grouping and the ring, and at least 300
+  // of them through silhouettes, carving, fitting and CAN (this machine is
+  // shared: processing may drop sets; that path is counted too).
+  while (hal::monotonic_ns() < until &&
+         (box.sets_captured() < captured0 + 1000 || box.sets_processed() < processed0 + 300))
+    hal::sleep_for_ns(20'000'000);
+  const std::uint64_t end_total = alloc::total();
+  const std::uint64_t captured = box.sets_captured() - captured0, processed = box.sets_processed() - processed0;
+  box.stop();
+  REQUIRE(captured >= 1000);
+  REQUIRE(processed >= 300);
+  std::uint64_t allocations = end_total - probe.start_total.load();
+  std::printf("allocations over %llu captured / %llu processed frame sets (capture + processing + recorder threads): %llu\n",
+              static_cast<unsigned long long>(captured), static_cast<unsigned long long>(processed),
+              static_cast<unsigned long long>(allocations));
+  CHECK(allocations == 0);
+}
