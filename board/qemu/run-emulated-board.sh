@@ -66,7 +66,9 @@ if [[ -z "$accel_name" ]]; then
   if [[ -r /dev/kvm && -w /dev/kvm ]] && grep -qwE 'vmx|svm' /proc/cpuinfo; then accel_name=kvm; fi
 fi
 if [[ $accel_name == kvm ]]; then accel=(-accel kvm -cpu host); else accel=(-accel tcg,thread=multi -cpu max); fi
-cmdline="console=ttyS0 panic=-1 quiet loglevel=4 hullcap_tests=${tests// /,} hullcap_seconds=$seconds"
+# HULLCAP_BOARD_APPEND: more guest settings (hullcap_repeat=N
+# hullcap_motion_seconds=S ..., see guest/tests.sh).
+cmdline="console=ttyS0 panic=-1 quiet loglevel=4 hullcap_tests=${tests// /,} hullcap_seconds=$seconds ${HULLCAP_BOARD_APPEND:-}"
 echo "run-emulated-board: kernel $kver, accel $accel_name, ${cpus} vCPU, ${memory} MB, tests: $tests"
 timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 "${accel[@]}" -smp "$cpus" -m "$memory" \
   -kernel "$kernel_dir/root/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio" \
