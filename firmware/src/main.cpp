@@ -341,7 +341,7 @@ int main(int argc, char** argv) {
     }
     bus = bus ? hal::open_tee(std::move(bus), std::move(l.value())) : std::move(l.value());
   }
-  if (o.bench) cfg.latency_log_capacity = 1 << 20;
+  if (o.bench || !o.json.empty()) cfg.latency_log_capacity = 1 << 20;
 
   hal::Watchdog watchdog;
   if (auto st = watchdog.init({extras.watchdog_device, extras.watchdog_timeout_s}); !st.ok())
