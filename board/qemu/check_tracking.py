@@ -63,7 +63,11 @@ def main():
     ap.add_argument("--until", type=float, default=1e18, help="only groups captured before this time (s)")
     a = ap.parse_args()
 
-    times, poses = load_feed(a.feed_log)
+    try:
+        times, poses = load_feed(a.feed_log)
+    except OSError as e:
+        print(f"TRACK-CHECK pairing FAIL the feed's log: {e}")
+        return 1
     truth = load_truth(a.truth)
     with open(a.decoded) as f:
         rows = list(csv.DictReader(f))

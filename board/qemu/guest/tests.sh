@@ -227,13 +227,16 @@ if wants loop || wants faults; then
       ) >> $out/box.events 2>&1
     fi
     alive=no; [ -d /proc/$box ] && alive=yes
+    feed_alive=no; [ -d /proc/$feed ] && feed_alive=yes
     kill -TERM $box 2>/dev/null
     wait $box; box_status=$?
     sleep 1
     kill $dump; wait $dump 2>/dev/null
     kill $feed; wait $feed 2>/dev/null
     echo "box: hullcapd exit $box_status (alive before SIGTERM: $alive) at $(now)" >> $out/box.events
-    if [ $alive = yes ] && [ $box_status = 0 ]; then
+    if [ $feed_alive = no ]; then
+      verdict=FAIL; detail="the vivid feed was not running at the end: $(tail -1 $out/box.feed.stderr)"
+    elif [ $alive = yes ] && [ $box_status = 0 ]; then
       verdict=PASS; detail="ran until SIGTERM, exit 0"
     else
       verdict=FAIL; detail="alive before SIGTERM: $alive, exit $box_status: $(tail -1 $out/box.hullcapd.log)"
