@@ -356,26 +356,28 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
       flags[i] = static_cast<std::uint8_t>((d >= ti) | ((pq < m) << 1) | ((d16 >= static_cast<std::uint16_t>(ti * ash)) << 2) |
                                            ((d16 >= static_cast<std::uint16_t>(ti * lf)) << 3));
     }
-    // Pass 2: per pixel pair, the paper's rule on 32-bit words of flags.
+    // Pass 2: per pixel pair, the paper's rule (byte lanes; vectorizes).
     std::uint8_t* __restrict mrow = mask.row(y);
-    std::uint32_t candidates = 0;
+    std::uint8_t* __restrict cand = cand_.data();
+    const std::uint8_t* __restrict fl = flags;
+    const std::uint8_t bigm = static_cast<std::uint8_t>(big_mask ? 8u : 0u);
+    std::uint8_t candidates = 0;
     for (int j = 0; j < pairs; ++j) {
-      std::uint32_t w;
-      std::memcpy(&w, flags + 4 * j, 4);
-      const std::uint32_t fy0 = w & 1u, fu = (w >> 8) & 1u, fy1 = (w >> 16) & 1u, fv = (w >> 24) & 1u;
-      const std::uint32_t uv_any = fu | fv;
-      const std::uint32_t big0 = (w >> 3) & big_mask, big1 = (w >> 19) & big_mask;
+      const std::uint8_t y0 = fl[4 * j], u = fl[4 * j + 1], y1 = fl[4 * j + 2], v = fl[4 * j + 3];
+      const std::uint8_t fy0 = y0 & 1u, fu = u & 1u, fy1 = y1 & 1u, fv = v & 1u;
+      const std::uint8_t uv_any = fu | fv;
+      const std::uint8_t big0 = (y0 & bigm) ? 1u : 0u, big1 = (y1 & bigm) ? 1u : 0u;
       // 4:2:2: the pair shares U and V. When only one pixel's Y fails, a
       // chroma difference is that pixel's (the camera averaged it in), so the
       // other, whose Y matches the background, is not made foreground by it.
-      const std::uint32_t uv_both = fu & fv;
-      const std::uint32_t fg0 = (uv_both & (fy0 | (fy1 ^ 1u))) | (fy0 & uv_any) | big0;
-      const std::uint32_t fg1 = (uv_both & (fy1 | (fy0 ^ 1u))) | (fy1 & uv_any) | big1;
-      const std::uint16_t out = static_cast<std::uint16_t>((0u - fg0) & 0xFFu) | static_cast<std::uint16_t>((0u - fg1) & 0xFF00u);
-      std::memcpy(mrow + 2 * j, &out, 2);
-      const std::uint32_t cand = ((fg0 & (w >> 1)) | (fg1 & (w >> 17))) & 1u;
-      cand_[j] = static_cast<std::uint8_t>(cand);
-      candidates |= cand;
+      const std::uint8_t uv_both = fu & fv;
+      const std::uint8_t fg0 = static_cast<std::uint8_t>((uv_both & (fy0 | (fy1 ^ 1u))) | (fy0 & uv_any) | big0);
+      const std::uint8_t fg1 = static_cast<std::uint8_t>((uv_both & (fy1 | (fy0 ^ 1u))) | (fy1 & uv_any) | big1);
+      mrow[2 * j] = static_cast<std::uint8_t>(0u - fg0);
+      mrow[2 * j + 1] = static_cast<std::uint8_t>(0u - fg1);
+      const std::uint8_t c = static_cast<std::uint8_t>((fg0 & (y0 >> 1)) | (fg1 & (y1 >> 1))) & 1u;
+      cand[j] = c;
+      candidates |= c;
     }
     std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
     if (shadow_rows_[y]) {
@@ -385,7 +387,6 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
     if (rule == ShadowRule::kOff || !(candidates & 1u)) continue;
     // Shadow test on the foreground pixels that are darker than expected
     // (skipping 8 pairs at a time where there is none).
-    const std::uint8_t* cand = cand_.data();
     for (int j = 0; j < pairs; ++j) {
       if ((j & 7) == 0 && j + 8 <= pairs && load64(cand + j) == 0) {
         j += 7;
