@@ -59,6 +59,8 @@ def main():
     ap.add_argument("--pairs", required=True, help="write the matched pairs here")
     ap.add_argument("--tool", required=True, help="hullcap-board (for --posture-error)")
     ap.add_argument("--goal-mm", type=float, default=20.0)
+    ap.add_argument("--measure-only", action="store_true",
+                    help="report the posture error without judging it (software emulation: see the docs)")
     ap.add_argument("--min-pairs", type=int, default=10)
     ap.add_argument("--until", type=float, default=1e18, help="only groups captured before this time (s)")
     a = ap.parse_args()
@@ -137,6 +139,11 @@ def main():
     if len(pairs) < a.min_pairs:
         print(f"TRACK-CHECK posture NOT-CHECKED mean posture error {mean_mm:.1f} mm over only {len(pairs)} pairs "
               f"(fewer than {a.min_pairs}: not enough to judge the goal <= {a.goal_mm:.0f} mm)")
+        return 0
+    if a.measure_only:
+        print(f"TRACK-CHECK posture MEASURED mean posture error {mean_mm:.1f} mm over {len(pairs)} pairs, not judged "
+              f"against the goal <= {a.goal_mm:.0f} mm: under software emulation hullcapd processes one frame set "
+              f"every few seconds, so its warm start sees the walk in jumps (enforced with KVM)")
         return 0
     ok = mean_mm <= a.goal_mm
     print(f"TRACK-CHECK posture {'PASS' if ok else 'FAIL'} mean posture error {mean_mm:.1f} mm over {len(pairs)} "

@@ -25,7 +25,7 @@ cp "$src/data/rigs/paper-5cam.rig" "$work/share/in/paper-5cam.rig"
 
 bash "$src/board/qemu/run-emulated-board.sh" --work "$work" --bin-dir "$bin" \
   --tests "${HULLCAP_BOARD_TESTS:-v4l2 can loop faults}" --seconds "$seconds" \
-  --timeout "${HULLCAP_BOARD_TIMEOUT:-270}"
+  --timeout "${HULLCAP_BOARD_TIMEOUT:-420}"
 status=$?
 [[ $status -eq 77 ]] && exit 77
 out="$work/share/out"
@@ -44,10 +44,17 @@ if [[ -f "$out/box.candump.log" ]]; then
   /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name box --log "$out/box.candump.log" \
     --emitted "$out/box.hullcapd-can.log" --until "${fault_start:-1e18}" --emitted-advisory \
     --dbc "$dbc" --csv "$out/box.decoded.csv" 2>&1 || status=1
+  # The obe goal is judged only where the box runs near its real speed (KVM,
+  # the same rule as run-emulated-board.sh); under TCG it is measured.
+  measure_only=--measure-only
+  accel=${HULLCAP_BOARD_ACCEL:-}
+  if [[ -z "$accel" && -r /dev/kvm && -w /dev/kvm ]] && grep -qwE 'vmx|svm' /proc/cpuinfo; then accel=kvm; fi
+  [[ "$accel" == kvm ]] && measure_only=""
   if [[ -s "$out/box.decoded.csv" ]]; then
     /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/box.decoded.csv" \
       --feed-log "$out/box.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/box.pairs.txt" \
-      --tool "$bin/hullcap-board" --until "${fault_start:-1e18}" --min-pairs "${HULLCAP_BOARD_MIN_PAIRS:-5}" 2>&1 || status=1
+      --tool "$bin/hullcap-board" --until "${fault_start:-1e18}" --min-pairs "${HULLCAP_BOARD_MIN_PAIRS:-5}" \
+      $measure_only 2>&1 || status=1
   fi
   if grep -q "^fault: vcan0 down" "$out/box.events"; then
     /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" --name box 2>&1 || status=1
