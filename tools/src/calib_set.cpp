@@ -176,12 +176,21 @@ Result<CalibrationReport> run_calibration(const std::string& set_dir, const Rig&
     }
     shots.push_back(std::move(s));
   }
-  auto ext = calibrate_extrinsics(cams, shots, options.extrinsics);
+  ExtrinsicsOptions eo = options.extrinsics;
+  eo.intrinsics_sigma.clear();
+  for (size_t c = 0; c < nc; ++c) {
+    const Intrinsics& k = cams[c].intrinsics;
+    eo.intrinsics_sigma.push_back(rep.cameras[c].intrinsics_calibrated && rep.cameras[c].intrinsics.sigma.minCoeff() > 0
+                                      ? rep.cameras[c].intrinsics.sigma
+                                      : Eigen::Vector4d(0.02 * k.fx, 0.02 * k.fy, 10, 10));
+  }
+  auto ext = calibrate_extrinsics(cams, shots, eo);
   if (!ext) return ext.error();
   bar.update(++done);
   bar.finish();
   for (size_t c = 0; c < nc; ++c) {
     cams[c].world_T_camera = ext->world_T_camera[c];
+    cams[c].intrinsics = ext->intrinsics[c];
     rep.cameras[c].extrinsics_rms_px = ext->rms_px[c];
     rep.cameras[c].extrinsics_points = ext->points[c];
   }

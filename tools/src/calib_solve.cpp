@@ -185,7 +185,9 @@ Result<IntrinsicsResult> calibrate_intrinsics(const std::string& camera_name, co
   if (!board.coplanar()) flags |= cv::CALIB_USE_INTRINSIC_GUESS;  // non-planar object: needs the guess
   std::vector<cv::Mat> rvecs, tvecs;
   const cv::TermCriteria criteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 200, 1e-12);
-  res.rms_px = cv::calibrateCamera(obj, img, cv::Size(guess.width, guess.height), k, dist, rvecs, tvecs, flags, criteria);
+  cv::Mat std_intr, std_extr, per_view_err;
+  res.rms_px = cv::calibrateCamera(obj, img, cv::Size(guess.width, guess.height), k, dist, rvecs, tvecs, std_intr,
+                                   std_extr, per_view_err, flags, criteria);
   // One round of outlier rejection: corners the detector misplaced (a
   // square cut by an edge, a blurred corner) would pull the lens model.
   std::vector<double> errs;
@@ -229,10 +231,12 @@ Result<IntrinsicsResult> calibrate_intrinsics(const std::string& camera_name, co
     img = std::move(i3);
     res.views_used = static_cast<int>(obj.size());
     if (res.views_used < 3) return make_error(camera_name, "intrinsics", "too few consistent views after outlier rejection");
-    res.rms_px = cv::calibrateCamera(obj, img, cv::Size(guess.width, guess.height), k, dist, rvecs, tvecs,
-                                     flags | cv::CALIB_USE_INTRINSIC_GUESS, criteria);
+    res.rms_px = cv::calibrateCamera(obj, img, cv::Size(guess.width, guess.height), k, dist, rvecs, tvecs, std_intr,
+                                     std_extr, per_view_err, flags | cv::CALIB_USE_INTRINSIC_GUESS, criteria);
   }
   res.outliers = dropped;
+  if (std_intr.total() >= 4)
+    res.sigma = Eigen::Vector4d(std_intr.at<double>(0), std_intr.at<double>(1), std_intr.at<double>(2), std_intr.at<double>(3));
   Intrinsics& out = res.intrinsics;
   out = guess;
   out.fx = k.at<double>(0, 0);
@@ -377,14 +381,50 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
       return make_error(cameras[static_cast<size_t>(c)].name, "extrinsics",
                         "no chain of shared targets links this camera to the world-placed target");
 
-  // Joint refinement. Parameters: 6 per camera, 6 per free shot (rotation
-  // increment left-multiplied, translation increment).
-  std::vector<int> cam_block(static_cast<size_t>(nc)), shot_block(static_cast<size_t>(ns), -1);
+  // Objects standing on the floor: keep only their heading and place.
+  for (int s = 0; s < ns; ++s)
+    if (shots[static_cast<size_t>(s)].target.on_floor) {
+      Eigen::Isometry3d& t = res.world_T_target[static_cast<size_t>(s)];
+      const double yaw = std::atan2(t.linear()(1, 0), t.linear()(0, 0));
+      t.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+      t.translation().z() = 0;
+    }
+
+  // Joint refinement. Parameters: 6 per camera pose, 4 per camera for fx fy
+  // cx cy (with the intrinsics calibration as a prior: a camera's focal
+  // length and its distance trade off in one view, the object's known
+  // heights across many places pin it, as in Tsai's non-coplanar method),
+  // 6 per free shot, 3 per floor-standing shot (heading, x, y). Rotation
+  // increments are left-multiplied (world axes), translations added.
+  std::vector<int> cam_block(static_cast<size_t>(nc)), intr_block(static_cast<size_t>(nc), -1),
+      shot_block(static_cast<size_t>(ns), -1);
   int np = 0;
   for (int c = 0; c < nc; ++c) cam_block[static_cast<size_t>(c)] = (np += 6) - 6;
+  if (options.refine_intrinsics)
+    for (int c = 0; c < nc; ++c) intr_block[static_cast<size_t>(c)] = (np += 4) - 4;
   for (int s = 0; s < ns; ++s)
     if (!shots[static_cast<size_t>(s)].target.world_placed && shot_known[static_cast<size_t>(s)])
       shot_block[static_cast<size_t>(s)] = (np += 6) - 6;
+  std::vector<bool> frozen(static_cast<size_t>(np), false);
+  for (int s = 0; s < ns; ++s)
+    if (shot_block[static_cast<size_t>(s)] >= 0 && shots[static_cast<size_t>(s)].target.on_floor)
+      for (int j : {0, 1, 5}) frozen[static_cast<size_t>(shot_block[static_cast<size_t>(s)] + j)] = true;
+  std::vector<Eigen::Vector4d> sigma(static_cast<size_t>(nc));
+  for (int c = 0; c < nc; ++c) {
+    const Intrinsics& k = cameras[static_cast<size_t>(c)].intrinsics;
+    sigma[static_cast<size_t>(c)] = static_cast<size_t>(c) < options.intrinsics_sigma.size()
+                                        ? options.intrinsics_sigma[static_cast<size_t>(c)]
+                                        : Eigen::Vector4d(0.02 * k.fx, 0.02 * k.fy, 10, 10);
+    sigma[static_cast<size_t>(c)] = sigma[static_cast<size_t>(c)].cwiseMax(1e-6);
+  }
+  constexpr double kObservationSigmaPx = 0.1;  // corner accuracy measured in the studio
+  auto apply_intrinsics = [](Camera cam, const double* d) {
+    cam.intrinsics.fx += d[0];
+    cam.intrinsics.fy += d[1];
+    cam.intrinsics.cx += d[2];
+    cam.intrinsics.cy += d[3];
+    return cam;
+  };
   std::vector<Camera> cams = cameras;
   for (int c = 0; c < nc; ++c) cams[static_cast<size_t>(c)].world_T_camera = res.world_T_camera[static_cast<size_t>(c)];
   std::vector<Eigen::Isometry3d> targets = res.world_T_target;
@@ -409,10 +449,21 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
     offset.push_back(nr);
     nr += 2 * v.px.size();
   }
+  const size_t n_obs = nr;
+  if (options.refine_intrinsics) nr += 4 * static_cast<size_t>(nc);  // the priors
   auto residuals = [&](const std::vector<Camera>& cs, const std::vector<Eigen::Isometry3d>& ts, Eigen::VectorXd& r) {
     r.resize(static_cast<Eigen::Index>(nr));
     for (size_t i = 0; i < views.size(); ++i)
       view_residual(views[i], cs[static_cast<size_t>(views[i].cam)], ts[static_cast<size_t>(views[i].shot)], r.data() + offset[i]);
+    if (options.refine_intrinsics)
+      for (int c = 0; c < nc; ++c) {
+        const Intrinsics& a = cs[static_cast<size_t>(c)].intrinsics;
+        const Intrinsics& b = cameras[static_cast<size_t>(c)].intrinsics;
+        const Eigen::Vector4d d(a.fx - b.fx, a.fy - b.fy, a.cx - b.cx, a.cy - b.cy);
+        for (int j = 0; j < 4; ++j)
+          r(static_cast<Eigen::Index>(n_obs + 4 * static_cast<size_t>(c) + static_cast<size_t>(j))) =
+              kObservationSigmaPx * d(j) / sigma[static_cast<size_t>(c)](j);
+      }
   };
   auto weights = [&](const Eigen::VectorXd& r) {
     Eigen::VectorXd w(r.size());
@@ -430,7 +481,10 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
     }
     return c;
   };
-  auto rms_of = [](const Eigen::VectorXd& r) { return r.size() ? std::sqrt(r.squaredNorm() / (r.size() / 2)) : 0.0; };
+  auto rms_of = [&](const Eigen::VectorXd& r) {
+    const Eigen::Index n = static_cast<Eigen::Index>(n_obs);
+    return n ? std::sqrt(r.head(n).squaredNorm() / static_cast<double>(n / 2)) : 0.0;
+  };
 
   Eigen::VectorXd r;
   residuals(cams, targets, r);
@@ -443,12 +497,14 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
     Eigen::MatrixXd jac = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(nr), np);
     for (size_t i = 0; i < views.size(); ++i) {
       const View& v = views[i];
-      const int blocks[2] = {cam_block[static_cast<size_t>(v.cam)], shot_block[static_cast<size_t>(v.shot)]};
+      const int blocks[3] = {cam_block[static_cast<size_t>(v.cam)], shot_block[static_cast<size_t>(v.shot)],
+                             intr_block[static_cast<size_t>(v.cam)]};
       std::vector<double> rp(2 * v.px.size()), rm(2 * v.px.size());
-      for (int b = 0; b < 2; ++b) {
+      for (int b = 0; b < 3; ++b) {
         if (blocks[b] < 0) continue;
-        for (int j = 0; j < 6; ++j) {
-          const double h = 1e-6;
+        for (int j = 0; j < (b == 2 ? 4 : 6); ++j) {
+          if (frozen[static_cast<size_t>(blocks[b] + j)]) continue;
+          const double h = b == 2 ? 1e-4 : 1e-6;
           double delta[6] = {0, 0, 0, 0, 0, 0};
           for (int sign = 0; sign < 2; ++sign) {
             delta[j] = sign == 0 ? h : -h;
@@ -456,8 +512,10 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
             Eigen::Isometry3d tgt = targets[static_cast<size_t>(v.shot)];
             if (b == 0)
               cam.world_T_camera = apply(cam.world_T_camera, delta);
-            else
+            else if (b == 1)
               tgt = apply(tgt, delta);
+            else
+              cam = apply_intrinsics(cam, delta);
             view_residual(v, cam, tgt, sign == 0 ? rp.data() : rm.data());
           }
           for (size_t k = 0; k < rp.size(); ++k)
@@ -465,10 +523,20 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
         }
       }
     }
+    if (options.refine_intrinsics)
+      for (int c = 0; c < nc; ++c)
+        for (int j = 0; j < 4; ++j)
+          jac(static_cast<Eigen::Index>(n_obs + 4 * static_cast<size_t>(c) + static_cast<size_t>(j)),
+              intr_block[static_cast<size_t>(c)] + j) = kObservationSigmaPx / sigma[static_cast<size_t>(c)](j);
     const Eigen::VectorXd w = weights(r);
     const Eigen::MatrixXd jtw = jac.transpose() * w.asDiagonal();
-    const Eigen::MatrixXd h = jtw * jac;
-    const Eigen::VectorXd g = jtw * r;
+    Eigen::MatrixXd h = jtw * jac;
+    Eigen::VectorXd g = jtw * r;
+    for (int j = 0; j < np; ++j)
+      if (frozen[static_cast<size_t>(j)]) {
+        h(j, j) = 1.0;
+        g(j) = 0.0;
+      }
     bool improved = false;
     for (int tries = 0; tries < 10 && !improved; ++tries) {
       Eigen::MatrixXd a = h;
@@ -476,9 +544,12 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
       const Eigen::VectorXd step = -a.ldlt().solve(g);
       std::vector<Camera> cs = cams;
       std::vector<Eigen::Isometry3d> ts = targets;
-      for (int c = 0; c < nc; ++c)
+      for (int c = 0; c < nc; ++c) {
         cs[static_cast<size_t>(c)].world_T_camera =
             apply(cs[static_cast<size_t>(c)].world_T_camera, step.data() + cam_block[static_cast<size_t>(c)]);
+        if (intr_block[static_cast<size_t>(c)] >= 0)
+          cs[static_cast<size_t>(c)] = apply_intrinsics(cs[static_cast<size_t>(c)], step.data() + intr_block[static_cast<size_t>(c)]);
+      }
       for (int s = 0; s < ns; ++s)
         if (shot_block[static_cast<size_t>(s)] >= 0)
           ts[static_cast<size_t>(s)] = apply(ts[static_cast<size_t>(s)], step.data() + shot_block[static_cast<size_t>(s)]);
@@ -506,6 +577,8 @@ Result<ExtrinsicsResult> calibrate_extrinsics(const std::vector<Camera>& cameras
     p.linear() = Eigen::Quaterniond(p.linear()).normalized().toRotationMatrix();
     res.world_T_camera[static_cast<size_t>(c)] = p;
   }
+  res.intrinsics.clear();
+  for (const auto& c : cams) res.intrinsics.push_back(c.intrinsics);
   res.world_T_target = targets;
   res.rms_px.assign(static_cast<size_t>(nc), 0.0);
   res.points.assign(static_cast<size_t>(nc), 0);

@@ -46,6 +46,7 @@ struct IntrinsicsResult {
   int views_used = 0, views_total = 0;
   double coverage = 0;
   int outliers = 0;  // corners dropped (residual > max(0.3 px, 4 x median))
+  Eigen::Vector4d sigma = Eigen::Vector4d::Zero();  // standard deviations of fx fy cx cy (px), OpenCV's estimate
   std::vector<std::string> warnings;
 };
 
@@ -61,6 +62,7 @@ struct Shot {
 
 struct ExtrinsicsResult {
   std::vector<Eigen::Isometry3d> world_T_camera;
+  std::vector<Intrinsics> intrinsics;              // refined (equal to the input when not refined)
   std::vector<Eigen::Isometry3d> world_T_target;  // per shot
   std::vector<double> rms_px;                      // per camera, after refinement
   std::vector<int> points;                         // observations per camera
@@ -73,6 +75,8 @@ struct ExtrinsicsOptions {
   int min_points = 8;          // per camera and shot, to use a view
   double huber_px = 1.0;
   double face_fit_px = 0.3;    // a face's corners must fit a homography this well
+  bool refine_intrinsics = true;  // fx fy cx cy too, with intrinsics_sigma as the prior
+  std::vector<Eigen::Vector4d> intrinsics_sigma;  // per camera; missing: 2 % of f, 10 px
   int max_iterations = 100;
 };
 

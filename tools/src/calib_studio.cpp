@@ -57,6 +57,7 @@ StudioTargets studio_targets() {
   {
     st.tower.name = "box-1.6x1.6x2.0m";
     st.tower.world_placed = false;
+    st.tower.on_floor = true;
     const double half = 0.8, height = 2.0;
     const BoardSpec side{4, 5, 0.4, 0.3, "DICT_4X4_250", 0};
     const struct {

@@ -175,9 +175,10 @@ Result<Target> parse_target(std::string_view text, std::string_view source_view)
       if (w.size() != 2) return err(line_no, "'name' needs one word");
       t.name = std::string(w[1]);
     } else if (w[0] == "placement") {
-      if (w.size() != 2 || (w[1] != "world" && w[1] != "free"))
-        return err(line_no, "placement must be 'world' (points are world coordinates) or 'free'");
+      if (w.size() != 2 || (w[1] != "world" && w[1] != "free" && w[1] != "floor"))
+        return err(line_no, "placement must be 'world' (points are world coordinates), 'floor' or 'free'");
       t.world_placed = w[1] == "world";
+      t.on_floor = w[1] == "floor";
       placement = true;
     } else if (w[0] == "face") {
       if (!units) return err(line_no, "the 'units length=m' line must come before the first face");
@@ -241,7 +242,7 @@ std::string format_target(const Target& t) {
   std::ostringstream s;
   s << "hullcap-target 1\n# calibration target (docs/calibration.md); corner ids in OpenCV's ChArUco order\n"
     << "units length=m\nname " << (t.name.empty() ? "target" : t.name) << "\nplacement "
-    << (t.world_placed ? "world" : "free") << "\n";
+    << (t.world_placed ? "world" : t.on_floor ? "floor" : "free") << "\n";
   for (const auto& f : t.faces) {
     const BoardSpec& b = f.board;
     s << "\nface " << f.name << " charuco " << b.squares_x << " " << b.squares_y << " " << num(b.square_m) << " "

@@ -10,9 +10,11 @@
 //   hullcap-target 1
 //   units length=m
 //   name tower
-//   placement free            # world: the points ARE world coordinates (the
+//   placement floor           # world: the points ARE world coordinates (the
 //                             # floor board defines floor and origin); free:
-//                             # the object's pose is solved for
+//                             # the object's pose is solved for; floor: the
+//                             # object stands upright on the floor (its z = 0
+//                             # plane on the floor), x, y and heading solved for
 //   face north charuco 4 5 0.4 0.3 DICT_4X4_250 0   # squares x y, square, marker (m), dictionary, first marker id
 //   point 0 -0.4 0.8 1.6      # corner id (OpenCV's ChArUco numbering), x y z (m)
 //   ...                       # exactly (squares_x - 1) * (squares_y - 1) points
@@ -47,6 +49,8 @@ struct TargetFace {
 struct Target {
   std::string name;
   bool world_placed = false;  // placement world: points are world coordinates
+  bool on_floor = false;      // placement floor: stands upright on the floor (z = 0 at its base, z up),
+                              // position on the floor and heading unknown
   std::vector<TargetFace> faces;
   int point_count() const;
   // Index of (face, corner id) in the flattened point list.
