@@ -206,8 +206,8 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
     return make_error(kSource, "alpha_tol", "must be in (0, 4], got " + num(config.alpha_tol));
   if (!(config.alpha_shadow >= 1 && config.alpha_shadow <= 8))
     return make_error(kSource, "alpha_shadow", "must be in [1, 8], got " + num(config.alpha_shadow));
-  if (!(config.adaptation_alpha >= 0 && config.adaptation_alpha <= 0.25))
-    return make_error(kSource, "adaptation_alpha", "must be in [0, 0.25], got " + num(config.adaptation_alpha));
+  if (!(config.adaptation_alpha >= 0 && config.adaptation_alpha <= 0.5))
+    return make_error(kSource, "adaptation_alpha", "must be in [0, 0.5], got " + num(config.adaptation_alpha));
   if (config.learning_frames < 1 || config.learning_frames > 65535)
     return make_error(kSource, "learning_frames", "must be in [1, 65535], got " + std::to_string(config.learning_frames));
   if (!(config.min_threshold >= 0 && config.min_threshold <= 64))
@@ -241,9 +241,12 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
   alpha_shadow_q4_ = static_cast<std::uint16_t>(std::lround(config.alpha_shadow * 16.0));
   luma_factor_q4_ = static_cast<std::uint16_t>(std::lround(config.luma_only_factor * 16.0));
   update_.assign(static_cast<std::size_t>(width) * 2, 0);
-  // Per-update alpha for an update every update_interval frames.
+  // Per-update alpha for an update every update_interval frames (the
+  // interval shrinks until that alpha stays <= 0.5, the fixed-point limit).
+  update_interval_ = config.update_interval;
+  while (update_interval_ > 1 && 1.0 - std::pow(1.0 - config.adaptation_alpha, update_interval_) > 0.5) --update_interval_;
   alpha_q16_ = static_cast<std::int32_t>(
-      std::lround((1.0 - std::pow(1.0 - config.adaptation_alpha, config.update_interval)) * 65536.0));
+      std::lround((1.0 - std::pow(1.0 - config.adaptation_alpha, update_interval_)) * 65536.0));
   alpha_q16_ = std::min(alpha_q16_, 32767);
   min_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_min_ratio * 256.0));
   max_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_max_ratio * 256.0));
@@ -453,7 +456,7 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   if (config_.adapt && alpha_q16_ > 0) {
     std::uint8_t* __restrict upd = update_.data();
     const std::int32_t a = alpha_q16_;
-    const int k = config_.update_interval;
+    const int k = update_interval_;
     for (int y = static_cast<int>(frame_counter_ % static_cast<std::uint32_t>(k)); y < height_; y += k) {
       const std::uint8_t* m = mask.row(y);
       const std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;

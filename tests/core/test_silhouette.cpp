@@ -209,6 +209,8 @@ TEST_CASE("bad input: sizes, strides, order of calls, parameters") {
   cfg = {};
   cfg.adaptation_alpha = 0.9;
   CHECK_FALSE(bg.init(64, 48, cfg).ok());
+  cfg.adaptation_alpha = 0.5;  // the firmware setting's maximum
+  CHECK(bg.init(64, 48, cfg).ok());
   REQUIRE(bg.init(64, 48, {}).ok());
   std::vector<std::uint8_t> f(64 * 48 * 2, 100), small(32 * 24 * 2, 100);
   Image<std::uint8_t> mask(64, 48), small_mask(32, 24);

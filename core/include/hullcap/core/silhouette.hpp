@@ -64,7 +64,7 @@ enum class ShadowRule : std::uint8_t {
 struct BackgroundConfig {
   double alpha_tol = 0.9;          // tolerance factor of T_c (paper: < 1)
   double alpha_shadow = 1.2;       // T_s = alpha_shadow * T_Y (paper: 1.2); [1, 8]
-  double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}; [0, 0.25]
+  double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}; [0, 0.5]
   int learning_frames = 200;       // empty frames the caller means to give (info/validation)
   double min_threshold = 2.0;      // floor of T_c in 8-bit levels
   // Extension (0 = the paper's rule exactly): a pixel whose Y alone fails by
@@ -178,6 +178,7 @@ class BackgroundModel {
   std::vector<std::uint8_t> update_;  // per row scratch: YUYV bytes to adapt
   std::vector<std::uint8_t> cand_;    // per row scratch: pairs to test for shadow
   std::uint32_t frame_counter_ = 0;
+  int update_interval_ = 4;  // effective interval (smaller when alpha is large)
   std::uint16_t alpha_shadow_q4_ = 19;
   std::uint16_t luma_factor_q4_ = 24;
   MaskPostProcessor post_;
