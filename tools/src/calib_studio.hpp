@@ -30,7 +30,7 @@ struct StudioTargets {
 StudioTargets studio_targets();
 
 struct StudioRenderOptions {
-  int views = 12;          // intrinsics views per camera
+  int views = 20;          // intrinsics views per camera
   int supersample = 3;
   double noise_sigma = 1.5;
   unsigned long seed = 1;

@@ -40,7 +40,8 @@ constexpr const char* kHelp =
     "--studio-check renders the targets through the truth rig (default: the project's rig) with exact\n"
     "  ground truth, calibrates from the pictures alone, and reports the worst camera's focal_err_pct,\n"
     "  principal_err_px, position_err_mm and rotation_err_deg (goals 0.5 %, 2 px, 5 mm, 0.2 deg);\n"
-    "  exit 1 when a goal is missed. --keep DIR keeps the rendered calibration set.\n"
+    "  exit 1 when a goal is missed. --views: intrinsics views per camera (default 20).\n"
+    "  --keep DIR keeps the rendered calibration set.\n"
     "Exit status: 0 ok, 1 goals missed, 2 bad input (one-line error, nothing written).\n";
 
 std::vector<std::string> split_names(const std::string& s) {
@@ -100,7 +101,7 @@ int studio_check(Args& args) {
   const std::string rig_path = args.value_or("rig", hal::default_rig_path());
   const auto cameras = args.value("cameras");
   StudioRenderOptions ro;
-  ro.views = static_cast<int>(args.integer("views", 3, 200).value_or(12));
+  ro.views = static_cast<int>(args.integer("views", 3, 200).value_or(20));
   ro.supersample = static_cast<int>(args.integer("supersample", 1, 8).value_or(3));
   ro.noise_sigma = args.number("noise", 0, 20).value_or(1.5);
   ro.seed = static_cast<unsigned long>(args.integer("seed", 0, 1L << 40).value_or(1));
@@ -188,7 +189,7 @@ int run_calibrate(Args& args) {
     const std::string rig_path = args.value_or("rig", hal::default_rig_path());
     const auto cameras = args.value("cameras");
     StudioRenderOptions ro;
-    ro.views = static_cast<int>(args.integer("views", 3, 200).value_or(12));
+    ro.views = static_cast<int>(args.integer("views", 3, 200).value_or(20));
     ro.supersample = static_cast<int>(args.integer("supersample", 1, 8).value_or(3));
     ro.noise_sigma = args.number("noise", 0, 20).value_or(1.5);
     ro.seed = static_cast<unsigned long>(args.integer("seed", 0, 1L << 40).value_or(1));
