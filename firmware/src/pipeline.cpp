@@ -112,6 +112,7 @@ void Pipeline::fault(const char* why) {
 Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig* rig) {
   config_ = config;
   bus_ = bus;
+  output_gate_ = can::OutputGate(config.can);
   boot_ns_ = hal::monotonic_ns();
   last_second_ns_ = last_heartbeat_ns_ = boot_ns_;
   state_ = BoxState::kBoot;
@@ -631,8 +632,21 @@ void Pipeline::process_set(const FrameSet& set) {
   sample.pose = pose_;
   sample.pose_valid = valid;
   if (bus_) {
-    int n = can::encode_pose_group(config_.can, sample, frames_);
-    if (n > 0) bus_->send_cycle(std::span<const can::CanFrame>(frames_.data(), std::size_t(n)));
+    // Free-running: every output_divider-th pose. SYNC-triggered: the
+    // newest pose once per output_divider-th SYNC received since the last
+    // set (so all frames of a cycle are one snapshot, as CANopen TPDOs).
+    bool send = output_gate_.on_frame();
+    if (config_.can.sync_trigger) {
+      can::CanFrame rx;
+      while (bus_->receive(rx, 0) > 0)
+        if (rx.id == config_.can.sync_id && (rx.flags & (can::kFlagExtended | can::kFlagRtr)) == 0 &&
+            output_gate_.on_sync())
+          send = true;
+    }
+    if (send) {
+      int n = can::encode_pose_group(config_.can, sample, frames_);
+      if (n > 0) bus_->send_cycle(std::span<const can::CanFrame>(frames_.data(), std::size_t(n)));
+    }
   }
   ++frame_counter_;
   const std::int64_t t_can = hal::monotonic_ns();

@@ -214,6 +214,8 @@ class Pipeline {
   fit::PostureTracker tracker_;
   body::Pose pose_ = body::Pose::Zero();
   std::array<can::CanFrame, can::kMaxGroupFrames> frames_{};
+  // can.output_divider / can.sync_trigger: which poses go on the bus.
+  can::OutputGate output_gate_{can::ProtocolConfig{}};
   std::uint8_t frame_counter_ = 0;
   int learned_sets_ = 0;
   bool tracking_lost_ = false;

@@ -393,3 +393,74 @@ TEST_CASE("zero heap allocations in the steady state over 1000 frame sets (all t
               static_cast<unsigned long long>(allocations));
   CHECK(allocations == 0);
 }
+
+namespace {
+// Reads what the box put on a socketpair bus: complete pose groups.
+struct BusReader {
+  can::ProtocolConfig pc;
+  can::GroupDecoder decoder{pc};
+  int groups = 0;
+  void drain(hal::CanBus& bus, int timeout_ms) {
+    can::CanFrame f;
+    while (bus.receive(f, timeout_ms) > 0) {
+      if (decoder.feed(f)) ++groups;
+      timeout_ms = 0;
+    }
+  }
+};
+}  // namespace
+
+TEST_CASE("CAN output rate: can.output_divider sends every n-th pose") {
+  auto feed = shared_feed(1.0);
+  auto pair = hal::open_socketpair({}, 1 << 20);
+  REQUIRE(pair.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.can.output_divider = 3;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, pair->a.get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  BusReader reader;
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 60) reader.drain(*pair->b, 10);
+  box.stop();
+  reader.drain(*pair->b, 50);
+  const auto processed = long(box.sets_processed());
+  std::printf("divider 3: %ld sets processed, %d groups on the bus\n", processed, reader.groups);
+  REQUIRE(processed >= 30);
+  CHECK(reader.groups <= (processed + 2) / 3);
+  CHECK(reader.groups >= processed / 3 - 2);
+}
+
+TEST_CASE("CAN output on SYNC: with can.sync_trigger a group goes out per SYNC frame, none without") {
+  auto feed = shared_feed(1.0);
+  auto pair = hal::open_socketpair({}, 1 << 20);
+  REQUIRE(pair.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.can.sync_trigger = true;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, pair->a.get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  BusReader reader;
+  // Let it learn and track for a while with no SYNC on the bus.
+  std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 25) reader.drain(*pair->b, 10);
+  const int without_sync = reader.groups;
+  // Then ten SYNCs, each given time to be answered.
+  can::CanFrame sync;
+  sync.id = can::kDefaultSyncId;
+  sync.len = 0;
+  int sent = 0;
+  for (int i = 0; i < 10; ++i) {
+    if (pair->b->send(sync) == 1) ++sent;
+    const std::uint64_t at = box.sets_processed();
+    until = hal::monotonic_ns() + std::int64_t(10e9);
+    while (hal::monotonic_ns() < until && box.sets_processed() < at + 3) reader.drain(*pair->b, 10);
+  }
+  box.stop();
+  reader.drain(*pair->b, 50);
+  std::printf("sync trigger: %d groups before any SYNC, %d SYNC sent, %d groups in all\n", without_sync, sent,
+              reader.groups);
+  CHECK(without_sync == 0);
+  CHECK(sent == 10);
+  CHECK(reader.groups == sent);
+}
