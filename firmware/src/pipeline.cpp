@@ -468,6 +468,15 @@ void Pipeline::send_heartbeat(std::int64_t now_ns) {
   can::encode_heartbeat(config_.can, hb, f);
   bus_->send(f);
   bus_->poll_events();
+  // Bus state changes (interface down, bus-off, back to active) go to the log.
+  const hal::BusState bs = bus_->state();
+  if (bs != last_bus_state_) {
+    if (bs == hal::BusState::kActive)
+      HLOG(Pipeline, Info, "CAN bus %s -> %s", hal::bus_state_name(last_bus_state_), hal::bus_state_name(bs));
+    else
+      HLOG(Pipeline, Warning, "CAN bus %s -> %s", hal::bus_state_name(last_bus_state_), hal::bus_state_name(bs));
+    last_bus_state_ = bs;
+  }
 }
 
 void Pipeline::update_second_stats(std::int64_t now_ns) {
@@ -545,6 +554,30 @@ void Pipeline::process_set(const FrameSet& set) {
   for (int k = 0; k < camera_count_; ++k)
     if (camera_state_[std::size_t(k)].load() == hal::CameraState::kStreaming) streaming |= 1u << k;
   const std::uint32_t all = (1u << camera_count_) - 1u;
+  // A camera the driver calls streaming but that delivers nothing (a driver
+  // dropping every buffer, a link carrying no frames) is as good as lost:
+  // flagged, logged, reported on CAN, and carving goes on without it.
+  const std::int64_t stall_ns = std::int64_t(config_.camera_stall_ms) * 1'000'000;
+  for (int k = 0; k < camera_count_; ++k) {
+    const auto i = std::size_t(k);
+    if (set.has(k)) {
+      if (stalled_[i]) {
+        stalled_[i] = false;
+        HLOG(Pipeline, Info, "camera %d: frames again after a stall", k);
+        send_event(can::EventCode::kCameraRestored, std::uint8_t(k), 0);
+      }
+      last_seen_ns_[i] = set.reference_ns;
+      continue;
+    }
+    if (!stalled_[i] && last_seen_ns_[i] != 0 && ((streaming >> k) & 1u) &&
+        set.reference_ns - last_seen_ns_[i] > stall_ns) {
+      stalled_[i] = true;
+      HLOG(Pipeline, Warning, "camera %d: streaming but no frames for %lld ms (stalled); carving with the others", k,
+           static_cast<long long>((set.reference_ns - last_seen_ns_[i]) / 1'000'000));
+      send_event(can::EventCode::kCameraFault, std::uint8_t(k), 1);
+    }
+    if (stalled_[i]) streaming &= ~(1u << k);
+  }
   BoxState s = state_.load();
 
   if (s == BoxState::kFault) {

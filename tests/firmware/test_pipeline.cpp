@@ -464,3 +464,36 @@ TEST_CASE("CAN output on SYNC: with can.sync_trigger a group goes out per SYNC f
   CHECK(sent == 10);
   CHECK(reader.groups == sent);
 }
+
+TEST_CASE("a camera that streams but delivers nothing (stalled) is treated as lost, then recovers") {
+  auto feed = shared_feed(1.0);
+  const std::string log = tmp("fw_stall.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.ring_depth = 2;  // the default: processed sets are recent ones
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(60e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 25) hal::sleep_for_ns(10'000'000);
+  REQUIRE(box.state() == fw::BoxState::kTracking);
+  // Camera 2 keeps "streaming" but its next 50 frames (2 s) never arrive.
+  std::int64_t n = feed->frame_at(hal::monotonic_ns()) + 2;
+  feed->skip_frames(2, std::uint64_t(n), 50);
+  bool saw_degraded = false;
+  while (hal::monotonic_ns() < until && feed->frame_at(hal::monotonic_ns()) < n + 45) {
+    if (box.state() == fw::BoxState::kDegraded) saw_degraded = true;
+    hal::sleep_for_ns(10'000'000);
+  }
+  // Frames again: back to tracking.
+  while (hal::monotonic_ns() < until && feed->frame_at(hal::monotonic_ns()) < n + 80) hal::sleep_for_ns(10'000'000);
+  const fw::BoxState end = box.state();
+  box.stop();
+  feed->skip_frames(2, 0, 0);
+  DecodedRun run = decode_log(log);
+  CHECK(saw_degraded);
+  CHECK(run.events_camera_fault >= 1);
+  CHECK(run.events_camera_restored >= 1);
+  CHECK(end == fw::BoxState::kTracking);
+}
