@@ -830,6 +830,48 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
 
 // --------------------------------------------------------- PostureTracker
 
+void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
+  const FitConfig& cfg = fitter_.config();
+  const Stage stage = cfg.mode == FitMode::kFull ? Stage::kMesh : Stage::kObe;
+  const int arms[2][4] = {{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
+                          {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
+  double best = report.cost;
+  bool changed = false;
+  int it = 0;
+  // One arm per frame, in turn: half the cost, and a stuck arm waits one frame.
+  reseed_turn_ ^= 1;
+  for (int a = 0; a < 2; ++a) {
+    if (cfg.arm_reseed_alternate && a != reseed_turn_) continue;
+    const auto& arm = arms[a];
+    std::array<bool, kDofs> mask{};
+    Pose q = out;
+    for (int k : arm) {
+      mask[k] = true;
+      q[k] = 0.0;
+    }
+    q[arm[1]] = 0.15;  // slightly away from the trunk
+    q[arm[3]] = 0.2;
+    // An arm already near the restart would only converge to the same place.
+    double away = 0;
+    for (int k : arm) away = std::max(away, std::abs(std::remainder(out[k] - q[k], 2 * kPi)));
+    if (away < cfg.arm_reseed_skip_rad) continue;
+    it += fitter_.fit_stage(stage, voxels, q, cfg.arm_reseed_iterations, &mask);
+    const double c = fitter_.cost(stage, voxels, q);
+    if (c < best * (1.0 - cfg.arm_reseed_margin)) {
+      best = c;
+      out = q;
+      changed = true;
+    }
+  }
+  if (changed) {
+    const int total = report.iterations + it;
+    fitter_.evaluate(stage, voxels, out, report);
+    report.iterations = total;
+  } else {
+    report.iterations += it;
+  }
+}
+
 Status PostureTracker::init(const body::BodyShape& shape, const FitConfig& config) {
   reset();
   return fitter_.init(shape, config);
@@ -868,6 +910,20 @@ Status PostureTracker::track(std::span<const Eigen::Vector3f> voxels, Pose& out,
       start += cfg.prediction_gain * velocity;
     }
     if (auto st = fitter_.fit(voxels, start, out, report); !st) return st;
+    if (cfg.track_hypotheses >= 2 && cfg.predict_constant_velocity && have_velocity_) {
+      // A second start, the previous pose itself: keeps the fit out of a
+      // wrong basin that a bad prediction led into.
+      Pose other;
+      FitReport other_report;
+      if (auto st = fitter_.fit(voxels, previous_, other, other_report); !st) return st;
+      const int it = report.iterations + other_report.iterations;
+      if (other_report.cost < report.cost) {
+        out = other;
+        report = other_report;
+      }
+      report.iterations = it;
+    }
+    if (cfg.arm_reseed_iterations > 0 && !report.lost) reseed_arms(voxels, out, report);
     if (report.lost) {
       // Loss detected: re-initialise on this very frame, keep the better fit.
       Pose again;

@@ -129,3 +129,35 @@ TEST_CASE("performer calibration finds a 10 % taller performer and longer legs")
     CHECK(leg == Approx(true_leg).epsilon(0.04));
   }
 }
+
+TEST_CASE("an arm stuck in a wrong place is restored by the per-frame arm re-seeding") {
+  // The failure seen on the rendered walks: the right arm folded into a hull
+  // bulge (shoulder flexed back, adducted, elbow bent) and kept there by the
+  // warm start. Re-seeding restarts each arm from hanging and keeps the
+  // restart when D is lower.
+  const body::BodyShape shape = body::default_body_shape();
+  const auto volume = fit_test::exact_volume(shape, walk_frame(2), 0.035);
+  body::Pose stuck = walk_frame(2);
+  stuck[body::kShoulderRFlexion] = -1.2;
+  stuck[body::kShoulderRAbduction] = -0.3;
+  stuck[body::kShoulderRRotation] = -0.9;
+  stuck[body::kElbowRFlexion] = 1.6;
+  body::clamp_to_bounds(stuck);
+  double error[2] = {0, 0};
+  for (int reseed = 0; reseed < 2; ++reseed) {
+    fit::FitConfig cfg;
+    cfg.mode = fit::FitMode::kFull;
+    cfg.arm_reseed_iterations = reseed ? 4 : 0;
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(shape, cfg));
+    tracker.inject_pose(stuck);
+    body::Pose out;
+    fit::FitReport report;
+    REQUIRE(tracker.track(volume, out, report));
+    CHECK_FALSE(report.initialized);  // restored by the re-seeding, not by a re-initialisation
+    error[reseed] = fit_test::posture_error(shape, walk_frame(2), out);
+  }
+  INFO("posture error without re-seeding " << error[0] * 1000 << " mm, with " << error[1] * 1000 << " mm");
+  CHECK(error[1] < 0.012);
+  CHECK(error[1] < 0.5 * error[0]);
+}

@@ -141,6 +141,41 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   if (auto st = voxels.init(carver.recommended_capacity()); !st) return st.error();
   fit::FitConfig fc = options.fit_config;
   fc.mode = options.mode;
+  if (const char* tweak = std::getenv("HULLCAP_FIT_TWEAK")) {
+    // Developer aid for sweeps: "name=value,name=value" overrides of FitConfig.
+    std::string t(tweak);
+    std::size_t pos = 0;
+    while (pos < t.size()) {
+      std::size_t end = t.find(',', pos);
+      if (end == std::string::npos) end = t.size();
+      const std::string item = t.substr(pos, end - pos);
+      const std::size_t eq = item.find('=');
+      if (eq != std::string::npos) {
+        const std::string key = item.substr(0, eq);
+        const double v = std::atof(item.c_str() + eq + 1);
+        if (key == "inside_weight") fc.inside_weight = v;
+        else if (key == "robust_scale_m") fc.robust_scale_m = v;
+        else if (key == "model_weight") fc.model_weight = v;
+        else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
+        else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;
+        else if (key == "obe_iterations") fc.obe_iterations = static_cast<int>(v);
+        else if (key == "mesh_iterations") fc.mesh_iterations = static_cast<int>(v);
+        else if (key == "full_mode_obe_iterations") fc.full_mode_obe_iterations = static_cast<int>(v);
+        else if (key == "prediction_gain") fc.prediction_gain = v;
+        else if (key == "max_step_rad") fc.max_step_rad = v;
+        else if (key == "max_step_m") fc.max_step_m = v;
+        else if (key == "track_hypotheses") fc.track_hypotheses = static_cast<int>(v);
+        else if (key == "weight_scale")
+          for (double& w : fc.segment_weights) w = 1.0 + (w - 1.0) * v;
+        else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
+        else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
+        else if (key == "arm_reseed_alternate") fc.arm_reseed_alternate = v != 0;
+        else if (key == "arm_reseed_skip_rad") fc.arm_reseed_skip_rad = v;
+        else if (key == "mesh_table_margin_m") fc.mesh_table_margin_m = v;
+      }
+      pos = end + 1;
+    }
+  }
   fit::PostureTracker tracker;
   if (auto st = tracker.init(seq.shape, fc); !st) return st.error();
 
@@ -224,6 +259,16 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     for (int k = 3; k < body::kDofs; ++k)
       asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
     fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+    if (std::getenv("HULLCAP_EVAL_DOFS")) {
+      // Developer aid: the DOFs with the largest error on this frame.
+      std::fprintf(stderr, "frame %d %.1f mm:", f, fr.error_mm);
+      for (int k = 0; k < body::kDofs; ++k) {
+        const double e = k < 3 ? (pose[k] - seq.truth[f][k]) * 1000.0
+                               : std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi) * 180.0 / std::numbers::pi;
+        if (std::abs(e) > 15.0) std::fprintf(stderr, " %.*s %+.0f", static_cast<int>(body::kDofTable[k].name.size()), body::kDofTable[k].name.data(), e);
+      }
+      std::fprintf(stderr, "\n");
+    }
     fr.ms_carve = t_carve;
     fr.ms_fit = t_fit;
     fr.voxels = static_cast<int>(voxels.size());

@@ -85,6 +85,17 @@ struct FitConfig {
   double max_step_m = 0.08;               // and the root position
   // Tracking.
   bool predict_constant_velocity = true;
+  // Starts tried per tracked frame (the lowest D wins): 1 = the prediction
+  // only; 2 = also the previous pose unpredicted.
+  int track_hypotheses = 1;
+  // Arm re-seeding per tracked frame: each arm is also restarted from its
+  // rest configuration (hanging) and fitted alone for this many iterations;
+  // the restart is kept when D is lower. Gets an arm out of a hull bulge
+  // or phantom volume it slid into. 0 = off.
+  int arm_reseed_iterations = 4;
+  bool arm_reseed_alternate = false;     // one arm per frame, in turn
+  double arm_reseed_skip_rad = 0.3;      // skip an arm whose DOFs are all this close to the restart
+  double arm_reseed_margin = 0.02;        // the restart must lower D by this fraction (docs/fitting.md)
   double prediction_gain = 0.7;           // fraction of last frame's velocity
   int init_headings = 8;                  // heading hypotheses at (re)initialisation
   int init_iterations = 25;               // LM iterations per init hypothesis
@@ -188,11 +199,13 @@ class PostureTracker {
   bool tracking() const { return have_previous_; }
 
  private:
+  void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
   body::Pose before_previous_ = body::Pose::Zero();
   bool have_previous_ = false;
   bool have_velocity_ = false;
+  int reseed_turn_ = 0;
 };
 
 // Performer calibration (paper section 5.2): estimate shape parameters
