@@ -356,6 +356,11 @@ void Pipeline::capture_loop() {
   std::array<pollfd, kMaxCameras> fds{};
   std::uint64_t notified = ring_.published();
   std::int64_t last_status_ns = 0;
+  // Newest frame arrival per camera: a camera the driver calls streaming
+  // but that delivers nothing for camera_stall_ms is flagged stalled.
+  std::array<std::int64_t, kMaxCameras> last_frame_ns{};
+  last_frame_ns.fill(hal::monotonic_ns());
+  const std::int64_t stall_ns = std::int64_t(config_.camera_stall_ms) * 1'000'000;
   while (!stop_.load(std::memory_order_relaxed)) {
     std::int64_t now = hal::monotonic_ns();
     bool any = false;
@@ -370,9 +375,19 @@ void Pipeline::capture_loop() {
         for (int drained = 0; drained < 8; ++drained) {
           rc = cam.dequeue(f, 0);
           if (rc != 0) break;
-          grouper_.add(k, f, hal::monotonic_ns());
+          last_frame_ns[ki] = hal::monotonic_ns();
+          grouper_.add(k, f, last_frame_ns[ki]);
           cam.requeue(f);
           any = true;
+        }
+        const bool stalled = now - last_frame_ns[ki] > stall_ns;
+        if (stalled != camera_stalled_[ki].load()) {
+          if (stalled)
+            HLOG(Camera, Warning, "%s: streaming but no frames for %lld ms (stalled); carving with the others",
+                 cam.name().c_str(), static_cast<long long>((now - last_frame_ns[ki]) / 1'000'000));
+          else
+            HLOG(Camera, Info, "%s: frames again after a stall", cam.name().c_str());
+          camera_stalled_[ki] = stalled;
         }
         if (rc == -ENODEV) {
           HLOG(Camera, Warning, "%s: lost (%s); carving with the others", cam.name().c_str(), cam.last_error().c_str());
@@ -396,6 +411,7 @@ void Pipeline::capture_loop() {
           if (cam.init(cc).ok() && cam.start().ok()) rc = 0;
         }
         if (rc == 0) {
+          last_frame_ns[ki] = hal::monotonic_ns();
           HLOG(Camera, Info, "%s: streaming again", cam.name().c_str());
           grouper_.set_expected(grouper_.expected() | (1u << k));
         }
@@ -555,28 +571,17 @@ void Pipeline::process_set(const FrameSet& set) {
     if (camera_state_[std::size_t(k)].load() == hal::CameraState::kStreaming) streaming |= 1u << k;
   const std::uint32_t all = (1u << camera_count_) - 1u;
   // A camera the driver calls streaming but that delivers nothing (a driver
-  // dropping every buffer, a link carrying no frames) is as good as lost:
-  // flagged, logged, reported on CAN, and carving goes on without it.
-  const std::int64_t stall_ns = std::int64_t(config_.camera_stall_ms) * 1'000'000;
+  // dropping every buffer, a link carrying no frames; flagged by the capture
+  // thread) is as good as lost: reported on CAN, carving goes on without it.
   for (int k = 0; k < camera_count_; ++k) {
     const auto i = std::size_t(k);
-    if (set.has(k)) {
-      if (stalled_[i]) {
-        stalled_[i] = false;
-        HLOG(Pipeline, Info, "camera %d: frames again after a stall", k);
-        send_event(can::EventCode::kCameraRestored, std::uint8_t(k), 0);
-      }
-      last_seen_ns_[i] = set.reference_ns;
-      continue;
+    const bool stalled = camera_stalled_[i].load();
+    if (stalled != stalled_[i]) {
+      stalled_[i] = stalled;
+      send_event(stalled ? can::EventCode::kCameraFault : can::EventCode::kCameraRestored, std::uint8_t(k),
+                 stalled ? 1u : 0u);
     }
-    if (!stalled_[i] && last_seen_ns_[i] != 0 && ((streaming >> k) & 1u) &&
-        set.reference_ns - last_seen_ns_[i] > stall_ns) {
-      stalled_[i] = true;
-      HLOG(Pipeline, Warning, "camera %d: streaming but no frames for %lld ms (stalled); carving with the others", k,
-           static_cast<long long>((set.reference_ns - last_seen_ns_[i]) / 1'000'000));
-      send_event(can::EventCode::kCameraFault, std::uint8_t(k), 1);
-    }
-    if (stalled_[i]) streaming &= ~(1u << k);
+    if (stalled) streaming &= ~(1u << k);
   }
   BoxState s = state_.load();
 

@@ -81,7 +81,7 @@ struct PipelineConfig {
   double group_max_wait_ms = 0;           // 0 = one frame period
   int min_cameras = 2;                    // fewer usable cameras: no carving (fault after a while)
   int reconnect_interval_ms = 500;
-  int camera_stall_ms = 500;              // a streaming camera silent this long counts as lost
+  int camera_stall_ms = 1000;             // a streaming camera silent this long counts as lost
   can::ProtocolConfig can;
   // Real time (optional): SCHED_FIFO priority (0 = normal scheduling) and
   // CPU pinning (-1 = any CPU) of the processing and capture threads.
@@ -224,9 +224,9 @@ class Pipeline {
 
   // Camera health, shared between threads.
   std::array<std::atomic<hal::CameraState>, kMaxCameras> camera_state_{};
-  // Per camera: capture time of the newest set it was in, and whether it is
-  // stalled (streaming, but no frames for camera_stall_ms).
-  std::array<std::int64_t, kMaxCameras> last_seen_ns_{};
+  // Per camera: stalled (streaming, but no frames for camera_stall_ms), as
+  // the capture thread sees it, and as last reported on CAN.
+  std::array<std::atomic<bool>, kMaxCameras> camera_stalled_{};
   std::array<bool, kMaxCameras> stalled_{};
   hal::BusState last_bus_state_ = hal::BusState::kActive;
   std::array<std::atomic<bool>, kMaxCameras> camera_event_pending_{};

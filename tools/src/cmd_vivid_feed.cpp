@@ -116,6 +116,7 @@ struct OutputNode {
   std::uint32_t bytesperline = 0;
   std::uint64_t written = 0;
   std::uint64_t no_free_buffer = 0;  // ticks where every buffer was still queued
+  bool gone = false;                 // the device was removed (a fault test): no longer fed
 
   ~OutputNode() {
     if (fd >= 0) {
@@ -189,6 +190,7 @@ struct OutputNode {
   // Copies a tightly packed YUYV frame into a free buffer and queues it.
   // Returns "" or the reason.
   std::string write(const std::uint8_t* yuyv, int width, int height, bool start_streaming) {
+    if (gone) return "";
     reclaim();
     int free_index = -1;
     for (int i = 0; i < count; ++i)
@@ -209,7 +211,16 @@ struct OutputNode {
     b.index = std::uint32_t(free_index);
     b.bytesused = sizeimage;
     b.field = V4L2_FIELD_NONE;
-    if (xioctl(fd, VIDIOC_QBUF, &b) < 0) return path + ": VIDIOC_QBUF: " + std::strerror(errno);
+    if (xioctl(fd, VIDIOC_QBUF, &b) < 0) {
+      if (errno == ENODEV) {
+        // vivid's disconnect control removes the whole instance, this output
+        // node with its capture node: feed the other cameras on.
+        gone = true;
+        std::fprintf(stderr, "hullcap vivid-feed: %s: device removed; no longer fed\n", path.c_str());
+        return "";
+      }
+      return path + ": VIDIOC_QBUF: " + std::strerror(errno);
+    }
     buffers[free_index].queued = true;
     ++written;
     if (start_streaming) {
