@@ -215,7 +215,16 @@ struct OutputNode {
       if (errno == ENODEV) {
         // vivid's disconnect control removes the whole instance, this output
         // node with its capture node: feed the other cameras on.
+        // vivid brings a removed device back only once every handle on it is
+        // closed: let go of the buffers and the node.
         gone = true;
+        for (auto& buf : buffers)
+          if (buf.data != MAP_FAILED) {
+            munmap(buf.data, buf.length);
+            buf.data = MAP_FAILED;
+          }
+        close(fd);
+        fd = -1;
         std::fprintf(stderr, "hullcap vivid-feed: %s: device removed; no longer fed\n", path.c_str());
         return "";
       }
