@@ -176,13 +176,32 @@ struct OutputNode {
     return "";
   }
 
+  // The device was removed (vivid's disconnect control takes the whole
+  // instance, this output node with its capture node). vivid brings it back
+  // only once every handle on it is closed: let go of the buffers and the
+  // node, and feed the other cameras on.
+  void let_go() {
+    gone = true;
+    for (auto& buf : buffers)
+      if (buf.data != MAP_FAILED) {
+        munmap(buf.data, buf.length);
+        buf.data = MAP_FAILED;
+      }
+    close(fd);
+    fd = -1;
+    std::fprintf(stderr, "hullcap vivid-feed: %s: device removed; no longer fed\n", path.c_str());
+  }
+
   // Takes back every buffer the driver has finished with.
   void reclaim() {
     for (;;) {
       v4l2_buffer b{};
       b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
       b.memory = V4L2_MEMORY_MMAP;
-      if (xioctl(fd, VIDIOC_DQBUF, &b) < 0) break;
+      if (xioctl(fd, VIDIOC_DQBUF, &b) < 0) {
+        if (errno == ENODEV) let_go();
+        break;
+      }
       if (b.index < std::uint32_t(count)) buffers[b.index].queued = false;
     }
   }
@@ -192,6 +211,7 @@ struct OutputNode {
   std::string write(const std::uint8_t* yuyv, int width, int height, bool start_streaming) {
     if (gone) return "";
     reclaim();
+    if (gone) return "";
     int free_index = -1;
     for (int i = 0; i < count; ++i)
       if (!buffers[i].queued) {
@@ -215,17 +235,7 @@ struct OutputNode {
       if (errno == ENODEV) {
         // vivid's disconnect control removes the whole instance, this output
         // node with its capture node: feed the other cameras on.
-        // vivid brings a removed device back only once every handle on it is
-        // closed: let go of the buffers and the node.
-        gone = true;
-        for (auto& buf : buffers)
-          if (buf.data != MAP_FAILED) {
-            munmap(buf.data, buf.length);
-            buf.data = MAP_FAILED;
-          }
-        close(fd);
-        fd = -1;
-        std::fprintf(stderr, "hullcap vivid-feed: %s: device removed; no longer fed\n", path.c_str());
+        let_go();
         return "";
       }
       return path + ": VIDIOC_QBUF: " + std::strerror(errno);
