@@ -1,6 +1,8 @@
 // Volume intersection over a voxel grid (carve.hpp; paper section 3.3).
 #include "hullcap/core/carve.hpp"
 
+#include "local_util.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -30,17 +32,8 @@ std::string mb(std::size_t bytes) {
   return buf;
 }
 
-std::string num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%g", v);
-  return buf;
-}
-
-inline std::uint64_t load64(const std::uint8_t* p) {
-  std::uint64_t w;
-  std::memcpy(&w, p, 8);
-  return w;
-}
+using detail::load64;
+using detail::num;
 
 // True when no byte of w is zero.
 inline bool all_bytes_nonzero(std::uint64_t w) {

@@ -2,6 +2,8 @@
 // (silhouette.hpp; paper section 3.2).
 #include "hullcap/core/silhouette.hpp"
 
+#include "local_util.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -14,17 +16,8 @@ namespace {
 
 constexpr const char* kSource = "silhouette";
 
-std::string num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%g", v);
-  return buf;
-}
-
-inline std::uint64_t load64(const std::uint8_t* p) {
-  std::uint64_t w;
-  std::memcpy(&w, p, 8);
-  return w;
-}
+using detail::load64;
+using detail::num;
 
 }  // namespace
 
