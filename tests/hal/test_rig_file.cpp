@@ -12,37 +12,19 @@
 #include <string>
 
 #include "hullcap/hal/file_io.hpp"
+#include "run_command.hpp"
 #include "hullcap/hal/rig_file.hpp"
 
 namespace {
 
 std::string tmp(const std::string& name) { return std::string(HULLCAP_TEST_TMP) + "/rig_file_" + name; }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+using hullcap::test::slurp;
 
 bool exists(const std::string& path) { return ::access(path.c_str(), F_OK) == 0; }
 
-struct Run {
-  int status;
-  std::string output;
-};
-
-Run run(const std::string& cmd) {
-  Run r{0, ""};
-  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
-  REQUIRE(p);
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int st = ::pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using hullcap::test::run;
+using Run = hullcap::test::CommandRun;
 
 const std::string kPaperJson = std::string(HULLCAP_SHARED_DIR) + "/benchmark/paper_rig.json";
 const std::string kHullcap = std::string(HULLCAP_BIN_DIR) + "/hullcap";

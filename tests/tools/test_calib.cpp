@@ -18,6 +18,7 @@
 #include "calib_target.hpp"
 #include "hullcap/core/json.hpp"
 #include "hullcap/hal/file_io.hpp"
+#include "run_command.hpp"
 #include "hullcap/hal/rig_file.hpp"
 
 namespace fs = std::filesystem;
@@ -26,29 +27,10 @@ using namespace hullcap::tools;
 
 namespace {
 
-struct Run {
-  int status;
-  std::string output;
-};
+using hullcap::test::run;
+using Run = hullcap::test::CommandRun;
 
-Run run(const std::string& cmd) {
-  Run r{0, ""};
-  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
-  REQUIRE(p);
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int st = ::pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+using hullcap::test::slurp;
 
 const std::string kHullcap = std::string(HULLCAP_BIN_DIR) + "/hullcap";
 std::string tmp(const std::string& name) { return std::string(HULLCAP_TEST_TMP) + "/calib_" + name; }
