@@ -281,6 +281,31 @@ TubeSpec limb(const SegmentShape& s, const ProfilePoint (&prof)[N], double cap0,
   return limb_tube(s, prof, N, cap0, cap1);
 }
 
+// An upright tube (axis +z, depth on x, width on y); lengths are fractions
+// of the segment length.
+struct UprightTubeFractions {
+  double pole0_z, length, exponent, round0, round1;
+};
+
+template <int N>
+TubeSpec upright_tube(const SegmentShape& s, const UprightTubeFractions& f,
+                      const ProfilePoint (&prof)[N]) {
+  TubeSpec t;
+  t.pole0 = Vector3d(0, 0, f.pole0_z * s.length);
+  t.axis = Vector3d(0, 0, 1);
+  t.e1 = Vector3d(1, 0, 0);
+  t.e2 = Vector3d(0, 1, 0);
+  t.length = f.length * s.length;
+  t.a = 0.5 * s.depth;
+  t.b = 0.5 * s.width;
+  t.exponent = f.exponent;
+  t.round0 = f.round0 * s.length;
+  t.round1 = f.round1 * s.length;
+  t.profile = prof;
+  t.profile_count = N;
+  return t;
+}
+
 }  // namespace
 
 void build_mesh(const BodyShape& shape, BodyMesh& m) {
@@ -290,51 +315,12 @@ void build_mesh(const BodyShape& shape, BodyMesh& m) {
     const SegmentShape& s = shape.segment[seg];
     TubeSpec t;
     switch (seg) {
-      case kPelvis: {
-        // From below the hip joints up to the lumbar joint; boxy (exponent 2.6).
-        t.pole0 = Vector3d(0, 0, -0.45 * s.length);
-        t.axis = Vector3d(0, 0, 1);
-        t.e1 = Vector3d(1, 0, 0);
-        t.e2 = Vector3d(0, 1, 0);
-        t.length = 1.5 * s.length;
-        t.a = 0.5 * s.depth;
-        t.b = 0.5 * s.width;
-        t.exponent = 2.6;
-        t.round0 = 0.5 * s.length;
-        t.round1 = 0.2 * s.length;
-        t.profile = kPelvisProfile;
-        t.profile_count = 3;
+      // Pelvis, trunk and head: upright tubes along the segment's z axis.
+      case kPelvis:  // from below the hip joints up to the lumbar joint; boxy
+        t = upright_tube(s, {-0.45, 1.5, 2.6, 0.5, 0.2}, kPelvisProfile);
         break;
-      }
-      case kTrunk: {
-        t.pole0 = Vector3d(0, 0, -0.05 * s.length);
-        t.axis = Vector3d(0, 0, 1);
-        t.e1 = Vector3d(1, 0, 0);
-        t.e2 = Vector3d(0, 1, 0);
-        t.length = 1.1 * s.length;
-        t.a = 0.5 * s.depth;
-        t.b = 0.5 * s.width;
-        t.exponent = 2.6;
-        t.round0 = 0.1 * s.length;
-        t.round1 = 0.3 * s.length;
-        t.profile = kTrunkProfile;
-        t.profile_count = 4;
-        break;
-      }
-      case kHead: {
-        t.pole0 = Vector3d(0, 0, -0.05 * s.length);
-        t.axis = Vector3d(0, 0, 1);
-        t.e1 = Vector3d(1, 0, 0);
-        t.e2 = Vector3d(0, 1, 0);
-        t.length = 1.05 * s.length;
-        t.a = 0.5 * s.depth;
-        t.b = 0.5 * s.width;
-        t.round0 = 0.05 * s.length;
-        t.round1 = 0.35 * s.length;
-        t.profile = kHeadProfile;
-        t.profile_count = 5;
-        break;
-      }
+      case kTrunk: t = upright_tube(s, {-0.05, 1.1, 2.6, 0.1, 0.3}, kTrunkProfile); break;
+      case kHead: t = upright_tube(s, {-0.05, 1.05, 2.0, 0.05, 0.35}, kHeadProfile); break;
       case kUpperArmL: case kUpperArmR: t = limb(s, kUpperArmProfile, 0.9, 0.3); break;
       case kForearmL: case kForearmR: t = limb(s, kForearmProfile, 0.2, 0.2); break;
       case kThighL: case kThighR: t = limb(s, kThighProfile, 0.5, 0.3); break;
