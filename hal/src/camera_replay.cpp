@@ -1,16 +1,23 @@
 // Replay backend: plays back a frame folder (the box's recorder, or frames
-// exported for it) as a camera, at the recording's own rate or as fast as
-// the consumer takes them.
+// exported for it) or a YUV4MPEG2 video file (hullcap y4m, ffmpeg) as a
+// camera, at the recording's own rate or as fast as the consumer takes them.
 //
-// Layout (docs/firmware.md, "Recordings"):
+// Layouts (docs/recording-and-replay.md):
 //   DIR/recording.txt      "width 640\nheight 480\nfps 25\ncameras 5\n"
 //   DIR/camK/NNNNNN.yuyv   raw YUYV 4:2:2, width*2 bytes per row, no header
+//   DIR/camK/NNNNNN.jpg    or JPEG frames (an MJPEG recording; decoded with
+//                          hal/mjpeg.hpp, a corrupt frame counted as an error)
+//   FILE.y4m               one camera's video (hal/y4m.hpp)
+//   DIR/camK.y4m           a folder of videos, one per camera (when DIR/camK/
+//                          does not exist); DIR/recording.txt is optional
 // Spec: replay:DIR?camera=K[&rate=native|fast][&loop=1][&sync=flash]
+//       replay:FILE.y4m[?rate=native|fast][&loop=1][&sync=flash]
 //   sync=flash: unsynchronized recordings (paper section 5.2) start at the
 //   first frame whose mean luminance jumps (a light flashed at the start).
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -23,6 +30,8 @@
 #include "hullcap/hal/camera_source.hpp"
 #include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/file_io.hpp"
+#include "hullcap/hal/mjpeg.hpp"
+#include "hullcap/hal/y4m.hpp"
 
 namespace hullcap::hal {
 namespace {
@@ -35,11 +44,23 @@ struct ReplayOptions {
   bool flash_sync = false;
 };
 
+bool ends_with(const std::string& s, std::string_view suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+bool is_directory(const std::string& path) {
+  struct stat st{};
+  return ::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
+}
+bool is_file(const std::string& path) {
+  struct stat st{};
+  return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
 Result<ReplayOptions> parse_location(std::string_view location) {
   ReplayOptions o;
   auto q = location.find('?');
   o.dir = std::string(location.substr(0, q));
-  if (o.dir.empty()) return make_error("replay:", "", "missing folder (replay:DIR?camera=0)");
+  if (o.dir.empty()) return make_error("replay:", "", "missing folder or file (replay:DIR?camera=0, replay:FILE.y4m)");
   if (q == std::string_view::npos) return o;
   std::string_view rest = location.substr(q + 1);
   while (!rest.empty()) {
@@ -82,7 +103,7 @@ class ReplayCamera final : public CameraSource {
   CameraState state() const override { return state_; }
 
   ConfigStatus validate(CameraConfig& cfg) override {
-    auto info = read_info();
+    auto info = open_source();
     if (!info.ok()) {
       last_error_ = info.error().text();
       return ConfigStatus::kInvalid;
@@ -102,7 +123,7 @@ class ReplayCamera final : public CameraSource {
   }
 
   Status init(const CameraConfig& requested) override {
-    auto info = read_info();
+    auto info = open_source();
     if (!info.ok()) return info.error();
     if (requested.width != info->width || requested.height != info->height)
       return make_error(name_, "", "recording is " + std::to_string(info->width) + "x" + std::to_string(info->height));
@@ -110,25 +131,41 @@ class ReplayCamera final : public CameraSource {
     config_.fps = info->fps;
     config_.format = PixelFormat::kYuyv;
     config_.buffer_count = 1;
+    period_ns_ = info->period_ns;
+    frame_bytes_ = std::size_t(config_.width) * 2 * std::size_t(config_.height);
+    if (video_.is_open()) return init_video();
     std::string cam_dir = opt_.dir + "/cam" + std::to_string(opt_.camera);
     DIR* d = ::opendir(cam_dir.c_str());
     if (!d) return make_error(cam_dir, "", std::string("cannot open folder: ") + std::strerror(errno));
     files_.clear();
+    std::vector<std::string> jpegs;
     while (dirent* e = ::readdir(d)) {
       std::string n = e->d_name;
-      if (n.size() > 5 && n.compare(n.size() - 5, 5, ".yuyv") == 0) files_.push_back(cam_dir + "/" + n);
+      if (ends_with(n, ".yuyv")) files_.push_back(cam_dir + "/" + n);
+      else if (ends_with(n, ".jpg") || ends_with(n, ".jpeg")) jpegs.push_back(cam_dir + "/" + n);
     }
     ::closedir(d);
+    jpeg_mode_ = files_.empty() && !jpegs.empty();
+    if (jpeg_mode_) files_ = std::move(jpegs);
     std::sort(files_.begin(), files_.end());
-    if (files_.empty()) return make_error(cam_dir, "", "no .yuyv frames");
-    frame_bytes_ = std::size_t(config_.width) * 2 * std::size_t(config_.height);
+    if (files_.empty()) return make_error(cam_dir, "", "no .yuyv or .jpg frames");
+    if (jpeg_mode_) {
+      // One read buffer as large as the largest frame file, sized here.
+      std::size_t largest = 0;
+      for (const auto& f : files_) {
+        struct stat st{};
+        if (::stat(f.c_str(), &st) == 0) largest = std::max(largest, std::size_t(st.st_size));
+      }
+      jpeg_buffer_.assign(largest, 0);
+      if (auto st = jpeg_.init(config_.width, config_.height); !st.ok()) return make_error(cam_dir, "", st.error().reason);
+    }
     buffer_.assign(frame_bytes_, 0);
     first_ = 0;
     if (opt_.flash_sync) {
       std::vector<double> lum;
       lum.reserve(files_.size());
       for (std::size_t i = 0; i < files_.size(); ++i) {
-        if (read_frame(i) != 0) return make_error(files_[i], "", "short or unreadable frame");
+        if (read_frame(i) != 0) return make_error(name_, "", last_error_);
         lum.push_back(mean_luminance(view()));
       }
       int flash = find_light_flash(lum);
@@ -154,14 +191,14 @@ class ReplayCamera final : public CameraSource {
   int dequeue(CameraFrame& out, int timeout_ms) override {
     if (state_ == CameraState::kEnded) return -EPIPE;
     if (state_ != CameraState::kStreaming) return -EINVAL;
-    if (next_ >= files_.size()) {
+    if (next_ >= frame_count()) {
       if (!opt_.loop) {
         state_ = CameraState::kEnded;
         return -EPIPE;
       }
       next_ = first_;
     }
-    const std::int64_t period_ns = std::int64_t(1e9 / config_.fps);
+    const std::int64_t period_ns = period_ns_;
     std::int64_t due = start_ns_ + std::int64_t(delivered_) * period_ns;
     if (!opt_.fast) {
       std::int64_t now = monotonic_ns();
@@ -196,7 +233,55 @@ class ReplayCamera final : public CameraSource {
   struct Info {
     int width = 0, height = 0;
     double fps = 25;
+    std::int64_t period_ns = 40'000'000;
   };
+
+  // A .y4m file (or DIR/camK.y4m when DIR/camK/ is not there) or a frame folder.
+  std::string video_path() const {
+    if (ends_with(opt_.dir, ".y4m")) return opt_.dir;
+    std::string cam_dir = opt_.dir + "/cam" + std::to_string(opt_.camera);
+    std::string file = cam_dir + ".y4m";
+    if (!is_directory(cam_dir) && is_file(file)) return file;
+    return {};
+  }
+
+  Result<Info> open_source() {
+    std::string path = video_path();
+    if (path.empty()) {
+      video_.close();
+      return read_info();
+    }
+    if (auto st = video_.open(path); !st.ok()) return st.error();
+    const Y4mFormat& f = video_.format();
+    Info info;
+    info.width = f.width;
+    info.height = f.height;
+    info.fps = f.fps();
+    info.period_ns = f.frame_period_ns();
+    return info;
+  }
+
+  Status init_video() {
+    buffer_.assign(frame_bytes_, 0);
+    first_ = 0;
+    if (opt_.flash_sync) {
+      std::vector<double> lum;
+      lum.reserve(std::size_t(video_.frame_count()));
+      for (int i = 0; i < video_.frame_count(); ++i) {
+        if (auto st = video_.read_frame_yuyv(i, buffer_.data(), std::ptrdiff_t(config_.width) * 2); !st.ok())
+          return st.error();
+        lum.push_back(mean_luminance(view()));
+      }
+      int flash = find_light_flash(lum);
+      if (flash < 0) return make_error(video_.path(), "", "sync=flash: no light flash found");
+      first_ = std::size_t(flash);
+    }
+    next_ = first_;
+    state_ = CameraState::kConfigured;
+    return {};
+  }
+
+  std::size_t frame_count() const { return video_.is_open() ? std::size_t(video_.frame_count()) : files_.size(); }
   Result<Info> read_info() const {
     std::string path = opt_.dir + "/recording.txt";
     auto text = read_file(path);
@@ -223,21 +308,47 @@ class ReplayCamera final : public CameraSource {
     if (info.width <= 0 || info.width % 2 || info.height <= 0)
       return make_error(path, "", "missing or bad width/height (even width needed)");
     if (!(info.fps > 0 && info.fps <= 1000)) return make_error(path, "key fps", "expected 0 < fps <= 1000");
+    info.period_ns = std::int64_t(1e9 / info.fps);
     return info;
   }
 
   int read_frame(std::size_t i) {
+    if (video_.is_open()) {
+      Status st = video_.read_frame_yuyv(int(i), buffer_.data(), std::ptrdiff_t(config_.width) * 2);
+      if (!st.ok()) {
+        last_error_ = st.error().text();
+        return -EIO;
+      }
+      return 0;
+    }
     int fd = ::open(files_[i].c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return -errno;
+    if (fd < 0) {
+      last_error_ = files_[i] + ": cannot open: " + std::strerror(errno);
+      return -EIO;
+    }
+    std::uint8_t* dest = jpeg_mode_ ? jpeg_buffer_.data() : buffer_.data();
+    const std::size_t want = jpeg_mode_ ? jpeg_buffer_.size() : frame_bytes_;
     std::size_t got = 0;
-    while (got < frame_bytes_) {
-      ssize_t n = ::read(fd, buffer_.data() + got, frame_bytes_ - got);
+    while (got < want) {
+      ssize_t n = ::read(fd, dest + got, want - got);
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0) break;
       got += std::size_t(n);
     }
     ::close(fd);
-    return got == frame_bytes_ ? 0 : -EIO;
+    if (jpeg_mode_) {
+      if (jpeg_.decode(dest, got, buffer_.data(), std::ptrdiff_t(config_.width) * 2) != 0) {
+        last_error_ = files_[i] + ": " + jpeg_.last_error();
+        return -EIO;
+      }
+      return 0;
+    }
+    if (got != frame_bytes_) {
+      last_error_ = files_[i] + ": short or unreadable frame (" + std::to_string(got) + " of " +
+                    std::to_string(frame_bytes_) + " bytes)";
+      return -EIO;
+    }
+    return 0;
   }
   YuyvView view() const { return {buffer_.data(), config_.width, config_.height, std::ptrdiff_t(config_.width) * 2}; }
 
@@ -253,6 +364,11 @@ class ReplayCamera final : public CameraSource {
   std::size_t first_ = 0, next_ = 0;
   std::uint64_t delivered_ = 0;
   std::int64_t start_ns_ = 0;
+  std::int64_t period_ns_ = 40'000'000;
+  Y4mFile video_;
+  bool jpeg_mode_ = false;
+  MjpegDecoder jpeg_;
+  std::vector<std::uint8_t> jpeg_buffer_;
 };
 
 }  // namespace

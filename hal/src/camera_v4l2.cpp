@@ -4,7 +4,9 @@
 //
 // Exercised against a real kernel driver (vivid) only on the emulated board
 // (hullcap v4l2-check inside qemu, see docs/firmware.md); this machine has no
-// video drivers, so host tests only check the error paths.
+// video drivers, so host tests only check the error paths. The MJPEG decode
+// (hal/mjpeg.hpp) is tested on its own (tests/hal/test_mjpeg_decode.cpp);
+// vivid offers no MJPEG, so MJPEG capture from a driver has not run.
 #include <errno.h>
 #include <fcntl.h>
 #include <linux/videodev2.h>
@@ -21,12 +23,9 @@
 #include <cstring>
 #include <vector>
 
-#if defined(HULLCAP_HAVE_LIBTURBOJPEG)
-#include <turbojpeg.h>
-#endif
-
 #include "hullcap/hal/camera_source.hpp"
 #include "hullcap/hal/clock.hpp"
+#include "hullcap/hal/mjpeg.hpp"
 
 namespace hullcap::hal {
 namespace {
@@ -46,12 +45,7 @@ bool is_gone(int err) { return err == ENODEV || err == ENXIO || err == EIO || er
 class V4l2Camera final : public CameraSource {
  public:
   explicit V4l2Camera(std::string path) : path_(std::move(path)), name_("v4l2:" + path_) {}
-  ~V4l2Camera() override {
-    release();
-#if defined(HULLCAP_HAVE_LIBTURBOJPEG)
-    if (jpeg_) tjDestroy(jpeg_);
-#endif
-  }
+  ~V4l2Camera() override { release(); }
 
   const std::string& name() const override { return name_; }
   const CameraConfig& config() const override { return config_; }
@@ -89,9 +83,7 @@ class V4l2Camera final : public CameraSource {
         if (d.pixelformat == V4L2_PIX_FMT_YUYV) has_yuyv = true;
         if (d.pixelformat == V4L2_PIX_FMT_MJPEG || d.pixelformat == V4L2_PIX_FMT_JPEG) has_mjpeg = true;
       }
-#if !defined(HULLCAP_HAVE_LIBTURBOJPEG)
-      has_mjpeg = false;
-#endif
+      if (!mjpeg_decoder_available()) has_mjpeg = false;
       if (cfg.format == PixelFormat::kNv12) {
         cfg.format = PixelFormat::kYuyv;
         status = ConfigStatus::kAdjusted;
@@ -203,14 +195,8 @@ class V4l2Camera final : public CameraSource {
       buffers_[std::size_t(i)] = {static_cast<std::uint8_t*>(p), b.length};
     }
     if (config_.format == PixelFormat::kMjpeg) {
-#if defined(HULLCAP_HAVE_LIBTURBOJPEG)
       decoded_.assign(std::size_t(config_.width) * 2 * std::size_t(config_.height), 0);
-      planar_.assign(std::size_t(config_.width) * 2 * std::size_t(config_.height), 0);
-      if (!jpeg_) jpeg_ = tjInitDecompress();
-      if (!jpeg_) return fail("tjInitDecompress failed");
-#else
-      return fail("MJPEG needs libjpeg-turbo (not built in)");
-#endif
+      if (Status st = jpeg_.init(config_.width, config_.height); !st.ok()) return fail(st.error().reason);
     }
     state_ = CameraState::kConfigured;
     return {};
@@ -290,18 +276,17 @@ class V4l2Camera final : public CameraSource {
       out.image = YuyvView{buf.data, config_.width, config_.height, std::ptrdiff_t(bytes_per_line_)};
       return 0;
     }
-#if defined(HULLCAP_HAVE_LIBTURBOJPEG)
-    if (decode_mjpeg(buf.data, b.bytesused ? b.bytesused : buf.length) != 0) {
+    // MJPEG: a corrupt frame (hal/mjpeg.hpp says which) is counted and
+    // given back, never delivered half-decoded.
+    const std::size_t jpeg_bytes = b.bytesused ? std::min<std::size_t>(b.bytesused, buf.length) : buf.length;
+    if (jpeg_.decode(buf.data, jpeg_bytes, decoded_.data(), std::ptrdiff_t(config_.width) * 2) != 0) {
       ++counters_.errors;
+      set_error(jpeg_.last_error());
       requeue(out);
       return -EIO;
     }
     out.image = YuyvView{decoded_.data(), config_.width, config_.height, std::ptrdiff_t(config_.width) * 2};
     return 0;
-#else
-    requeue(out);
-    return -ENOTSUP;
-#endif
   }
 
   void requeue(const CameraFrame& frame) override {
@@ -387,40 +372,7 @@ class V4l2Camera final : public CameraSource {
     if (state_ != CameraState::kLost) state_ = CameraState::kIdle;
   }
 
-#if defined(HULLCAP_HAVE_LIBTURBOJPEG)
-  int decode_mjpeg(const std::uint8_t* jpeg, std::size_t size) {
-    int w = 0, h = 0, subsamp = 0, colorspace = 0;
-    if (tjDecompressHeader3(jpeg_, jpeg, static_cast<unsigned long>(size), &w, &h, &subsamp, &colorspace) != 0) return -1;
-    if (w != config_.width || h != config_.height) return -1;
-    // Decode to planar YUV 4:2:2 when the stream is 4:2:2 (webcams), else to
-    // packed RGB would cost more: accept only TJSAMP_422 / TJSAMP_420.
-    const int cw = (w + 1) / 2;
-    unsigned char* planes[3] = {planar_.data(), planar_.data() + std::size_t(w) * h,
-                                planar_.data() + std::size_t(w) * h + std::size_t(cw) * h};
-    int strides[3] = {w, cw, cw};
-    if (subsamp != TJSAMP_422 && subsamp != TJSAMP_420) return -1;
-    const int ch = subsamp == TJSAMP_420 ? (h + 1) / 2 : h;
-    if (std::size_t(w) * h + 2 * std::size_t(cw) * ch > planar_.size()) return -1;
-    planes[2] = planar_.data() + std::size_t(w) * h + std::size_t(cw) * ch;
-    if (tjDecompressToYUVPlanes(jpeg_, jpeg, static_cast<unsigned long>(size), planes, w, strides, h, 0) != 0) return -1;
-    for (int y = 0; y < h; ++y) {
-      const int cy = subsamp == TJSAMP_420 ? y / 2 : y;
-      const unsigned char* yr = planes[0] + std::size_t(y) * w;
-      const unsigned char* ur = planes[1] + std::size_t(cy) * cw;
-      const unsigned char* vr = planes[2] + std::size_t(cy) * cw;
-      std::uint8_t* o = decoded_.data() + std::size_t(y) * w * 2;
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = ur[x / 2];
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = vr[x / 2];
-      }
-    }
-    return 0;
-  }
-  tjhandle jpeg_ = nullptr;
-  std::vector<std::uint8_t> planar_;
-#endif
+  MjpegDecoder jpeg_;
 
   std::string path_;
   std::string name_;
