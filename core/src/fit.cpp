@@ -50,6 +50,7 @@ void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
     ws.obe_centre_world[s] = t * ws.obe[s].center_local;
   }
   if (ws.config.model_weight > 0 && ws.hull.valid) body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
+  if (ws.sil.active_count > 0 && ws.config.silhouette_weight > 0) silhouette_prepare(ws);
   if (with_twists) {
     if (ws.numeric_twists) {
       numeric_twists(ws.shape, pose, ws.twist_v, ws.twist_w);
@@ -110,6 +111,27 @@ inline double robust_residual(const FitWorkspace& ws, int s, double d, double& d
   const double f = 1.0 / std::sqrt(1.0 + u * u);
   dr_dd = k * f * f * f;
   return k * d * f;
+}
+
+bool silhouette_on(const FitWorkspace& ws) { return ws.sil.active_count > 0 && ws.config.silhouette_weight > 0; }
+
+// Silhouette ray residual: sqrt(w) times the robust miss distance (0 when
+// the ray hits the model). Sets d r / d score.
+inline double ray_residual(const FitWorkspace& ws, double score, double& dr_ds) {
+  if (score <= 0) {
+    dr_ds = 0;
+    return 0;
+  }
+  const double k = std::sqrt(ws.config.silhouette_weight);
+  const double sigma = ws.robust_active ? ws.config.silhouette_robust_m : 0.0;
+  if (sigma <= 0) {
+    dr_ds = k;
+    return k * score;
+  }
+  const double u = score / sigma;
+  const double f = 1.0 / std::sqrt(1.0 + u * u);
+  dr_ds = k * f * f * f;
+  return k * score * f;
 }
 
 // ---- the visual hull grid (model -> data term)
@@ -280,6 +302,18 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
     }
     cost += ws.config.model_weight * sum;
   }
+  if (silhouette_on(ws)) {
+    SilhouetteRays& sil = ws.sil;
+    for (int i = 0; i < sil.active_count; ++i) {
+      double score;
+      const int s = closest_segment_ray(ws, i, sil.assignment[i], score);
+      sil.assignment[i] = static_cast<std::uint8_t>(s);
+      sil.score[i] = static_cast<float>(score);
+      double unused;
+      const double r = ray_residual(ws, score, unused);
+      cost += r * r;
+    }
+  }
   return cost;
 }
 
@@ -337,6 +371,31 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       Vec6 phi;
       phi.head<3>() = sw * grad;
       phi.tail<3>() = sw * p.cross(grad);
+      a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
+      b[s] += phi * r;
+    }
+  }
+  if (silhouette_on(ws)) {
+    SilhouetteRays& sil = ws.sil;
+    for (int i = 0; i < sil.active_count; ++i) {
+      int s;
+      if (reuse) {
+        s = sil.assignment[i];
+      } else {
+        double score;
+        s = closest_segment_ray(ws, i, sil.assignment[i], score);
+        sil.assignment[i] = static_cast<std::uint8_t>(s);
+      }
+      Vector3d grad, x;
+      const double score = ray_score(ws, i, s, &grad, &x);
+      sil.score[i] = static_cast<float>(score);
+      double scale;
+      const double r = ray_residual(ws, score, scale);
+      if (r <= 0) continue;
+      cost += r * r;
+      Vec6 phi;
+      phi.head<3>() = -scale * grad;
+      phi.tail<3>() = -scale * x.cross(grad);
       a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
       b[s] += phi * r;
     }
@@ -564,6 +623,7 @@ Status PoseFitter::set_shape(const body::BodyShape& shape) {
   if (ws.mesh->vertex_count == 0) return make_error("fit", "shape", "the shape builds no mesh");
   ws.obe = body::bounding_ellipsoids(*ws.mesh);
   for (int s = 0; s < kSegments; ++s) ws.cull_radius[s] = ws.obe[s].semi_axes.norm() + 1e-3;
+  silhouette_shape(ws);
   ws.tables_built = false;
   if (ws.config.mode == FitMode::kFull) {
     for (int s = 0; s < kSegments; ++s)
@@ -643,6 +703,14 @@ void PoseFitter::evaluate_built(Stage stage, std::span<const Eigen::Vector3f> vo
       outside += hull_distance(ws, ws.vertices[v], nullptr) > ws.config.coverage_radius_m ? 1 : 0;
     report.model_outside = static_cast<double>(outside) / ws.mesh->vertex_count;
   }
+  report.silhouette_rays = 0;
+  report.silhouette_missed = 0;
+  if (silhouette_on(ws)) {
+    int missed = 0;
+    for (int i = 0; i < ws.sil.active_count; ++i) missed += ws.sil.score[i] > ws.config.coverage_radius_m ? 1 : 0;
+    report.silhouette_rays = ws.sil.active_count;
+    report.silhouette_missed = static_cast<double>(missed) / ws.sil.active_count;
+  }
   const FitConfig& cfg = ws.config;
   report.lost = report.rms_m > cfg.loss_rms_m || report.coverage < cfg.loss_min_coverage ||
                 report.model_outside > cfg.loss_max_outside;
@@ -684,7 +752,8 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
   const int n = used_count(ws, voxels);
   prepare(ws, pose, false);
   const int m = model_term_on(ws) ? ws.mesh->vertex_count : 0;
-  residuals.resize(n + m);
+  const int rays = silhouette_on(ws) ? ws.sil.active_count : 0;
+  residuals.resize(n + m + rays);
   for (int i = 0; i < n; ++i) {
     const int s = ws.assignment[i];
     const double d = segment_distance(ws, stage, s, voxel_at(voxels, i, n), nullptr);
@@ -695,7 +764,11 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
   }
   for (int v = 0; v < m; ++v)
     residuals[n + v] = std::sqrt(ws.config.model_weight) * hull_distance(ws, ws.vertices[v], nullptr);
-  return n + m;
+  for (int i = 0; i < rays; ++i) {
+    double unused;
+    residuals[n + m + i] = ray_residual(ws, ray_score(ws, i, ws.sil.assignment[i], nullptr, nullptr), unused);
+  }
+  return n + m + rays;
 }
 
 int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose,
@@ -708,8 +781,9 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
   prepare(ws, pose, true);
   const int n = used_count(ws, voxels);
   const int m = model_term_on(ws) ? ws.mesh->vertex_count : 0;
-  residuals.resize(n + m);
-  jacobian.setZero(n + m, kDofs);
+  const int rays = silhouette_on(ws) ? ws.sil.active_count : 0;
+  residuals.resize(n + m + rays);
+  jacobian.setZero(n + m + rays, kDofs);
   for (int i = 0; i < n; ++i) {
     const Vector3d c = voxel_at(voxels, i, n);
     const int s = ws.assignment[i];
@@ -736,7 +810,19 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
       jacobian(n + v, k) = sw * (grad.dot(ws.twist_v[k]) + pxg.dot(ws.twist_w[k]));
     }
   }
-  return n + m;
+  for (int i = 0; i < rays; ++i) {
+    const int s = ws.sil.assignment[i];
+    Vector3d grad, x;
+    double scale;
+    residuals[n + m + i] = ray_residual(ws, ray_score(ws, i, s, &grad, &x), scale);
+    if (residuals[n + m + i] <= 0) continue;
+    const Vector3d xg = x.cross(grad);
+    for (int a = 0; a < ws.chain_length[s]; ++a) {
+      const int k = ws.chain[s][a];
+      jacobian(n + m + i, k) = -scale * (grad.dot(ws.twist_v[k]) + xg.dot(ws.twist_w[k]));
+    }
+  }
+  return n + m + rays;
 }
 
 Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
@@ -828,6 +914,72 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
   return {};
 }
 
+Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
+  if (!ws_) return make_error("fit", "", "set_cameras before init");
+  if (cameras.size() > static_cast<std::size_t>(kMaxFitCameras))
+    return make_error("fit", "cameras", "more than 16 cameras");
+  const int step = ws_->config.silhouette_grid_px;
+  if (step < 1) return make_error("fit", "silhouette_grid_px", "must be at least 1");
+  if (ws_->config.silhouette_max_rays < 1) return make_error("fit", "silhouette_max_rays", "must be at least 1");
+  SilhouetteRays& r = ws_->sil;
+  r.dir.clear();
+  r.pixel_x.clear();
+  r.pixel_y.clear();
+  r.camera.clear();
+  r.active_count = 0;
+  r.cameras = static_cast<int>(cameras.size());
+  for (int c = 0; c < r.cameras; ++c) {
+    const Camera& cam = cameras[c];
+    if (cam.intrinsics.width <= 0 || cam.intrinsics.height <= 0)
+      return make_error("fit", cam.name, "camera without an image size");
+    r.centre[c] = cam.center_world();
+    r.width[c] = cam.intrinsics.width;
+    r.height[c] = cam.intrinsics.height;
+    r.first[c] = static_cast<int>(r.dir.size());
+    for (int y = step / 2; y < cam.intrinsics.height; y += step)
+      for (int x = step / 2; x < cam.intrinsics.width; x += step) {
+        r.dir.push_back(cam.ray(Eigen::Vector2d(x, y)).direction);
+        r.pixel_x.push_back(x);
+        r.pixel_y.push_back(y);
+        r.camera.push_back(static_cast<std::uint8_t>(c));
+      }
+    r.count[c] = static_cast<int>(r.dir.size()) - r.first[c];
+  }
+  r.active.assign(r.dir.size(), 0);
+  const std::size_t slots = std::min(r.dir.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
+  r.assignment.assign(slots, 1);  // the trunk: a central first guess
+  r.score.assign(slots, 0.0f);
+  return {};
+}
+
+int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled) {
+  if (!ws_) return 0;
+  SilhouetteRays& r = ws_->sil;
+  int n = 0;
+  const int cams = std::min(r.cameras, static_cast<int>(masks.size()));
+  for (int c = 0; c < cams; ++c) {
+    if (!((enabled >> c) & 1u)) continue;
+    const ConstMaskView& m = masks[c];
+    if (m.empty() || m.width != r.width[c] || m.height != r.height[c]) continue;  // not this camera's image
+    for (int g = r.first[c]; g < r.first[c] + r.count[c]; ++g)
+      if (m.at(r.pixel_x[g], r.pixel_y[g]) != 0) r.active[n++] = g;
+  }
+  // Over capacity: a uniform subset (in place: i * n / cap >= i).
+  const int cap = static_cast<int>(r.assignment.size());
+  if (n > cap) {
+    for (int i = 0; i < cap; ++i) r.active[i] = r.active[static_cast<std::size_t>(i) * n / cap];
+    n = cap;
+  }
+  r.active_count = n;
+  return n;
+}
+
+void PoseFitter::clear_silhouettes() {
+  if (ws_) ws_->sil.active_count = 0;
+}
+
+int PoseFitter::camera_count() const { return ws_ ? ws_->sil.cameras : 0; }
+
 // --------------------------------------------------------- PostureTracker
 
 void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
@@ -890,6 +1042,21 @@ void PostureTracker::inject_pose(const Pose& wrong_pose) {
 
 Status PostureTracker::track(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
   if (!fitter_.initialized()) return make_error("fit", "", "track before init");
+  fitter_.clear_silhouettes();
+  return track_frame(voxels, out, report);
+}
+
+Status PostureTracker::track(const FitInput& input, Pose& out, FitReport& report) {
+  if (!fitter_.initialized()) return make_error("fit", "", "track before init");
+  if (input.masks.empty() || fitter_.camera_count() == 0) {
+    fitter_.clear_silhouettes();
+  } else {
+    fitter_.set_silhouettes(input.masks, input.cameras);
+  }
+  return track_frame(input.voxels, out, report);
+}
+
+Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
   report = FitReport{};
   if (voxels.empty()) {
     // Nobody in the volume: keep the last pose, initialise when they return.

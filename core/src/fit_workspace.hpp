@@ -37,6 +37,29 @@ struct DistanceTable {
 void build_distance_table(const body::BodyMesh& mesh, int segment, double cell, double margin,
                           DistanceTable& out);
 
+// The silhouette term's rays (sized by set_cameras(); per frame: the active
+// subset; per pose: the camera centres in each segment's normalised frame).
+struct SilhouetteRays {
+  int cameras = 0;
+  std::array<Eigen::Vector3d, kMaxFitCameras> centre{};  // camera centres, world
+  std::array<int, kMaxFitCameras> width{}, height{};
+  std::array<int, kMaxFitCameras> first{}, count{};      // the camera's grid rays in dir/pixel
+  std::vector<Eigen::Vector3d> dir;                       // unit world direction of every grid ray
+  std::vector<std::int32_t> pixel_x, pixel_y;
+  std::vector<std::uint8_t> camera;                       // camera of every grid ray
+  // Per frame.
+  std::vector<std::int32_t> active;                       // grid rays of foreground pixels
+  int active_count = 0;
+  std::vector<std::uint8_t> assignment;                   // per active ray: its segment
+  std::vector<float> score;                               // per active ray: k_s (m - 1)
+  // Per pose: A^-1 (R (o_c - t_s) - c_s) and diag(1/a) R per segment.
+  std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> centre_local{};
+  std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> to_obe_centre{};
+  std::array<Eigen::Matrix3d, body::kSegments> normalise{};
+  // Per shape: metric scale k_s of the normalised miss and the largest semi-axis.
+  std::array<double, body::kSegments> scale{}, max_axis{};
+};
+
 struct FitWorkspace {
   FitConfig config;
   body::BodyShape shape;
@@ -75,10 +98,26 @@ struct FitWorkspace {
   std::array<double, body::kDofs> temporal_weight{};
   std::array<double, body::kDofs> axial_weight{};
 
+  SilhouetteRays sil;
+
   // Per voxel (capacity max_voxels).
   std::vector<std::uint8_t> assignment;
   std::vector<float> distance;
 };
+
+// Silhouette rays (core/src/fit_silhouette.cpp). Per pose (after the
+// segment frames are set): the per-camera, per-segment quantities.
+void silhouette_prepare(FitWorkspace& ws);
+// Score of active ray `slot` against segment s: k_s (m - 1), m = the
+// smallest normalised distance of the ray from the segment's OBE centre
+// (m < 1: the ray hits). With `grad`: the world gradient of the score with
+// respect to a motion of the segment, evaluated at the ray's closest point
+// `point` (d score / d q_k = -grad . (v_k + w_k x point)).
+double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point);
+// The segment with the lowest score (bounding-sphere culling, `guess` first).
+int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best);
+// Per-shape constants (scale, max_axis) from the OBEs.
+void silhouette_shape(FitWorkspace& ws);
 
 // Twists of every DOF at a pose: analytic (from the joint rotation orders of
 // body_model.hpp) or by central differences of forward_kinematics.

@@ -27,7 +27,7 @@ const char* kUsage =
     "                    [--voxel-mm 25|35|45|...] [--mode obe|full] [--input images|masks]\n"
     "                    [--cameras 0,1,2,3,4] [--rig FILE] [--optimizer lm|gradient]\n"
     "                    [--noise SHARE] [--drop-camera C --drop-start F --drop-frames N]\n"
-    "                    [--induce-loss FRAME] [--learn-frames N]\n"
+    "                    [--induce-loss FRAME] [--learn-frames N] [--no-silhouettes]\n"
     "                    [--json OUT] [--csv OUT] [--plot OUT.png]\n"
     "       hullcap eval --paper-tables [--out DIR] [--input images|masks] [--quick]\n";
 
@@ -113,6 +113,7 @@ int run_single(Args& args) {
   const auto json_out = args.value("json");
   const auto csv_out = args.value("csv");
   const auto plot_out = args.value("plot");
+  const bool no_silhouettes = args.flag("no-silhouettes");
   if (!args.finish()) return usage_error(args, args.error());
   if (sequence.has_value() == motion_path.has_value())
     return usage_error(args, "give exactly one of --sequence NAME and --motion FILE.bvh");
@@ -142,6 +143,7 @@ int run_single(Args& args) {
   run.voxel_m = voxel_mm / 1000.0;
   run.mode = mode == "full" ? fit::FitMode::kFull : fit::FitMode::kObe;
   run.fit_config.optimizer = optimizer == "lm" ? fit::Optimizer::kLevenbergMarquardt : fit::Optimizer::kGradient;
+  run.silhouettes = !no_silhouettes;
   if (cameras) {
     run.cameras = 0;
     for (int c : *cameras) {

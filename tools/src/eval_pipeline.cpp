@@ -172,12 +172,19 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "arm_reseed_alternate") fc.arm_reseed_alternate = v != 0;
         else if (key == "arm_reseed_skip_rad") fc.arm_reseed_skip_rad = v;
         else if (key == "mesh_table_margin_m") fc.mesh_table_margin_m = v;
+        else if (key == "silhouette_weight") fc.silhouette_weight = v;
+        else if (key == "silhouette_grid_px") fc.silhouette_grid_px = static_cast<int>(v);
+        else if (key == "silhouette_max_rays") fc.silhouette_max_rays = static_cast<int>(v);
+        else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
       }
       pos = end + 1;
     }
   }
   fit::PostureTracker tracker;
   if (auto st = tracker.init(seq.shape, fc); !st) return st.error();
+  const bool use_silhouettes = options.silhouettes && !std::getenv("HULLCAP_EVAL_NO_SILHOUETTES");
+  if (use_silhouettes)
+    if (auto st = tracker.set_cameras(rig.cameras); !st) return st.error();
 
   static body::BodyMesh mesh;  // ~100 KB: not on the stack
   body::build_mesh(seq.shape, mesh);
@@ -235,7 +242,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     body::Pose pose;
     fit::FitReport report;
     auto t1 = Clock::now();
-    if (auto st = tracker.track(voxels.centers(), pose, report); !st) return st.error();
+    fit::FitInput input;
+    input.voxels = voxels.centers();
+    if (use_silhouettes) input.masks = views;
+    input.cameras = enabled;
+    if (auto st = tracker.track(input, pose, report); !st) return st.error();
     const double t_fit = ms_since(t1);
 
     body::forward_kinematics(seq.shape, seq.truth[f], sk);
@@ -285,6 +296,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.truth_coverage = truth_report.coverage;
       fr.truth_cost = truth_report.cost;
       fr.fit_cost = report.cost;
+      fr.silhouette_missed = report.silhouette_missed;
+      fr.truth_silhouette_missed = truth_report.silhouette_missed;
     }
     result.frames.push_back(fr);
     errors.push_back(fr.error_mm);
@@ -342,13 +355,14 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
 }
 
 std::string result_csv(const RunResult& r) {
-  std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost\n";
+  std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost,silhouette_missed,truth_silhouette_missed\n";
   char line[256];
   for (std::size_t i = 0; i < r.frames.size(); ++i) {
     const FrameResult& f = r.frames[i];
-    std::snprintf(line, sizeof line, "%zu,%.3f,%.4f,%d,%d,%.3f,%.3f,%d,%d,%.2f,%.3f,%.2f,%.3f,%.5f,%.5f\n", i, f.error_mm,
+    std::snprintf(line, sizeof line, "%zu,%.3f,%.4f,%d,%d,%.3f,%.3f,%d,%d,%.2f,%.3f,%.2f,%.3f,%.5f,%.5f,%.4f,%.4f\n", i, f.error_mm,
                   f.angle_deg, f.voxels, f.iterations, f.ms_carve, f.ms_fit, f.lost ? 1 : 0, f.initialized ? 1 : 0,
-                  f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost);
+                  f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost,
+                  f.silhouette_missed, f.truth_silhouette_missed);
     s += line;
   }
   return s;

@@ -61,6 +61,9 @@ struct RunOptions {
   // Induced tracking loss: at this frame the tracker is moved to a wrong pose.
   int induce_loss_frame = -1;
   fit::FitConfig fit_config{};  // mode is overridden by `mode`
+  // Give the tracker the silhouettes too (the silhouette-consistency term);
+  // false: voxels only, as before.
+  bool silhouettes = true;
 };
 
 struct FrameResult {
@@ -77,6 +80,7 @@ struct FrameResult {
   double truth_rms_mm = 0;    // the same for the true pose (what the hull allows)
   double truth_coverage = 0;
   double truth_cost = 0, fit_cost = 0;
+  double silhouette_missed = 0, truth_silhouette_missed = 0;  // share of silhouette rays missing the model
 };
 
 struct Summary {

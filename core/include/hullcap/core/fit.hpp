@@ -12,6 +12,18 @@
 //   tracker.track(voxel_centres, pose, report);   // std::span<const Eigen::Vector3f>
 //   if (report.lost) ...                         // re-initialises on the next frame
 //
+// With the silhouettes (recommended: a term phantom volumes cannot fake):
+//   tracker.set_cameras(rig.cameras);            // once, at start-up (allocates)
+//   fit::FitInput in;
+//   in.voxels = voxel_centres;
+//   in.masks = masks;                            // std::span<const ConstMaskView>, one per camera, same order
+//   in.cameras = enabled_bits;                   // bit i: masks[i] is valid this frame
+//   tracker.track(in, pose, report);             // no allocation
+// Silhouette consistency: the viewing rays through a grid of foreground
+// pixels of every mask (every silhouette_grid_px pixels) must hit the
+// model; a ray that misses every segment's OBE costs silhouette_weight *
+// r^2, r = its distance to the nearest OBE (robust like the voxel term).
+//
 // The distance function (section 4): every voxel centre C_i is assigned to
 // the closest segment j; d_j(C_i) is the signed distance from C_i to the
 // surface of segment j (negative inside); D = sum_j w_j sum_{C_i in S_j}
@@ -44,6 +56,8 @@
 #include <span>
 
 #include "hullcap/core/body_model.hpp"
+#include "hullcap/core/camera.hpp"
+#include "hullcap/core/image.hpp"
 #include "hullcap/core/result.hpp"
 
 namespace hullcap::fit {
@@ -109,6 +123,23 @@ struct FitConfig {
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
   double mesh_table_margin_m = 0.09;
+  // Silhouette consistency (only with masks: FitInput / set_silhouettes).
+  double silhouette_weight = 32.0;        // cost per ray per m^2 of miss distance (docs/fitting.md)
+  int silhouette_grid_px = 3;             // foreground pixels sampled on this grid
+  int silhouette_max_rays = 6000;         // per frame, all cameras (uniform stride above)
+  double silhouette_robust_m = 0.05;      // robust scale of the ray misses (0: plain squares)
+};
+
+// Constants of the silhouette term's capacity.
+inline constexpr int kMaxFitCameras = 16;
+
+// One frame's input: the voxel centres and, optionally, the silhouettes.
+struct FitInput {
+  std::span<const Eigen::Vector3f> voxels;
+  // One mask per camera given to set_cameras(), in the same order (0 /
+  // non-zero, the camera's full resolution); empty: no silhouette term.
+  std::span<const ConstMaskView> masks;
+  std::uint32_t cameras = 0xffffffffu;    // bit i: masks[i] is valid this frame
 };
 
 struct FitReport {
@@ -121,6 +152,8 @@ struct FitReport {
   double coverage = 0;         // share of voxels within coverage_radius_m
   double model_outside = 0;    // share of model vertices > coverage_radius_m outside the hull
   std::array<int, body::kSegments> voxels_per_segment{};
+  int silhouette_rays = 0;     // silhouette rays used (0: no masks)
+  double silhouette_missed = 0;  // share of them missing the model by > coverage_radius_m
 };
 
 struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
@@ -172,6 +205,16 @@ class PoseFitter {
   // volume and searches headings from a standing pose. No allocation.
   Status initialize(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
 
+  // Silhouette term. set_cameras() precomputes the viewing rays of the
+  // sampled pixel grid of every camera (at start-up: allocates). Then per
+  // frame set_silhouettes() selects the rays of foreground pixels (no
+  // allocation); every cost, fit and report includes the term until
+  // clear_silhouettes(). Returns the number of rays selected.
+  Status set_cameras(std::span<const Camera> cameras);
+  int set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled);
+  void clear_silhouettes();
+  int camera_count() const;
+
  private:
   int run_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, body::Pose& pose, int iterations,
                 const std::array<bool, body::kDofs>* dof_mask);
@@ -189,6 +232,10 @@ class PostureTracker {
   // One frame. On the first frame and after a loss it initialises
   // automatically (report.initialized). No allocation.
   Status track(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  // The same with the silhouettes (after set_cameras()); without masks it
+  // is the call above. No allocation.
+  Status track(const FitInput& input, body::Pose& out, FitReport& report);
+  Status set_cameras(std::span<const Camera> cameras) { return fitter_.set_cameras(cameras); }
   // Forget the history: the next frame initialises.
   void reset();
   // Force a loss (tests and the eval's induced-loss run): the next frame
@@ -200,6 +247,7 @@ class PostureTracker {
 
  private:
   void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  Status track_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
   body::Pose before_previous_ = body::Pose::Zero();

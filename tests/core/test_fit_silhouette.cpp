@@ -1,0 +1,232 @@
+// The fit's silhouette-consistency term (core/src/fit_silhouette.cpp): its
+// Jacobian against numeric differentiation, a wrong arm that the voxel term
+// cannot tell from the truth (phantom volume of the visual hull) rejected by
+// the combined objective, and the FitInput tracking path allocating nothing.
+// Needs the studio (board/sim) for exact silhouettes of the paper rig:
+// skipped in core-only builds (the ARM cross-build).
+#define HULLCAP_INSTALL_ALLOCATION_HOOKS
+#include "hullcap/core/alloc_counter.hpp"
+
+#include <catch2/catch.hpp>
+
+#if __has_include("hullcap/sim/studio.hpp")
+#include <cmath>
+#include <vector>
+
+#include "fit_test_volume.hpp"
+#include "hullcap/core/carve.hpp"
+#include "hullcap/core/fit.hpp"
+#include "hullcap/hal/rig_file.hpp"
+#include "hullcap/sim/motion_source.hpp"
+#include "hullcap/sim/studio.hpp"
+
+using namespace hullcap;
+using Stage = fit::PoseFitter::Stage;
+
+namespace {
+
+// The paper rig's exact silhouettes of a pose and the carved boundary voxels.
+struct Scene {
+  Rig rig;
+  sim::Studio studio;
+  std::vector<Image<std::uint8_t>> masks;
+  std::vector<ConstMaskView> views;
+  std::vector<std::uint8_t> yuyv;
+  Carver carver;
+  VoxelSet voxels;
+  std::uint32_t all = 0;
+
+  bool init(double voxel_m, const body::BodyShape& shape = body::default_body_shape()) {
+    auto r = hal::load_rig_file(hal::default_rig_path());
+    if (!r) return false;
+    rig = *r;
+    sim::StudioOptions so;
+    so.shadows = false;
+    if (!studio.init(rig, shape, so)) return false;
+    const int ncam = studio.camera_count();
+    yuyv.resize(studio.frame_bytes(0));
+    for (int c = 0; c < ncam; ++c) masks.emplace_back(studio.width(c), studio.height(c));
+    for (auto& m : masks) views.push_back(const_view(m.view()));
+    all = (1u << ncam) - 1;
+    CarveConfig cc;
+    cc.voxel_size_m = voxel_m;
+    if (!carver.init(rig, cc)) return false;
+    return static_cast<bool>(voxels.init(carver.recommended_capacity()));
+  }
+  bool show(const body::Pose& pose, int frame) {
+    for (int c = 0; c < studio.camera_count(); ++c)
+      studio.render(c, pose, frame, yuyv.data(), masks[c].view(), {});
+    return static_cast<bool>(carver.carve(views, all, voxels));
+  }
+};
+
+body::Pose walk_frame(int i) {
+  body::Pose q = fit_test::walking_pose(-0.3 + 0.045 * i, 0.1, 0.3);
+  const double phase = 0.35 * i;
+  q[body::kHipLFlexion] = 0.3 * std::sin(phase);
+  q[body::kHipRFlexion] = -0.3 * std::sin(phase);
+  q[body::kKneeLFlexion] = 0.25 + 0.2 * std::cos(phase);
+  q[body::kKneeRFlexion] = 0.25 - 0.2 * std::cos(phase);
+  q[body::kShoulderLFlexion] = -0.3 * std::sin(phase);
+  q[body::kShoulderRFlexion] = 0.3 * std::sin(phase);
+  return q;
+}
+
+}  // namespace
+
+TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  fit::FitConfig cfg;
+  cfg.voxel_size_m = 0.05;
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  const int rays = fitter.set_silhouettes(scene.views, scene.all);
+  REQUIRE(rays > 300);
+  // A pose away from the truth so that many rays miss: arms and legs moved.
+  body::Pose q = truth;
+  for (int k = 3; k < body::kDofs; ++k) q[k] += 0.15 * std::sin(2.1 * k);
+  q[body::kRootX] += 0.04;
+  body::clamp_to_bounds(q);
+  Eigen::VectorXd r;
+  Eigen::MatrixXd j;
+  const int n = fitter.residuals_and_jacobian(Stage::kObe, voxels, q, r, j);
+  REQUIRE(n == static_cast<int>(voxels.size()) + rays);  // voxel rows, then one row per ray
+  const Eigen::VectorXd ray_rows = r.tail(rays);
+  int missing = 0;
+  for (int i = 0; i < rays; ++i) missing += ray_rows[i] > 0 ? 1 : 0;
+  INFO(missing << " of " << rays << " rays miss the model");
+  CHECK(missing > 20);
+  for (int k = 0; k < body::kDofs; ++k) {
+    const double h = 1e-6;
+    body::Pose qp = q, qm = q;
+    qp[k] += h;
+    qm[k] -= h;
+    Eigen::VectorXd rp, rm;
+    fitter.residuals_at(Stage::kObe, voxels, q, qp, rp);
+    fitter.residuals_at(Stage::kObe, voxels, q, qm, rm);
+    const Eigen::VectorXd num = (rp.tail(rays) - rm.tail(rays)) / (2 * h);
+    const Eigen::VectorXd ana = j.col(k).tail(rays);
+    INFO("DOF " << body::kDofTable[k].name);
+    const double scale = std::max(1e-9, num.norm());
+    CHECK((ana - num).norm() / scale < 1e-4);
+  }
+}
+
+TEST_CASE("poses the voxel term prefers to the truth (phantom volumes) are rejected by the silhouette term") {
+  // The gymnastic sequence (exact masks, 40 mm, obe): tracked on voxels
+  // alone, the fit reaches poses 60-80 mm wrong (arms raised, trunk bent)
+  // whose D is no higher than D at the truth: the hull's phantom volumes
+  // make the voxel term prefer them. The silhouette term must rank the truth
+  // first on those frames, and tracking with it must stay closer.
+  auto motion = sim::load_benchmark_sequence("gymnastic", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  const int frames = std::min<int>(36, static_cast<int>(motion->poses.size()));
+  Scene scene;
+  REQUIRE(scene.init(0.04, motion->shape));
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  std::vector<std::vector<Image<std::uint8_t>>> masks(frames);
+  for (int f = 0; f < frames; ++f) {
+    REQUIRE(scene.show(motion->poses[f], f));
+    volumes.emplace_back(scene.voxels.centers().begin(), scene.voxels.centers().end());
+    for (const auto& m : scene.masks) masks[f].push_back(m);
+  }
+  double mean_error[2] = {0, 0};
+  int fooled = 0, rejected = 0;
+  double worst_margin = 1e9;
+  for (int with_masks = 0; with_masks < 2; ++with_masks) {
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(motion->shape, fit::FitConfig{}));
+    REQUIRE(tracker.set_cameras(scene.rig.cameras));
+    int counted = 0;
+    for (int f = 0; f < frames; ++f) {
+      std::vector<ConstMaskView> views;
+      for (const auto& m : masks[f]) views.push_back(m.view());
+      fit::FitInput in;
+      in.voxels = volumes[f];
+      if (with_masks) in.masks = views;
+      body::Pose out;
+      fit::FitReport report;
+      REQUIRE(tracker.track(in, out, report));
+      const double error = fit_test::posture_error(motion->shape, motion->poses[f], out);
+      if (f >= frames / 2) {
+        mean_error[with_masks] += error;
+        ++counted;
+      }
+      if (with_masks) continue;
+      // Voxels only: is this wrong pose preferred to the truth?
+      fit::PoseFitter& fitter = tracker.fitter();
+      const double voxel_fit = fitter.cost(Stage::kObe, volumes[f], out);
+      const double voxel_truth = fitter.cost(Stage::kObe, volumes[f], motion->poses[f]);
+      if (error < 0.04 || voxel_fit > voxel_truth * 1.02) continue;
+      ++fooled;
+      fitter.set_silhouettes(views, scene.all);
+      const double combined_fit = fitter.cost(Stage::kObe, volumes[f], out);
+      const double combined_truth = fitter.cost(Stage::kObe, volumes[f], motion->poses[f]);
+      fitter.clear_silhouettes();
+      worst_margin = std::min(worst_margin, combined_fit / combined_truth);
+      rejected += combined_fit > combined_truth * 1.05 ? 1 : 0;
+    }
+    mean_error[with_masks] /= counted;
+  }
+  INFO(fooled << " frames where a pose >= 40 mm wrong had D <= 1.02 D(truth); " << rejected
+              << " rejected by the combined objective (worst ratio " << worst_margin << "); second half mean error "
+              << mean_error[0] * 1000 << " mm on voxels only, " << mean_error[1] * 1000 << " mm with silhouettes");
+  CHECK(fooled >= 2);
+  CHECK(rejected == fooled);
+  CHECK(mean_error[1] < 0.6 * mean_error[0]);
+}
+
+TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the walk") {
+  Scene scene;
+  REQUIRE(scene.init(0.045));
+  fit::FitConfig cfg;
+  fit::PostureTracker tracker;
+  REQUIRE(tracker.init(body::default_body_shape(), cfg));
+  REQUIRE(tracker.set_cameras(scene.rig.cameras));
+  const int frames = 6;
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  std::vector<std::vector<Image<std::uint8_t>>> masks(frames);
+  for (int i = 0; i < frames; ++i) {
+    REQUIRE(scene.show(walk_frame(i), i));
+    volumes.emplace_back(scene.voxels.centers().begin(), scene.voxels.centers().end());
+    for (const auto& m : scene.masks) masks[i].push_back(m);
+  }
+  std::vector<std::vector<ConstMaskView>> views(frames);
+  for (int i = 0; i < frames; ++i)
+    for (const auto& m : masks[i]) views[i].push_back(m.view());
+  body::Pose out;
+  fit::FitReport report;
+  fit::FitInput first{volumes[0], views[0], scene.all};
+  REQUIRE(tracker.track(first, out, report));
+  CHECK(report.initialized);
+  CHECK(report.silhouette_rays > 300);
+  std::vector<body::Pose> outs(frames);
+  int failures = 0, reinits = 0, rays = 0;
+  alloc::Scope scope;
+  for (int i = 1; i < frames; ++i) {
+    fit::FitInput in{volumes[i], views[i], scene.all & ~(i == 3 ? 2u : 0u)};  // camera 1 missing on frame 3
+    failures += tracker.track(in, outs[i], report) ? 0 : 1;
+    reinits += report.initialized ? 1 : 0;
+    rays = std::min(rays == 0 ? 1 << 30 : rays, report.silhouette_rays);
+  }
+  const auto allocations = scope.count();
+  CHECK(failures == 0);
+  CHECK(reinits == 0);
+  CHECK(rays > 200);
+  double worst = 0;
+  for (int i = 1; i < frames; ++i)
+    worst = std::max(worst, fit_test::posture_error(body::default_body_shape(), walk_frame(i), outs[i]));
+  INFO("worst posture error " << worst * 1000 << " mm");
+  CHECK(worst < 0.03);
+  CHECK(alloc::hooks_installed());
+  CHECK(allocations == 0);
+}
+
+#else
+TEST_CASE("silhouette term tests need the studio") { SUCCEED("core-only build: skipped"); }
+#endif
