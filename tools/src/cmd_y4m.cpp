@@ -12,11 +12,16 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "command.hpp"
 #include "hullcap/core/json.hpp"
 #include "hullcap/hal/camera_source.hpp"
+#include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/file_io.hpp"
+#include "hullcap/hal/mjpeg.hpp"
 #include "hullcap/hal/y4m.hpp"
+#include "render_util.hpp"
 
 namespace hullcap::tools {
 namespace {
@@ -34,6 +39,8 @@ constexpr const char* kHelp =
     "  --out DIR        writes DIR/camK.y4m (K = 0.. in rig order) and DIR/recording.txt; replay\n"
     "                   them with --cameras replay:DIR?camera=0,replay:DIR?camera=1,...\n"
     "  --info FILE      checks a .y4m strictly and prints its size, rate, chroma and frame count\n"
+    "  --bench FILE     per-frame cost of replaying FILE (read + convert to YUYV) and of decoding\n"
+    "                   its frames as MJPEG (encoded here: OpenCV JPEG quality 90, 4:2:0); medians\n"
     "Exit status: 0 done, 2 bad input (one line naming the file, the frame or byte and the reason).\n";
 
 // fps as the ratio y4m wants: 25 -> 25:1, 29.97 -> 29970:1000.
@@ -191,6 +198,46 @@ int convert_studio(const std::string& dir, const std::string& out, int empty_wan
   return 0;
 }
 
+double median_of(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+int bench(const std::string& path) {
+  hal::Y4mFile file;
+  if (auto st = file.open(path); !st.ok()) return input_error(st.error().text());
+  const auto& f = file.format();
+  std::vector<std::uint8_t> yuyv(std::size_t(f.width) * 2 * f.height);
+  std::vector<double> read_ms, decode_ms;
+  std::vector<std::vector<std::uint8_t>> jpegs;
+  double jpeg_bytes = 0;
+  for (int i = 0; i < file.frame_count(); ++i) {
+    const std::int64_t t0 = hal::monotonic_ns();
+    if (auto st = file.read_frame_yuyv(i, yuyv.data(), f.width * 2); !st.ok()) return input_error(st.error().text());
+    read_ms.push_back(double(hal::monotonic_ns() - t0) / 1e6);
+    std::vector<std::uint8_t> jpeg;
+    cv::imencode(".jpg", yuyv_to_bgr(yuyv.data(), f.width, f.height), jpeg, {cv::IMWRITE_JPEG_QUALITY, 90});
+    jpeg_bytes += double(jpeg.size());
+    jpegs.push_back(std::move(jpeg));
+  }
+  hal::MjpegDecoder dec;
+  if (auto st = dec.init(f.width, f.height); !st.ok()) return input_error(st.error().text());
+  for (const auto& j : jpegs) {
+    const std::int64_t t0 = hal::monotonic_ns();
+    if (dec.decode(j.data(), j.size(), yuyv.data(), f.width * 2) != 0) return input_error(path + ": " + dec.last_error());
+    decode_ms.push_back(double(hal::monotonic_ns() - t0) / 1e6);
+  }
+  std::printf("y4m bench %s: %d frames %dx%d C%s\n", path.c_str(), file.frame_count(), f.width, f.height,
+              hal::y4m_chroma_name(f.chroma));
+  std::printf("  replay read + convert to YUYV: median %.3f ms per frame (max %.3f)\n", median_of(read_ms),
+              *std::max_element(read_ms.begin(), read_ms.end()));
+  std::printf("  MJPEG decode to YUYV (q90 4:2:0, mean %.0f bytes): median %.3f ms per frame (max %.3f)\n",
+              jpeg_bytes / double(jpegs.size()), median_of(decode_ms),
+              *std::max_element(decode_ms.begin(), decode_ms.end()));
+  return 0;
+}
+
 int run_y4m(Args& args) {
   if (args.help_requested()) {
     std::printf("%s", kHelp);
@@ -201,7 +248,9 @@ int run_y4m(Args& args) {
   const auto info = args.value("info");
   const auto out = args.value("out");
   const auto empty = args.integer("empty", 0, 1000000);
+  const auto bench_file = args.value("bench");
   if (!args.finish()) return usage_error(args, args.error());
+  if (bench_file) return bench(*bench_file);
   if (info) {
     hal::Y4mFile file;
     if (auto st = file.open(*info); !st.ok()) return input_error(st.error().text());
