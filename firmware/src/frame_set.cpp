@@ -63,7 +63,7 @@ Status FrameSetRing::init(int depth, int cameras, const std::vector<std::pair<in
   producer_slot_ = 0;
   consumer_slot_ = -1;
   for (int i = 1; i < pool; ++i) free_.push(std::uint32_t(i));
-  published_ = dropped_ = consumed_ = 0;
+  published_ = dropped_ = consumed_ = skipped_ = 0;
   return {};
 }
 
@@ -93,6 +93,23 @@ const FrameSet* FrameSetRing::acquire() {
   release();  // first, so the consumer never holds two sets
   std::uint32_t slot = 0;
   if (!full_.pop(slot)) return nullptr;
+  consumer_slot_ = slot;
+  consumed_.fetch_add(1, std::memory_order_relaxed);
+  return &pool_[slot];
+}
+
+const FrameSet* FrameSetRing::acquire_newest() {
+  release();
+  std::uint32_t slot = 0;
+  if (!full_.pop(slot)) return nullptr;
+  std::uint32_t newer = 0;
+  // Only this consumer and the producer (dropping the oldest) pop `full_`;
+  // each set popped here but not kept goes straight back to `free_`.
+  while (full_.size() > 0 && full_.pop(newer)) {
+    free_.push(slot);
+    skipped_.fetch_add(1, std::memory_order_relaxed);
+    slot = newer;
+  }
   consumer_slot_ = slot;
   consumed_.fetch_add(1, std::memory_order_relaxed);
   return &pool_[slot];
@@ -130,14 +147,16 @@ void FrameGrouper::open_set(std::int64_t reference_ns, std::int64_t now_ns) {
   s.present_mask = 0;
   s.expected_mask = expected_mask_;
   s.skew_ns = 0;
+  s.first_arrival_ns = now_ns;
   opened_at_ns_ = now_ns;
   min_ts_ = max_ts_ = reference_ns;
   open_ = true;
 }
 
-void FrameGrouper::close_open_set() {
+void FrameGrouper::close_open_set(std::int64_t now_ns) {
   if (!open_) return;
   FrameSet& s = ring_->producer_set();
+  s.closed_ns = now_ns;
   s.expected_mask = expected_mask_ | s.present_mask;
   s.skew_ns = max_ts_ - min_ts_;
   std::uint32_t missing = expected_mask_ & ~s.present_mask;
@@ -163,7 +182,7 @@ bool FrameGrouper::add(int camera, const hal::CameraFrame& frame, std::int64_t n
     FrameSet& s = ring_->producer_set();
     const bool already = s.has(camera);
     if (t > s.reference_ns + tolerance_ns_ || (already && t > s.reference_ns)) {
-      close_open_set();  // a newer frame: the open set is done
+      close_open_set(now_ns);  // a newer frame: the open set is done
     } else if (t < s.reference_ns - tolerance_ns_) {
       ++stats_.late_frames;
       return false;
@@ -189,16 +208,16 @@ bool FrameGrouper::add(int camera, const hal::CameraFrame& frame, std::int64_t n
   s.last_arrival_ns = now_ns;
   min_ts_ = std::min(min_ts_, t);
   max_ts_ = std::max(max_ts_, t);
-  if ((s.present_mask & expected_mask_) == expected_mask_) close_open_set();
+  if ((s.present_mask & expected_mask_) == expected_mask_) close_open_set(now_ns);
   return true;
 }
 
 void FrameGrouper::poll(std::int64_t now_ns) {
   if (!open_) return;
   FrameSet& s = ring_->producer_set();
-  if ((s.present_mask & expected_mask_) == expected_mask_ || now_ns - opened_at_ns_ >= max_wait_ns_) close_open_set();
+  if ((s.present_mask & expected_mask_) == expected_mask_ || now_ns - opened_at_ns_ >= max_wait_ns_) close_open_set(now_ns);
 }
 
-void FrameGrouper::flush() { close_open_set(); }
+void FrameGrouper::flush() { close_open_set(opened_at_ns_); }
 
 }  // namespace hullcap::fw

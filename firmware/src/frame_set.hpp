@@ -38,7 +38,9 @@ constexpr int kMaxCameras = 8;
 struct FrameSet {
   std::uint64_t index = 0;            // running set number
   std::int64_t reference_ns = 0;      // driver timestamp of the set's first frame
+  std::int64_t first_arrival_ns = 0;  // monotonic time the set's first frame arrived (the set opened)
   std::int64_t last_arrival_ns = 0;   // monotonic time the set's last frame arrived (latency origin)
+  std::int64_t closed_ns = 0;         // monotonic time the set was closed and queued
   std::int64_t skew_ns = 0;           // max - min driver timestamp over present cameras
   std::uint32_t present_mask = 0;     // bit k: camera k delivered a frame
   std::uint32_t expected_mask = 0;    // bit k: camera k was expected (streaming)
@@ -72,11 +74,16 @@ class FrameSetRing {
   // Consumer side: the oldest queued set, or nullptr when none. The set stays
   // valid until release() (or the next acquire(), which releases it).
   const FrameSet* acquire();
+  // The NEWEST queued set; older queued sets are given back unprocessed
+  // and counted (skipped()): when processing fell behind, the next set
+  // processed is the freshest one, not a stale one (latency).
+  const FrameSet* acquire_newest();
   void release();
 
   std::uint64_t published() const { return published_.load(std::memory_order_relaxed); }
   std::uint64_t dropped() const { return dropped_.load(std::memory_order_relaxed); }
   std::uint64_t consumed() const { return consumed_.load(std::memory_order_relaxed); }
+  std::uint64_t skipped() const { return skipped_.load(std::memory_order_relaxed); }
   int queued() const;
 
  private:
@@ -97,7 +104,7 @@ class FrameSetRing {
   std::uint32_t producer_slot_ = 0;
   std::int64_t consumer_slot_ = -1;
   int depth_ = 0;
-  std::atomic<std::uint64_t> published_{0}, dropped_{0}, consumed_{0};
+  std::atomic<std::uint64_t> published_{0}, dropped_{0}, consumed_{0}, skipped_{0};
 };
 
 struct GrouperStats {
@@ -134,7 +141,7 @@ class FrameGrouper {
   bool open() const { return open_; }
 
  private:
-  void close_open_set();
+  void close_open_set(std::int64_t now_ns);
   void open_set(std::int64_t reference_ns, std::int64_t now_ns);
   FrameSetRing* ring_ = nullptr;
   int cameras_ = 0;

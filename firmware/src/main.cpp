@@ -1,7 +1,10 @@
 // hullcapd: the program of the box. Cameras in, joint angles out on CAN,
 // configured over a serial console. `hullcapd --help` lists every option;
 // docs/firmware.md explains states, options and what is tested where.
+#include <dirent.h>
 #include <signal.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -84,6 +87,9 @@ const char* kHelp =
     "  --bench               benchmark: report end-to-end latency (last frame of a set -> CAN write:\n"
     "                        median, p99, max), frame rate and CPU use at the end (see --json)\n"
     "  --json FILE           write the final figures as JSON (atomically)\n"
+    "  --trace FILE          benchmark: one CSV line per processed frame set (arrival, queueing, each\n"
+    "                        stage, CAN write; the processing thread's CPU time, run-queue wait,\n"
+    "                        context switches and page faults meanwhile), written at the end\n"
     "  --help                this text\n"
     "\n"
     "Exit status: 0 clean shutdown, 1 fault (e.g. bad calibration: the box ran in its fault state),\n"
@@ -100,7 +106,7 @@ struct Options {
   int sim_frames = 0;
   double sim_speed = 1.0;
   std::vector<Fault> faults;
-  std::string cameras, calibration, can_iface, can_log, console, config, state_dir, record_dir, json, watchdog;
+  std::string cameras, calibration, can_iface, can_log, console, config, state_dir, record_dir, json, watchdog, trace;
   std::vector<std::string> sets;
   int baud = 0;
   double seconds = 0;
@@ -188,6 +194,7 @@ int parse_args(int argc, char** argv, Options& o) {
     else if (name == "--state-dir") { if (!need(o.state_dir)) return usage("--state-dir needs a folder"); }
     else if (name == "--record-dir") { if (!need(o.record_dir)) return usage("--record-dir needs a folder"); }
     else if (name == "--json") { if (!need(o.json)) return usage("--json needs a file"); }
+    else if (name == "--trace") { if (!need(o.trace)) return usage("--trace needs a file"); }
     else if (name == "--watchdog") { if (!need(o.watchdog)) return usage("--watchdog needs a device"); }
     else if (name == "--set") { std::string v; if (!need(v)) return usage("--set needs KEY=VALUE"); o.sets.push_back(v); }
     else if (name == "--log-level") { if (!need(o.log_level)) return usage("--log-level needs a level"); }
@@ -218,6 +225,75 @@ std::string json_escape(const std::string& s) {
     o += c;
   }
   return o;
+}
+
+// Are two descriptors the same terminal (character device)?
+bool same_terminal(int a, int b) {
+  struct stat sa {}, sb {};
+  if (::fstat(a, &sa) != 0 || ::fstat(b, &sb) != 0) return false;
+  return S_ISCHR(sa.st_mode) && S_ISCHR(sb.st_mode) && sa.st_rdev == sb.st_rdev;
+}
+
+// The trace as CSV: times in ms relative to the set's last frame arrival
+// (the latency origin), so each column reads as "when, after the last frame".
+std::string trace_csv(const std::vector<fw::SetTrace>& trace) {
+  std::string out =
+      "index,reference_ms,wait_for_frames_ms,close_after_last_ms,acquired_ms,silhouettes_ms,carve_ms,fit_ms,"
+      "can_ms,latency_ms,previous_done_ms,wait_started_ms,woke_ms,queued,cameras,voxels,fit_iterations,reinitialized,lost,valid,cpu_ms,"
+      "run_delay_ms,involuntary_switches,voluntary_switches,minor_faults,major_faults,cpu,steal_ticks\n";
+  char line[512];
+  for (const auto& t : trace) {
+    auto rel = [&](std::int64_t ns) { return ns ? double(ns - t.last_arrival_ns) * 1e-6 : 0.0; };
+    auto dur = [&](std::int64_t a, std::int64_t b) { return a && b ? double(b - a) * 1e-6 : 0.0; };
+    std::snprintf(line, sizeof line,
+                  "%llu,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%d,%d,%d,%d,%d,%d,%d,%.3f,%.3f,%d,%d,%d,%d,%d,%d\n",
+                  static_cast<unsigned long long>(t.index), double(t.reference_ns) * 1e-6,
+                  dur(t.first_arrival_ns, t.last_arrival_ns), rel(t.closed_ns), rel(t.acquired_ns),
+                  dur(t.acquired_ns, t.silhouettes_ns), dur(t.silhouettes_ns, t.carve_ns), dur(t.carve_ns, t.fit_ns),
+                  dur(t.fit_ns ? t.fit_ns : t.silhouettes_ns, t.can_ns), rel(t.can_ns), rel(t.previous_done_ns),
+                  rel(t.wait_started_ns), rel(t.woke_ns),
+                  t.queued, __builtin_popcount(t.present_mask), t.voxels, t.fit_iterations, t.reinitialized ? 1 : 0,
+                  t.lost ? 1 : 0, t.valid ? 1 : 0, double(t.cpu_ns) * 1e-6, double(t.run_delay_ns) * 1e-6,
+                  t.involuntary_switches, t.voluntary_switches, t.minor_faults, t.major_faults, t.cpu, t.steal_ticks);
+    out += line;
+  }
+  return out;
+}
+
+// Every thread of the process: CPU time, time spent waiting on a run queue
+// (runnable but not running) and context switches, from /proc (benchmark).
+std::string thread_scheduling_report() {
+  std::string out;
+  std::vector<std::string> tids;
+  if (DIR* dir = ::opendir("/proc/self/task")) {
+    while (const dirent* e = ::readdir(dir))
+      if (e->d_name[0] != '.') tids.emplace_back(e->d_name);
+    ::closedir(dir);
+  }
+  std::sort(tids.begin(), tids.end());
+  for (const auto& tid : tids) {
+    const std::string base = "/proc/self/task/" + tid;
+    auto comm = hal::read_file(base + "/comm");
+    auto sched = hal::read_file(base + "/schedstat");
+    auto status = hal::read_file(base + "/status");
+    if (!comm.ok() || !sched.ok() || !status.ok()) continue;
+    std::string name = *comm;
+    while (!name.empty() && (name.back() == '\n' || name.back() == ' ')) name.pop_back();
+    unsigned long long on_cpu = 0, waiting = 0, slices = 0;
+    std::sscanf(sched->c_str(), "%llu %llu %llu", &on_cpu, &waiting, &slices);
+    auto field = [&](const char* key) -> long {
+      auto pos = status->find(key);
+      return pos == std::string::npos ? -1 : std::atol(status->c_str() + pos + std::strlen(key));
+    };
+    char line[256];
+    std::snprintf(line, sizeof line,
+                  "bench: thread %-16s cpu %7.2f s, waited on a run queue %6.3f s, switches %ld voluntary, %ld "
+                  "involuntary\n",
+                  name.c_str(), double(on_cpu) * 1e-9, double(waiting) * 1e-9, field("voluntary_ctxt_switches:"),
+                  field("nonvoluntary_ctxt_switches:"));
+    out += line;
+  }
+  return out;
 }
 
 }  // namespace
@@ -278,6 +354,14 @@ int main(int argc, char** argv) {
   if (!o.watchdog.empty()) extras.watchdog_device = o.watchdog;
 
   fw::PipelineConfig cfg = fw::pipeline_config_from(running, extras);
+  // Real-time scheduling asked for: keep every page in RAM too (no page
+  // fault, no swap-in in the processing loop). A refusal is logged.
+  if (cfg.rt_priority > 0) {
+    if (::mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
+      HLOG(System, Warning, "mlockall refused: %s (pages may be faulted in during processing)", std::strerror(errno));
+    else
+      HLOG(System, Info, "memory locked (mlockall)");
+  }
 
   // The board: simulated (virtual studio) or real devices.
   std::shared_ptr<sim::VirtualFeed> feed;
@@ -342,6 +426,7 @@ int main(int argc, char** argv) {
     bus = bus ? hal::open_tee(std::move(bus), std::move(l.value())) : std::move(l.value());
   }
   if (o.bench || !o.json.empty()) cfg.latency_log_capacity = 1 << 20;
+  if (!o.trace.empty()) cfg.trace_capacity = std::max(1000, int((o.seconds > 0 ? o.seconds : 600) * cfg.fps * 1.2) + 100);
 
   hal::Watchdog watchdog;
   if (auto st = watchdog.init({extras.watchdog_device, extras.watchdog_timeout_s}); !st.ok())
@@ -357,7 +442,21 @@ int main(int argc, char** argv) {
     }
     port = std::move(p.value());
     if (o.console == "-") o.quiet = true;  // the terminal is the console
+    // Log lines go to the console (CRLF, above the typed line); the stderr
+    // copy stays unless stderr is the console's own terminal.
+    fw::set_console_log(true, !same_terminal(2, port->fd()));
   }
+  // Queued log lines -> the console, in one notify (one redraw of the typed line).
+  auto drain_console_log = [](fw::ConsoleSession* session) {
+    if (!session) return;
+    std::string text;
+    char line[fw::kConsoleLogLineBytes + 1];
+    while (fw::take_console_log_line(line, sizeof line)) {
+      if (!text.empty()) text += '\n';
+      text += line;
+    }
+    if (!text.empty()) session->notify(text);
+  };
 
   int exit_code = 0;
   bool restart = true;
@@ -371,7 +470,7 @@ int main(int argc, char** argv) {
     fw::Pipeline box;
     Status init = box.init(cfg, bus.get(), rig);
     if (!init.ok()) {
-      std::fprintf(stderr, "hullcapd: fault: %s\n", init.error().text().c_str());
+      if (!port) std::fprintf(stderr, "hullcapd: fault: %s\n", init.error().text().c_str());
       exit_code = 1;
     }
     if (auto st = box.start(); !st.ok()) {
@@ -395,6 +494,7 @@ int main(int argc, char** argv) {
       if (!load_report.empty()) console->set_load_report(load_report);
       session = std::make_unique<fw::ConsoleSession>(*port, *console);
       session->start();
+      drain_console_log(session.get());
     }
     watchdog.notify_ready();
     const std::int64_t t0 = hal::monotonic_ns();
@@ -415,14 +515,16 @@ int main(int argc, char** argv) {
       if (session) {
         int rc = session->poll(50);
         if (rc == -EPIPE) {
-          HLOG(Console, Info, "console hung up");
+          fw::set_console_log(false, true);
           session.reset();
+          HLOG(Console, Info, "console hung up");
         }
+        drain_console_log(session.get());
         fw::BoxState st = box.state();
-        if (session && st != last_state) {
+        // State changes are log lines at info level; below that level, say them anyway.
+        if (session && st != last_state && fw::log_level() > fw::LogLevel::kInfo)
           session->notify(std::string("state: ") + fw::box_state_name(st));
-          last_state = st;
-        }
+        last_state = st;
       } else {
         hal::sleep_for_ns(50'000'000);
       }
@@ -442,7 +544,10 @@ int main(int argc, char** argv) {
       }
     }
     watchdog.notify_stopping();
+    drain_console_log(session.get());
+    const std::string thread_report = (o.bench || !o.trace.empty()) ? thread_scheduling_report() : std::string();
     box.stop();
+    drain_console_log(session.get());
     fw::PipelineStatus s;
     box.snapshot(s);
     double wall = double(hal::monotonic_ns() - t0) * 1e-9;
@@ -480,10 +585,14 @@ int main(int argc, char** argv) {
         std::printf("bench: CPU (%% of one core over the run): processing thread %.1f %%, capture thread %.1f %%\n",
                     proc_cpu_pct, cap_cpu_pct);
       }
+      if (o.bench) std::fputs(thread_report.c_str(), stdout);
       if (!o.json.empty())
         if (auto st = hal::write_file_atomic(o.json, json); !st.ok())
           std::fprintf(stderr, "hullcapd: %s\n", st.error().text().c_str());
     }
+    if (!o.trace.empty())
+      if (auto st = hal::write_file_atomic(o.trace, trace_csv(box.trace())); !st.ok())
+        std::fprintf(stderr, "hullcapd: %s\n", st.error().text().c_str());
     if (s.state == fw::BoxState::kFault) exit_code = 1;
   }
   return exit_code;

@@ -5,6 +5,8 @@
 #include <poll.h>
 #include <pthread.h>
 #include <sched.h>
+#include <sys/eventfd.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -28,6 +30,55 @@ void copy_text(std::array<char, N>& dst, const char* src) {
 }
 
 int popcount(std::uint32_t m) { return __builtin_popcount(m); }
+
+// The calling thread's scheduler counters (trace only): CPU clock, run-queue
+// wait (schedstat's second field), context switches and page faults.
+struct ThreadSample {
+  std::int64_t cpu_ns = 0, run_delay_ns = 0;
+  long nivcsw = 0, nvcsw = 0, minflt = 0, majflt = 0;
+};
+ThreadSample sample_thread(int schedstat_fd) {
+  ThreadSample t;
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  t.cpu_ns = std::int64_t(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+  if (schedstat_fd >= 0) {
+    char buf[96];
+    ssize_t n = ::pread(schedstat_fd, buf, sizeof buf - 1, 0);
+    if (n > 0) {
+      buf[n] = 0;
+      unsigned long long on_cpu = 0, waiting = 0;
+      if (std::sscanf(buf, "%llu %llu", &on_cpu, &waiting) == 2) t.run_delay_ns = std::int64_t(waiting);
+    }
+  }
+  rusage ru{};
+  if (getrusage(RUSAGE_THREAD, &ru) == 0) {
+    t.nivcsw = ru.ru_nivcsw;
+    t.nvcsw = ru.ru_nvcsw;
+    t.minflt = ru.ru_minflt;
+    t.majflt = ru.ru_majflt;
+  }
+  return t;
+}
+
+// Steal ticks of CPU `cpu` from /proc/stat ("cpuN user nice system idle
+// iowait irq softirq steal ..."), or -1 (trace only).
+std::int64_t read_steal_ticks(int fd, int cpu) {
+  if (fd < 0 || cpu < 0) return -1;
+  char buf[4096];
+  ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+  if (n <= 0) return -1;
+  buf[n] = 0;
+  char key[16];
+  std::snprintf(key, sizeof key, "\ncpu%d ", cpu);
+  const char* p = std::strstr(buf, key);
+  if (!p) return -1;
+  unsigned long long v[8] = {};
+  if (std::sscanf(p + std::strlen(key), "%llu %llu %llu %llu %llu %llu %llu %llu", &v[0], &v[1], &v[2], &v[3], &v[4],
+                  &v[5], &v[6], &v[7]) != 8)
+    return -1;
+  return std::int64_t(v[7]);
+}
 
 LatencySummary summarize(const float* values, int count, float* scratch) {
   LatencySummary s;
@@ -62,7 +113,17 @@ Pipeline::Pipeline() {
   for (auto& e : camera_event_pending_) e = false;
 }
 
-Pipeline::~Pipeline() { stop(); }
+Pipeline::~Pipeline() {
+  stop();
+  if (sets_ready_fd_ >= 0) ::close(sets_ready_fd_);
+}
+
+void Pipeline::signal_sets_ready() {
+  if (sets_ready_fd_ < 0) return;
+  const std::uint64_t one = 1;
+  ssize_t n = ::write(sets_ready_fd_, &one, sizeof one);
+  (void)n;  // EAGAIN only when the counter is near 2^64: already signalled
+}
 
 can::TrackingState Pipeline::tracking_state_for(BoxState s) const {
   switch (s) {
@@ -112,6 +173,7 @@ void Pipeline::fault(const char* why) {
 Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig* rig) {
   config_ = config;
   bus_ = bus;
+  if (sets_ready_fd_ < 0) sets_ready_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
   output_gate_ = can::OutputGate(config.can);
   boot_ns_ = hal::monotonic_ns();
   last_second_ns_ = last_heartbeat_ns_ = boot_ns_;
@@ -179,6 +241,8 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   if (auto st = record_ring_.init(4, camera_count_, sizes); !st.ok()) return fail(st.error());
   latency_log_.clear();
   if (config.latency_log_capacity > 0) latency_log_.reserve(std::size_t(config.latency_log_capacity));
+  trace_.clear();
+  if (config.trace_capacity > 0) trace_.reserve(std::size_t(config.trace_capacity));
 
   // Cameras: a camera that cannot be opened now is retried by the capture
   // thread (unplugged at boot is not a fault while enough others work).
@@ -286,7 +350,7 @@ Status Pipeline::start() {
 void Pipeline::stop() {
   if (!running_.exchange(false)) return;
   stop_ = true;
-  sets_ready_.release();
+  signal_sets_ready();
   record_ready_.release();
   if (capture_thread_.joinable()) capture_thread_.join();
   if (processing_thread_.joinable()) processing_thread_.join();
@@ -346,6 +410,11 @@ void Pipeline::snapshot(PipelineStatus& out) const {
 std::vector<float> Pipeline::latency_log() const {
   std::lock_guard<std::mutex> lock(status_mutex_);
   return latency_log_;
+}
+
+std::vector<SetTrace> Pipeline::trace() const {
+  std::lock_guard<std::mutex> lock(status_mutex_);
+  return trace_;
 }
 
 // ---------------------------------------------------------------- capture
@@ -431,7 +500,7 @@ void Pipeline::capture_loop() {
     grouper_.poll(now);
     std::uint64_t published = ring_.published();
     if (published != notified) {
-      sets_ready_.release(std::ptrdiff_t(published - notified));
+      signal_sets_ready();
       notified = published;
     }
     if (now - last_status_ns > 100'000'000) {
@@ -453,7 +522,7 @@ void Pipeline::capture_loop() {
       status_.skew_mean_ms = gs.mean_skew_ns * 1e-6;
       status_.skew_max_ms = double(gs.max_skew_ns) * 1e-6;
       status_.skew_last_ms = double(gs.last_skew_ns) * 1e-6;
-      status_.sets_dropped = ring_.dropped();
+      status_.sets_dropped = ring_.dropped() + ring_.skipped();
       capture_cpu_s_ = hal::thread_cpu_seconds();
     }
     if (any) continue;
@@ -464,7 +533,7 @@ void Pipeline::capture_loop() {
     }
   }
   grouper_.flush();
-  sets_ready_.release();
+  signal_sets_ready();
 }
 
 // ---------------------------------------------------------------- processing
@@ -509,7 +578,7 @@ void Pipeline::update_second_stats(std::int64_t now_ns) {
     status_.cpu_percent = 100.0 * (cpu - last_second_cpu_) / dt;
     status_.latency = lat;
     status_.processing_ms_median = proc.median_ms;
-    status_.sets_dropped = ring_.dropped();
+    status_.sets_dropped = ring_.dropped() + ring_.skipped();
     if (bus_) {
       status_.can_cycles = bus_->counters().tx_cycles;
       status_.can_dropped = bus_->counters().tx_dropped_cycles;
@@ -519,7 +588,7 @@ void Pipeline::update_second_stats(std::int64_t now_ns) {
   last_second_sets_ = sets;
   last_second_cpu_ = cpu;
   // Overrun: the ring dropped sets since the last report (at most 1 event/s).
-  std::uint64_t drops = ring_.dropped();
+  std::uint64_t drops = ring_.dropped() + ring_.skipped();
   if (drops != reported_drops_) {
     HLOG(Pipeline, Warning, "overrun: %llu frame sets dropped so far (processing slower than the cameras)",
          static_cast<unsigned long long>(drops));
@@ -530,12 +599,30 @@ void Pipeline::update_second_stats(std::int64_t now_ns) {
 
 void Pipeline::processing_loop() {
   apply_thread_policy(config_.processing_cpu, config_.rt_priority, "hullcap-process");
+  if (config_.trace_capacity > 0) {
+    schedstat_fd_ = ::open("/proc/thread-self/schedstat", O_RDONLY | O_CLOEXEC);
+    proc_stat_fd_ = ::open("/proc/stat", O_RDONLY | O_CLOEXEC);
+  }
+  previous_turn_done_ns_ = hal::monotonic_ns();
   while (!stop_.load(std::memory_order_relaxed)) {
     // One set per turn, so that camera events, commands, the heartbeat and
     // the statistics are handled even when sets keep coming faster than
     // they are processed (the ring then drops the oldest).
-    if (!calibration_ok_ || ring_.queued() == 0) sets_ready_.try_acquire_for(std::chrono::milliseconds(20));
-    else (void)sets_ready_.try_acquire();
+    wait_started_ns_ = woke_ns_ = 0;
+    if (proc_stat_fd_ >= 0) turn_steal_ticks_ = read_steal_ticks(proc_stat_fd_, sched_getcpu());
+    if (!calibration_ok_ || ring_.queued() == 0) {
+      wait_started_ns_ = hal::monotonic_ns();
+      pollfd p{sets_ready_fd_, POLLIN, 0};
+      const timespec timeout{0, 20'000'000};
+      if (sets_ready_fd_ >= 0) (void)::ppoll(&p, 1, &timeout, nullptr);
+      else hal::sleep_for_ns(1'000'000);
+      woke_ns_ = hal::monotonic_ns();
+    }
+    if (sets_ready_fd_ >= 0) {
+      std::uint64_t count = 0;
+      ssize_t n = ::read(sets_ready_fd_, &count, sizeof count);  // clears it (non-blocking)
+      (void)n;
+    }
     std::int64_t now = hal::monotonic_ns();
     // Camera state changes seen by the capture thread -> events, state.
     for (int k = 0; k < camera_count_; ++k) {
@@ -554,18 +641,26 @@ void Pipeline::processing_loop() {
       transition(BoxState::kLearnBackground, "background learning requested");
     }
     if (calibration_ok_) {
-      if (const FrameSet* set = ring_.acquire()) process_set(*set);
+      const FrameSet* set = config_.skip_stale_sets ? ring_.acquire_newest() : ring_.acquire();
+      if (set) process_set(*set);
       ring_.release();
     }
     now = hal::monotonic_ns();
     if (now - last_heartbeat_ns_ >= 1'000'000'000) send_heartbeat(now);
     update_second_stats(now);
     processing_cpu_s_ = hal::thread_cpu_seconds();
+    previous_turn_done_ns_ = hal::monotonic_ns();
   }
+  if (schedstat_fd_ >= 0) ::close(schedstat_fd_);
+  if (proc_stat_fd_ >= 0) ::close(proc_stat_fd_);
+  schedstat_fd_ = proc_stat_fd_ = -1;
 }
 
 void Pipeline::process_set(const FrameSet& set) {
   const std::int64_t t_start = hal::monotonic_ns();
+  const bool tracing = config_.trace_capacity > 0;
+  const ThreadSample before = tracing ? sample_thread(schedstat_fd_) : ThreadSample{};
+  std::int64_t t_silhouettes = 0, t_carve = 0, t_fit = 0;
   std::uint32_t streaming = 0;
   for (int k = 0; k < camera_count_; ++k)
     if (camera_state_[std::size_t(k)].load() == hal::CameraState::kStreaming) streaming |= 1u << k;
@@ -598,6 +693,7 @@ void Pipeline::process_set(const FrameSet& set) {
     if (!config_.learn_at_boot) return;  // waiting for the command
     for (int k = 0; k < camera_count_; ++k)
       if (set.has(k)) (void)backgrounds_[std::size_t(k)].learn(set.image(k));
+    if (on_learned_) on_learned_(on_learned_user_, set);
     ++learned_sets_;
     if (learned_sets_ >= config_.learn_frames) {
       std::uint32_t ready = 0;
@@ -628,6 +724,7 @@ void Pipeline::process_set(const FrameSet& set) {
       silhouette_pixels[k] = st.foreground_pixels;
     }
   }
+  t_silhouettes = hal::monotonic_ns();
   bool ready_all = true;
   for (int k = 0; k < camera_count_; ++k) ready_all = ready_all && backgrounds_[std::size_t(k)].ready();
   BoxState want = ((streaming & all) == all && ready_all) ? BoxState::kTracking : BoxState::kDegraded;
@@ -640,10 +737,12 @@ void Pipeline::process_set(const FrameSet& set) {
     CarveStats cs;
     Status carved = carver_.carve(std::span<const ConstMaskView>(mask_views_.data(), std::size_t(camera_count_)),
                                   usable, voxels_, &cs);
+    t_carve = hal::monotonic_ns();
     if (carved.ok() && voxels_.size() > 0) {
       Status tracked = tracker_.track(voxels_.centers(), pose_, report);
       valid = tracked.ok() && !report.lost;
     }
+    t_fit = hal::monotonic_ns();
     if (!valid && !tracking_lost_) {
       tracking_lost_ = true;
       HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f)", voxels_.size(),
@@ -710,8 +809,42 @@ void Pipeline::process_set(const FrameSet& set) {
   }
   if (on_processed_) on_processed_(on_processed_user_, set, pose_, valid);
 
+  SetTrace tr;
+  if (tracing) {
+    const ThreadSample after = sample_thread(schedstat_fd_);
+    tr.index = set.index;
+    tr.reference_ns = set.reference_ns;
+    tr.first_arrival_ns = set.first_arrival_ns;
+    tr.last_arrival_ns = set.last_arrival_ns;
+    tr.closed_ns = set.closed_ns;
+    tr.acquired_ns = t_start;
+    tr.silhouettes_ns = t_silhouettes;
+    tr.carve_ns = t_carve;
+    tr.fit_ns = t_fit;
+    tr.can_ns = t_can;
+    tr.previous_done_ns = previous_turn_done_ns_;
+    tr.wait_started_ns = wait_started_ns_;
+    tr.woke_ns = woke_ns_;
+    tr.cpu_ns = after.cpu_ns - before.cpu_ns;
+    tr.run_delay_ns = after.run_delay_ns - before.run_delay_ns;
+    tr.involuntary_switches = std::int32_t(after.nivcsw - before.nivcsw);
+    tr.voluntary_switches = std::int32_t(after.nvcsw - before.nvcsw);
+    tr.minor_faults = std::int32_t(after.minflt - before.minflt);
+    tr.major_faults = std::int32_t(after.majflt - before.majflt);
+    tr.queued = std::int32_t(ring_.queued());
+    tr.present_mask = set.present_mask;
+    tr.voxels = std::int32_t(voxels_.size());
+    tr.fit_iterations = report.iterations;
+    tr.cpu = sched_getcpu();
+    const std::int64_t steal = read_steal_ticks(proc_stat_fd_, tr.cpu);
+    tr.steal_ticks = steal >= 0 && turn_steal_ticks_ >= 0 ? std::int32_t(steal - turn_steal_ticks_) : -1;
+    tr.reinitialized = report.initialized;
+    tr.lost = report.lost;
+    tr.valid = valid;
+  }
   std::lock_guard<std::mutex> lock(status_mutex_);
   if (int(latency_log_.size()) < config_.latency_log_capacity) latency_log_.push_back(latency_ms);
+  if (tracing && int(trace_.size()) < config_.trace_capacity) trace_.push_back(tr);
   status_.sets_processed = sets_processed_.load();
   status_.voxels = int(voxels_.size());
   status_.fit_rms_mm = report.rms_m * 1000.0;

@@ -77,6 +77,10 @@ struct PipelineConfig {
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
   int ring_depth = 2;                     // queued frame sets between capture and processing
+  // When processing fell behind and several sets are queued: take the
+  // newest and skip the older ones (counted as dropped), for latency; false
+  // = every queued set in order (tests that must not depend on keeping up).
+  bool skip_stale_sets = true;
   double group_tolerance_ms = 0;          // 0 = half a frame period
   double group_max_wait_ms = 0;           // 0 = one frame period
   int min_cameras = 2;                    // fewer usable cameras: no carving (fault after a while)
@@ -90,6 +94,8 @@ struct PipelineConfig {
   int capture_cpu = -1;
   // Benchmark: keep every latency sample (capacity reserved at init).
   int latency_log_capacity = 0;
+  // Benchmark: per-set timing trace (SetTrace, capacity reserved at init; 0 = off).
+  int trace_capacity = 0;
   int fault_after_sets_without_cameras = 50;  // kFault when < min_cameras this long
 };
 
@@ -107,6 +113,40 @@ struct CameraStatus {
 struct LatencySummary {
   double median_ms = 0, p99_ms = 0, max_ms = 0;
   int samples = 0;
+};
+
+// One processed frame set's timeline (benchmark, `hullcapd --trace FILE`):
+// monotonic ns of each step, plus what the processing thread's scheduler
+// did meanwhile (its own CPU clock, run-queue wait from
+// /proc/thread-self/schedstat, context switches and page faults from
+// getrusage(RUSAGE_THREAD)), measured from acquire to the CAN write.
+struct SetTrace {
+  std::uint64_t index = 0;
+  std::int64_t reference_ns = 0;        // driver timestamp of the set
+  std::int64_t first_arrival_ns = 0;    // capture thread: first frame copied (set opened)
+  std::int64_t last_arrival_ns = 0;     // last frame copied (latency origin)
+  std::int64_t closed_ns = 0;           // set closed and queued
+  std::int64_t acquired_ns = 0;         // processing thread took it
+  std::int64_t silhouettes_ns = 0;      // silhouettes of every camera done
+  std::int64_t carve_ns = 0;
+  std::int64_t fit_ns = 0;
+  std::int64_t can_ns = 0;              // CAN write returned (latency end)
+  std::int64_t previous_done_ns = 0;    // the processing loop's previous turn ended
+  std::int64_t wait_started_ns = 0;     // the turn that took this set began waiting (0: no wait)
+  std::int64_t woke_ns = 0;             // ... and its wait returned
+  std::int64_t cpu_ns = 0;              // processing thread CPU time, acquire -> CAN
+  std::int64_t run_delay_ns = 0;        // processing thread waiting on a run queue, acquire -> CAN
+  std::int32_t involuntary_switches = 0, voluntary_switches = 0;
+  std::int32_t minor_faults = 0, major_faults = 0;
+  std::int32_t queued = 0;              // sets still queued after this one was taken
+  std::uint32_t present_mask = 0;
+  std::int32_t voxels = 0;
+  std::int32_t fit_iterations = 0;
+  std::int32_t cpu = -1;                // the CPU the processing thread ran on
+  // Hypervisor steal on that CPU (/proc/stat, 10 ms ticks) from the wait's
+  // start (or the acquire) to the CAN write: time the VM's CPU was not running.
+  std::int32_t steal_ticks = 0;
+  bool reinitialized = false, lost = false, valid = false;
 };
 
 struct PipelineStatus {
@@ -169,6 +209,8 @@ class Pipeline {
   const Rig& rig() const { return rig_; }
   // Every latency sample (ms) when latency_log_capacity > 0 (benchmark).
   std::vector<float> latency_log() const;
+  // The per-set trace when trace_capacity > 0 (benchmark), in processing order.
+  std::vector<SetTrace> trace() const;
   // Processing thread CPU seconds so far (its own clock).
   double processing_cpu_seconds() const { return processing_cpu_s_.load(); }
   double capture_cpu_seconds() const { return capture_cpu_s_.load(); }
@@ -180,6 +222,12 @@ class Pipeline {
   void set_on_processed(void (*fn)(void* user, const FrameSet& set, const body::Pose& pose, bool valid), void* user) {
     on_processed_ = fn;
     on_processed_user_ = user;
+  }
+  // Test hook: called by the processing thread for each set it learns the
+  // background from (a replay of the box's inputs needs them).
+  void set_on_learned(void (*fn)(void* user, const FrameSet& set), void* user) {
+    on_learned_ = fn;
+    on_learned_user_ = user;
   }
 
  private:
@@ -204,7 +252,10 @@ class Pipeline {
 
   FrameSetRing ring_;
   FrameGrouper grouper_;
-  std::counting_semaphore<1 << 20> sets_ready_{0};
+  // Capture -> processing wake-up: an eventfd the processing thread poll()s
+  // (a kernel wait queue: a SCHED_FIFO waiter runs at once when written).
+  int sets_ready_fd_ = -1;
+  void signal_sets_ready();
 
   // Processing stages (sized in init).
   std::vector<BackgroundModel> backgrounds_;
@@ -256,6 +307,12 @@ class Pipeline {
   std::array<float, kWindow> processing_window_{};
   int window_count_ = 0, window_pos_ = 0;
   std::vector<float> latency_log_;
+  std::vector<SetTrace> trace_;
+  std::int64_t previous_turn_done_ns_ = 0;
+  std::int64_t wait_started_ns_ = 0, woke_ns_ = 0;
+  std::int64_t turn_steal_ticks_ = 0;  // steal at the start of the turn (trace only)
+  int proc_stat_fd_ = -1;
+  int schedstat_fd_ = -1;  // processing thread's /proc/thread-self/schedstat (trace only)
   std::atomic<std::uint64_t> sets_processed_{0};
   std::atomic<double> processing_cpu_s_{0}, capture_cpu_s_{0};
   std::int64_t last_second_ns_ = 0;
@@ -268,6 +325,8 @@ class Pipeline {
 
   void (*on_processed_)(void*, const FrameSet&, const body::Pose&, bool) = nullptr;
   void* on_processed_user_ = nullptr;
+  void (*on_learned_)(void*, const FrameSet&) = nullptr;
+  void* on_learned_user_ = nullptr;
 };
 
 }  // namespace hullcap::fw

@@ -12,6 +12,8 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <memory>
 #include <string>
 #include <vector>
@@ -23,6 +25,7 @@
 #include "hullcap/hal/file_io.hpp"
 #include "hullcap/hal/rig_file.hpp"
 #include "hullcap/sim/virtual_camera.hpp"
+#include "box_console.hpp"
 #include "pipeline.hpp"
 
 using namespace hullcap;
@@ -64,6 +67,7 @@ fw::PipelineConfig sim_config(const sim::VirtualFeed& feed) {
   // Deep queues: this shared 2-core machine runs many jobs at once; a test
   // must not depend on processing keeping up (the benchmark measures that).
   c.ring_depth = 40;
+  c.skip_stale_sets = false;  // and every queued set processed, in order
   c.camera_buffers = 16;
   return c;
 }
@@ -94,6 +98,7 @@ struct PostureError {
 
 struct DecodedRun {
   std::vector<can::DecodedGroup> groups;
+  std::vector<can::Event> events;
   long events_camera_fault = 0, events_camera_restored = 0, events_state = 0, heartbeats = 0;
   std::vector<can::TrackingState> states;
 };
@@ -108,6 +113,7 @@ DecodedRun decode_log(const std::string& path) {
     if (can::classify(pc, f) == can::MessageKind::kEvent) {
       auto ev = can::decode_event(f);
       REQUIRE(ev.ok());
+      r.events.push_back(*ev);
       if (ev->code == can::EventCode::kCameraFault) ++r.events_camera_fault;
       if (ev->code == can::EventCode::kCameraRestored) ++r.events_camera_restored;
       if (ev->code == can::EventCode::kStateChange) ++r.events_state;
@@ -131,13 +137,20 @@ std::int64_t frame_of(const sim::VirtualFeed& feed, std::uint32_t ticks) {
 }  // namespace
 
 namespace {
-// What the pipeline computed, recorded by its processing thread (fixed arrays).
+// What the pipeline computed, recorded by its processing thread (fixed arrays):
+// the pose of every processed set, and which camera frames (sequence numbers =
+// the virtual feed's frame numbers) each learned and each processed set held.
 struct Computed {
   static constexpr int kMax = 1024;
   std::array<std::int64_t, kMax> reference_ns{};
   std::array<body::Pose, kMax> pose;
   std::array<bool, kMax> valid{};
+  std::array<std::array<std::uint32_t, fw::kMaxCameras>, kMax> sequence{};
+  std::array<std::uint32_t, kMax> present{};
   std::atomic<int> count{0};
+  std::array<std::array<std::uint32_t, fw::kMaxCameras>, 256> learned_sequence{};
+  std::array<std::uint32_t, 256> learned_present{};
+  std::atomic<int> learned{0};
 };
 void record_computed(void* user, const fw::FrameSet& set, const body::Pose& pose, bool valid) {
   auto* c = static_cast<Computed*>(user);
@@ -146,8 +159,85 @@ void record_computed(void* user, const fw::FrameSet& set, const body::Pose& pose
   c->reference_ns[std::size_t(i)] = set.reference_ns;
   c->pose[std::size_t(i)] = pose;
   c->valid[std::size_t(i)] = valid;
+  c->sequence[std::size_t(i)] = set.sequence;
+  c->present[std::size_t(i)] = set.present_mask;
   c->count.store(i + 1);
 }
+void record_learned(void* user, const fw::FrameSet& set) {
+  auto* c = static_cast<Computed*>(user);
+  int i = c->learned.load();
+  if (i >= int(c->learned_sequence.size())) return;
+  c->learned_sequence[std::size_t(i)] = set.sequence;
+  c->learned_present[std::size_t(i)] = set.present_mask;
+  c->learned.store(i + 1);
+}
+
+// The box's stages run offline, outside the firmware (no threads, no ring,
+// no CAN): core's BackgroundModel, Carver and PostureTracker configured as
+// Pipeline::init() configures them, fed with the virtual feed's frames by
+// number. Used (1) to replay exactly the frames the box learned and
+// processed (the result must be the box's, bit for bit: the firmware adds
+// nothing), and (2) on the frames in eval's order (straight through, every
+// frame), to separate the frame order / drops from everything else.
+struct OfflineChain {
+  const sim::VirtualFeed& feed;
+  const fw::PipelineConfig& cfg;
+  int cams;
+  std::vector<BackgroundModel> bg;
+  std::vector<Image<std::uint8_t>> masks;
+  std::vector<ConstMaskView> views;
+  Carver carver;
+  VoxelSet voxels;
+  fit::PostureTracker tracker;
+  body::Pose pose = body::Pose::Zero();
+
+  OfflineChain(const sim::VirtualFeed& f, const fw::PipelineConfig& c) : feed(f), cfg(c), cams(f.camera_count()) {
+    CarveConfig cc;
+    cc.voxel_size_m = cfg.voxel_mm / 1000.0;
+    REQUIRE(carver.init(feed.rig(), cc).ok());
+    REQUIRE(voxels.init(carver.recommended_capacity()).ok());
+    fit::FitConfig fc;
+    fc.mode = cfg.fit_mode;
+    fc.obe_iterations = cfg.obe_iterations;
+    fc.max_voxels = int(std::min<std::size_t>(carver.recommended_capacity(), 65536));
+    REQUIRE(tracker.init(body::default_body_shape(), fc).ok());
+    bg = std::vector<BackgroundModel>(std::size_t(cams));
+    masks = std::vector<Image<std::uint8_t>>(std::size_t(cams));
+    views.resize(std::size_t(cams));
+    for (int k = 0; k < cams; ++k) {
+      REQUIRE(bg[std::size_t(k)].init(feed.width(k), feed.height(k), cfg.background).ok());
+      bg[std::size_t(k)].begin_learning();
+      masks[std::size_t(k)].reset(feed.width(k), feed.height(k), 0);
+      views[std::size_t(k)] = ConstMaskView{masks[std::size_t(k)].data(), feed.width(k), feed.height(k), feed.width(k)};
+    }
+  }
+  YuyvView frame(int k, std::uint64_t n) const {
+    return {feed.pixels(k, n), feed.width(k), feed.height(k), std::ptrdiff_t(feed.width(k)) * 2};
+  }
+  void learn(int k, std::uint64_t n) { REQUIRE(bg[std::size_t(k)].learn(frame(k, n)).ok()); }
+  void finish() {
+    for (auto& b : bg)
+      if (b.learned_frames() > 0) REQUIRE(b.finish_learning().ok());
+    tracker.reset();
+  }
+  // One set: camera k shows frame sequence[k] when bit k of present is set.
+  bool process(const std::array<std::uint32_t, fw::kMaxCameras>& sequence, std::uint32_t present) {
+    std::uint32_t usable = 0;
+    for (int k = 0; k < cams; ++k) {
+      if (!((present >> k) & 1u) || !bg[std::size_t(k)].ready()) continue;
+      SilhouetteStats st;
+      if (bg[std::size_t(k)].classify(frame(k, sequence[std::size_t(k)]), masks[std::size_t(k)].view(), &st).ok())
+        usable |= 1u << k;
+    }
+    if (__builtin_popcount(usable) < std::max(2, cfg.min_cameras)) return false;
+    CarveStats cs;
+    if (!carver.carve(std::span<const ConstMaskView>(views.data(), views.size()), usable, voxels, &cs).ok() ||
+        voxels.size() == 0)
+      return false;
+    fit::FitReport report;
+    return tracker.track(voxels.centers(), pose, report).ok() && !report.lost;
+  }
+};
 
 }  // namespace
 
@@ -160,6 +250,7 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   fw::Pipeline box;
   REQUIRE(box.init(sim_config(*feed), bus->get(), &feed->rig()).ok());
   box.set_on_processed(&record_computed, computed.get());
+  box.set_on_learned(&record_learned, computed.get());
   REQUIRE(box.start().ok());
   // 15 empty sets for the background, then about 3 s of walking.
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
@@ -172,6 +263,19 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   REQUIRE(run.groups.size() >= 40);
   CHECK(run.heartbeats >= 2);
   CHECK(run.events_state >= 3);  // load-configuration, learn-background, tracking, stopped
+  // Every transition on CAN, in order: arg = the new CAN tracking state,
+  // detail = the box state it left.
+  {
+    std::vector<std::pair<int, std::uint32_t>> changes;
+    for (const auto& ev : run.events)
+      if (ev.code == can::EventCode::kStateChange) changes.emplace_back(int(ev.arg), ev.detail);
+    REQUIRE(changes.size() == 4);
+    CHECK(changes[0] == std::make_pair(int(can::TrackingState::kBoot), std::uint32_t(fw::BoxState::kBoot)));
+    CHECK(changes[1] ==
+          std::make_pair(int(can::TrackingState::kLearningBackground), std::uint32_t(fw::BoxState::kLoadConfiguration)));
+    CHECK(changes[2] == std::make_pair(int(can::TrackingState::kTracking), std::uint32_t(fw::BoxState::kLearnBackground)));
+    CHECK(changes[3].second == std::uint32_t(fw::BoxState::kTracking));  // -> stopped
+  }
   // 1. The CAN log carries exactly what the pipeline computed (within the
   //    bus quantization: 0.01 deg, 1 mm), matched by the status timestamp.
   int matched = 0, same = 0;
@@ -217,6 +321,50 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   std::printf("e2e: %zu groups decoded, %zu with a pose: mean posture error %.1f mm, root position error %.1f mm "
               "(obe, 40 mm voxels; goal 20 mm)\n",
               run.groups.size(), errors.size(), mean, root);
+  // 3. The firmware adds no error of its own: the box's stages run offline
+  //    on exactly the frames the box learned and processed, in its order,
+  //    give the box's poses bit for bit.
+  const fw::PipelineConfig cfg = sim_config(*feed);
+  OfflineChain replay(*feed, cfg);
+  for (int i = 0; i < computed->learned.load(); ++i)
+    for (int k = 0; k < feed->camera_count(); ++k)
+      if ((computed->learned_present[std::size_t(i)] >> k) & 1u) replay.learn(k, computed->learned_sequence[std::size_t(i)][std::size_t(k)]);
+  replay.finish();
+  double worst_difference = 0;
+  int replay_valid_mismatch = 0;
+  for (int i = 0; i < computed->count.load(); ++i) {
+    const bool valid = replay.process(computed->sequence[std::size_t(i)], computed->present[std::size_t(i)]);
+    if (valid != computed->valid[std::size_t(i)]) ++replay_valid_mismatch;
+    worst_difference = std::max(worst_difference, (replay.pose - computed->pose[std::size_t(i)]).cwiseAbs().maxCoeff());
+  }
+  std::printf("e2e: offline replay of the %d learned and %d processed sets: largest DOF difference from the box %.3g, "
+              "%d validity mismatches\n",
+              computed->learned.load(), computed->count.load(), worst_difference, replay_valid_mismatch);
+  CHECK(replay_valid_mismatch == 0);
+  CHECK(worst_difference == 0.0);
+  // 4. The same stages on the same rendered frames in eval's order (each
+  //    motion frame once, straight through, nothing dropped), background
+  //    from the same number of empty frames: what the fitting alone gives
+  //    on these frames. The difference to (2) is the frame order and drops.
+  OfflineChain straight(*feed, cfg);
+  for (int n = 0; n < cfg.learn_frames; ++n)
+    for (int k = 0; k < feed->camera_count(); ++k) straight.learn(k, std::uint64_t(n));
+  straight.finish();
+  std::vector<double> straight_errors;
+  const std::uint64_t first_motion = std::uint64_t(feed->options().empty_frames);
+  for (int p = 0; p < int(feed->motion().poses.size()) && p < feed->options().max_motion_frames; ++p) {
+    std::array<std::uint32_t, fw::kMaxCameras> seq{};
+    seq.fill(std::uint32_t(first_motion + std::uint64_t(p)));
+    REQUIRE(feed->pose_index(first_motion + std::uint64_t(p)) == p);
+    straight.process(seq, (1u << feed->camera_count()) - 1u);
+    straight_errors.push_back(error(feed->motion().poses[std::size_t(p)], straight.pose));
+  }
+  double straight_mean = 0;
+  for (double e : straight_errors) straight_mean += e;
+  straight_mean /= double(std::max<std::size_t>(1, straight_errors.size()));
+  std::printf("e2e: the same stages offline on motion frames 0..%zu straight through (eval's order): mean posture "
+              "error %.1f mm (the box, forth and back with its drops: %.1f mm)\n",
+              straight_errors.size() - 1, straight_mean, mean);
   // The box finds and follows the person.
   CHECK(root <= 150.0);
   // The obe accuracy goal (issue 4's fitting decides it; reported, shown in
@@ -496,4 +644,137 @@ TEST_CASE("a camera that streams but delivers nothing (stalled) is treated as lo
   CHECK(run.events_camera_fault >= 1);
   CHECK(run.events_camera_restored >= 1);
   CHECK(end == fw::BoxState::kTracking);
+}
+
+namespace {
+int count_files(const std::string& dir) {
+  int n = 0;
+  for (int k = 0; k < 8; ++k) {
+    for (int i = 0; i < 2000; ++i) {
+      char path[512];
+      std::snprintf(path, sizeof path, "%s/cam%d/%06d.yuyv", dir.c_str(), k, i);
+      if (!hal::read_file(path).ok()) break;
+      ++n;
+    }
+  }
+  return n;
+}
+}  // namespace
+
+TEST_CASE("privacy: nothing is stored until record start; the recording holds the camera frames, replayable") {
+  auto feed = shared_feed(1.0);
+  const std::string dir = tmp("fw_recording");
+  (void)std::system(("rm -rf '" + dir + "'").c_str());
+  const std::string log = tmp("fw_record.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.ring_depth = 2;
+  cfg.skip_stale_sets = true;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  auto wait_sets = [&](std::uint64_t n) {
+    const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+    while (hal::monotonic_ns() < until && box.sets_processed() < n) hal::sleep_for_ns(10'000'000);
+  };
+  wait_sets(10);
+  fw::PipelineStatus s;
+  box.snapshot(s);
+  CHECK_FALSE(s.recording);
+  CHECK(count_files(dir) == 0);
+  CHECK_FALSE(hal::read_file(dir + "/recording.txt").ok());
+  REQUIRE(box.record_start(dir).ok());
+  CHECK_FALSE(box.record_start(dir).ok());  // already recording
+  std::uint64_t at = box.sets_processed();
+  wait_sets(at + 10);
+  box.snapshot(s);
+  CHECK(s.recording);
+  CHECK(std::string(s.recording_dir.data()) == dir);
+  REQUIRE(box.record_stop().ok());
+  CHECK_FALSE(box.record_stop().ok());
+  // The recorder thread writes what was queued, then nothing more.
+  for (std::uint64_t last = ~0ull; ;) {
+    hal::sleep_for_ns(500'000'000);
+    box.snapshot(s);
+    if (s.recorded_sets == last) break;
+    last = s.recorded_sets;
+  }
+  const int files = count_files(dir);
+  at = box.sets_processed();
+  wait_sets(at + 10);  // tracking goes on; nothing more is stored
+  box.snapshot(s);
+  box.stop();
+  CHECK_FALSE(s.recording);
+  CHECK(files >= 5 * 5);
+  CHECK(files % 5 == 0);
+  CHECK(count_files(dir) == files);
+  CHECK(s.recorded_sets == std::uint64_t(files / 5));
+  // The stored frame is one of camera 0's real frames.
+  auto first = hal::read_file(dir + "/cam0/000000.yuyv");
+  REQUIRE(first.ok());
+  REQUIRE(first->size() == std::size_t(feed->width(0)) * std::size_t(feed->height(0)) * 2);
+  bool found = false;
+  for (std::uint64_t n = 0; n < 20 + 24 && !found; ++n)
+    found = std::memcmp(first->data(), feed->pixels(0, n), first->size()) == 0;
+  CHECK(found);
+  // The replay backend reads it back.
+  auto cam = hal::open_camera("replay:" + dir + "?camera=0&rate=fast");
+  REQUIRE(cam.ok());
+  hal::CameraConfig cc;
+  cc.width = feed->width(0);
+  cc.height = feed->height(0);
+  cc.fps = feed->fps();
+  (void)(*cam)->validate(cc);
+  REQUIRE((*cam)->init(cc).ok());
+  REQUIRE((*cam)->start().ok());
+  hal::CameraFrame f;
+  REQUIRE((*cam)->dequeue(f, 1000) == 0);
+  CHECK(std::memcmp(f.image.data, first->data(), first->size()) == 0);
+  (*cam)->requeue(f);
+  (*cam)->stop();
+  // Recording started / stopped on CAN.
+  DecodedRun run = decode_log(log);
+  int started = 0, stopped = 0;
+  for (const auto& ev : run.events) {
+    if (ev.code == can::EventCode::kRecordingStarted) ++started;
+    if (ev.code == can::EventCode::kRecordingStopped) {
+      ++stopped;
+      CHECK(ev.detail >= std::uint32_t(files / 5));
+    }
+  }
+  CHECK(started == 1);
+  CHECK(stopped == 1);
+}
+
+TEST_CASE("timestamp skew within frame sets is measured and shown in the status") {
+  // Cameras stamped 0, 2, 4, 6, 8 ms apart (unsynchronized cameras): skew 8 ms.
+  sim::VirtualFeedOptions o;
+  o.shared_dir = HULLCAP_SHARED_DIR;
+  o.rig_path = std::string(HULLCAP_SOURCE_DIR) + "/data/rigs/paper-5cam.rig";
+  o.empty_frames = 20;
+  o.max_motion_frames = 2;
+  o.jitter_ns = 2'000'000;
+  auto feed = std::make_shared<sim::VirtualFeed>();
+  REQUIRE(feed->init(o).ok());
+  sim::register_virtual_camera_backend(feed);
+  fw::PipelineConfig cfg = sim_config(*feed);
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, nullptr, &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 5) hal::sleep_for_ns(10'000'000);
+  hal::sleep_for_ns(200'000'000);  // the capture thread publishes its statistics every 100 ms
+  fw::PipelineStatus s;
+  box.snapshot(s);
+  box.stop();
+  CHECK(s.sets_processed >= 5);
+  CHECK(s.skew_last_ms == Approx(8.0).margin(0.01));
+  CHECK(s.skew_max_ms == Approx(8.0).margin(0.01));
+  CHECK(s.skew_mean_ms == Approx(8.0).margin(0.01));
+  CHECK(s.sets_incomplete == 0);  // 8 ms is within the 20 ms tolerance
+  std::string text = fw::status_text(s, box);
+  CHECK(text.find("timestamp skew within sets: mean 8.00 ms, max 8.00 ms, last 8.00 ms") != std::string::npos);
+  // The shared feed is the registered backend again for the other tests.
+  (void)shared_feed(1.0);
 }

@@ -3,6 +3,11 @@
 // voxels, obe fitting), in real time: end-to-end latency from the arrival
 // of the last frame of a set to the CAN write (median, p99, max) and the
 // CPU the pipeline's threads used, as % of one core.
+#include <pthread.h>
+#include <sched.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <cstdio>
@@ -50,7 +55,17 @@ int bench_pipeline(tools::bench::Context& ctx) {
     std::fprintf(stderr, "bench pipeline: %s\n", st.error().text().c_str());
     return 1;
   }
-  if (auto st = box.start(); !st.ok()) return 1;
+  // `hullcap bench` pins itself to CPU 0; the box has a capture and a
+  // processing thread that each want a core, as in hullcapd: let the
+  // pipeline's threads (created now, inheriting this mask) use every CPU.
+  cpu_set_t pinned, all;
+  CPU_ZERO(&all);
+  for (int c = 0; c < CPU_SETSIZE && c < 64; ++c) CPU_SET(c, &all);
+  const bool had_mask = pthread_getaffinity_np(pthread_self(), sizeof pinned, &pinned) == 0;
+  (void)pthread_setaffinity_np(pthread_self(), sizeof all, &all);
+  const Status started = box.start();
+  if (had_mask) (void)pthread_setaffinity_np(pthread_self(), sizeof pinned, &pinned);
+  if (!started.ok()) return 1;
   // Learning first, then measure `sets` tracked sets.
   const std::int64_t give_up = hal::monotonic_ns() + std::int64_t((sets / cfg.fps + 60) * 1e9);
   while (box.state() == fw::BoxState::kLearnBackground && hal::monotonic_ns() < give_up) hal::sleep_for_ns(20'000'000);
@@ -90,6 +105,88 @@ int bench_pipeline(tools::bench::Context& ctx) {
   return 0;
 }
 
+// The machine's own scheduling gaps, without hullcapd: a thread pinned to
+// the last CPU (SCHED_FIFO 20 when allowed, so no guest process can preempt
+// it) alternates 2 ms of reading CLOCK_MONOTONIC in a loop with 2 ms of
+// sleep. Any gap between two consecutive clock reads is time the thread did
+// not run although the guest kernel had it running: interrupts (us) or the
+// hypervisor not running the virtual CPU (ms). Also the lateness of each
+// 2 ms sleep's wake-up. The guest's involuntary context switches of the
+// thread are counted to tell guest preemption from the rest.
+int bench_vcpu_gaps(tools::bench::Context& ctx) {
+  const double seconds = ctx.quick ? 1.0 : std::max(5.0, ctx.frames / 20.0);
+  const int cpus = int(sysconf(_SC_NPROCESSORS_ONLN));
+  const int cpu = std::max(0, cpus - 1);
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  CPU_SET(cpu, &set);
+  cpu_set_t before;
+  const bool had_mask = pthread_getaffinity_np(pthread_self(), sizeof before, &before) == 0;
+  (void)pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+  int old_policy = 0;
+  sched_param old_param{};
+  pthread_getschedparam(pthread_self(), &old_policy, &old_param);
+  sched_param rt{};
+  rt.sched_priority = 20;
+  const bool fifo = pthread_setschedparam(pthread_self(), SCHED_FIFO, &rt) == 0;
+  rusage r0{}, r1{};
+  getrusage(RUSAGE_THREAD, &r0);
+  std::vector<double> gaps_ms, wake_late_ms;
+  gaps_ms.reserve(1 << 16);
+  wake_late_ms.reserve(1 << 16);
+  double gap_total_ms = 0;
+  long gaps_over_1ms = 0, gaps_over_10ms = 0;
+  const std::int64_t t_end = hal::monotonic_ns() + std::int64_t(seconds * 1e9);
+  std::int64_t spun_ns = 0;
+  while (hal::monotonic_ns() < t_end) {
+    std::int64_t prev = hal::monotonic_ns();
+    const std::int64_t spin_end = prev + 2'000'000;
+    const std::int64_t spin_start = prev;
+    while (prev < spin_end) {
+      const std::int64_t now = hal::monotonic_ns();
+      const std::int64_t gap = now - prev;
+      if (gap > 100'000) {
+        gaps_ms.push_back(double(gap) * 1e-6);
+        gap_total_ms += double(gap) * 1e-6;
+        if (gap > 1'000'000) ++gaps_over_1ms;
+        if (gap > 10'000'000) ++gaps_over_10ms;
+      }
+      prev = now;
+    }
+    spun_ns += prev - spin_start;
+    const std::int64_t due = hal::monotonic_ns() + 2'000'000;
+    hal::sleep_until_ns(due);
+    wake_late_ms.push_back(double(hal::monotonic_ns() - due) * 1e-6);
+  }
+  getrusage(RUSAGE_THREAD, &r1);
+  pthread_setschedparam(pthread_self(), old_policy, &old_param);
+  if (had_mask) (void)pthread_setaffinity_np(pthread_self(), sizeof before, &before);
+  auto wake = tools::bench::summarize(wake_late_ms);
+  std::sort(gaps_ms.begin(), gaps_ms.end());
+  const double max_gap = gaps_ms.empty() ? 0.0 : gaps_ms.back();
+  std::printf("  vcpu-gaps  CPU %d, %s, %.0f s: %.1f s spinning, %zu gaps > 0.1 ms totalling %.1f ms (%.2f %% of the "
+              "spin), %ld > 1 ms, %ld > 10 ms, longest %.2f ms; guest preemptions of the thread: %ld involuntary "
+              "switches\n",
+              cpu, fifo ? "SCHED_FIFO 20" : "normal scheduling (SCHED_FIFO refused)", seconds, double(spun_ns) * 1e-9,
+              gaps_ms.size(), gap_total_ms, 100.0 * gap_total_ms / std::max(1e-9, double(spun_ns) * 1e-6),
+              gaps_over_1ms, gaps_over_10ms, max_gap, r1.ru_nivcsw - r0.ru_nivcsw);
+  ctx.print("vcpu-gaps: lateness of a 2 ms sleep's wake-up", wake);
+  JsonValue j = JsonValue::new_object();
+  j.set("cpu", JsonValue(double(cpu)));
+  j.set("sched_fifo", JsonValue(fifo));
+  j.set("gaps_over_0_1ms", JsonValue(double(gaps_ms.size())));
+  j.set("gaps_over_1ms", JsonValue(double(gaps_over_1ms)));
+  j.set("gaps_over_10ms", JsonValue(double(gaps_over_10ms)));
+  j.set("gap_total_ms", JsonValue(gap_total_ms));
+  j.set("longest_gap_ms", JsonValue(max_gap));
+  j.set("involuntary_switches", JsonValue(double(r1.ru_nivcsw - r0.ru_nivcsw)));
+  j.set("wake_lateness_ms", wake.to_json());
+  ctx.json.set("vcpu_gaps", j);
+  return 0;
+}
+
 }  // namespace
 
+HULLCAP_BENCH_STAGE("vcpu-gaps", "the machine's scheduling gaps (no hullcapd): clock-read gaps and wake-up lateness", 45,
+                    bench_vcpu_gaps);
 HULLCAP_BENCH_STAGE("pipeline", "hullcapd pipeline in real time: latency to the CAN write, CPU", 40, bench_pipeline);
