@@ -16,21 +16,14 @@
 #include <cstring>
 #include <utility>
 
+#include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/file_io.hpp"
 
 namespace hullcap::hal {
 namespace {
 
-std::uint64_t realtime_us() {
-  timespec ts{};
-  clock_gettime(CLOCK_REALTIME, &ts);
-  return static_cast<std::uint64_t>(ts.tv_sec) * 1000000u + static_cast<std::uint64_t>(ts.tv_nsec) / 1000u;
-}
-std::uint64_t monotonic_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::uint64_t>(ts.tv_sec) * 1000u + static_cast<std::uint64_t>(ts.tv_nsec) / 1000000u;
-}
+std::uint64_t realtime_us() { return static_cast<std::uint64_t>(realtime_ns() / 1000); }
+std::uint64_t monotonic_ms() { return static_cast<std::uint64_t>(monotonic_ns() / 1000000); }
 
 Error errno_error(const std::string& source, const char* what, int err) {
   return make_error(source, "", std::string(what) + ": " + std::strerror(err));

@@ -5,7 +5,6 @@
 // board (vcan0 recorded by can-utils' candump).
 // `hullcap can-dbc`: writes the DBC of a configuration (the contract file
 // data/can/hullcap.dbc is `hullcap can-dbc` with the defaults).
-#include <time.h>
 
 #include <cmath>
 #include <cstdio>
@@ -15,6 +14,7 @@
 #include "command.hpp"
 #include "hullcap/core/can_protocol.hpp"
 #include "hullcap/hal/can_bus.hpp"
+#include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/file_io.hpp"
 
 namespace hullcap::tools {
@@ -38,17 +38,8 @@ body::Pose demo_pose(long i, double t) {
   return p;
 }
 
-void sleep_until_us(std::uint64_t target_us) {
-  timespec ts{};
-  ts.tv_sec = static_cast<time_t>(target_us / 1000000);
-  ts.tv_nsec = static_cast<long>((target_us % 1000000) * 1000);
-  clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);
-}
-std::uint64_t monotonic_us() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::uint64_t>(ts.tv_sec) * 1000000u + static_cast<std::uint64_t>(ts.tv_nsec) / 1000u;
-}
+void sleep_until_us(std::uint64_t target_us) { hal::sleep_until_ns(static_cast<std::int64_t>(target_us) * 1000); }
+std::uint64_t monotonic_us() { return static_cast<std::uint64_t>(hal::monotonic_ns() / 1000); }
 
 int run_can_demo(Args& args) {
   if (args.help_requested()) {

@@ -1,7 +1,6 @@
 // `hullcap decode LOG | --iface can0`: hullcap's CAN stream back into joint
 // angles, for people (a table) and for other programs (CSV of named joint
 // angles with units).
-#include <time.h>
 
 #include <algorithm>
 #include <cmath>
@@ -13,16 +12,13 @@
 #include "hullcap/core/can_protocol.hpp"
 #include "hullcap/core/motion_export.hpp"
 #include "hullcap/hal/can_bus.hpp"
+#include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/file_io.hpp"
 
 namespace hullcap::tools {
 namespace {
 
-std::uint64_t monotonic_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::uint64_t>(ts.tv_sec) * 1000u + static_cast<std::uint64_t>(ts.tv_nsec) / 1000000u;
-}
+std::uint64_t monotonic_ms() { return static_cast<std::uint64_t>(hal::monotonic_ns() / 1000000); }
 
 std::string csv_header() {
   std::string h = "frame_counter,timestamp_s,tracking_state,fit_quality_pct,cameras_ok";
