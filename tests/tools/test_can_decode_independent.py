@@ -15,17 +15,11 @@ import sys
 import warnings
 
 warnings.filterwarnings("ignore")
-try:
-    import can
-    import canmatrix.formats
-except ImportError as e:  # pragma: no cover
-    print("SKIPPED: python3-can / python3-canmatrix not installed:", e)
-    sys.exit(77)
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from hullcap_test import BIN, HULLCAP, SRC, TMP, require_modules  # noqa: E402
 
-SRC = os.environ.get("HULLCAP_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", ".."))
-BIN = os.environ.get("HULLCAP_BIN_DIR", os.path.join(SRC, "build", "bin"))
-TMP = os.environ.get("HULLCAP_TEST_TMP", "/tmp")
-HULLCAP = os.path.join(BIN, "hullcap")
+can, _ = require_modules("can", "canmatrix", package="python3-can / python3-canmatrix")
+import canmatrix.formats  # noqa: E402
 DBC = os.path.join(SRC, "data", "can", "hullcap.dbc")
 
 failures = []

@@ -14,16 +14,10 @@ import termios
 import time
 import tty
 
-try:
-    import pexpect
-except ImportError as e:  # pragma: no cover
-    print("SKIPPED: python3-pexpect not installed:", e)
-    sys.exit(77)
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from hullcap_test import BIN, HULLCAP, SRC, TMP, require_modules  # noqa: E402
 
-SRC = os.environ.get("HULLCAP_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", ".."))
-BIN = os.environ.get("HULLCAP_BIN_DIR", os.path.join(SRC, "build", "bin"))
-TMP = os.environ.get("HULLCAP_TEST_TMP", "/tmp")
-HULLCAP = os.path.join(BIN, "hullcap")
+pexpect = require_modules("pexpect", package="python3-pexpect")
 PROMPT = "hullcap> "
 
 steps = 0
