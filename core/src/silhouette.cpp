@@ -5,6 +5,7 @@
 #include "local_util.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -18,6 +19,181 @@ constexpr const char* kSource = "silhouette";
 
 using detail::load64;
 using detail::num;
+
+static_assert(std::endian::native == std::endian::little,
+              "the row kernels read YUYV pairs and write mask pairs as little-endian words");
+
+#if defined(__GNUC__)
+#define HULLCAP_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define HULLCAP_ALWAYS_INLINE inline
+#endif
+
+// floor(|256 p - mu| / 64): the difference of test (1) in Q2, as it is
+// compared with T_c (Q2).
+inline std::uint16_t q2_diff(std::uint8_t p, std::uint16_t mu) {
+  const std::uint16_t pq = static_cast<std::uint16_t>(p << 8);
+  return static_cast<std::uint16_t>(static_cast<std::uint16_t>(pq > mu ? pq - mu : mu - pq) >> 6);
+}
+
+// One row of the classification, branch-free so that the compiler
+// vectorizes both loops (SSE2 / AVX2 on x86, NEON on aarch64):
+// 1. per YUYV byte, 16-bit lanes: bit0 = test (1) fails (d >= T), bit1 = it
+//    fails by the luma-only factor (16 d >= lf T; lf in Q4);
+// 2. per pixel pair, one 32-bit word Y0 U Y1 V of those flags: the paper's
+//    rule with the 4:2:2 attribution computed for both pixels at once (Y0's
+//    result in byte 0, Y1's in byte 2), written as two mask bytes: 0, 0xFF,
+//    or 0xFE for a foreground pixel darker than the mean when dark_mask is
+//    set (a shadow candidate; classify() resolves those to 0 or 0xFF).
+// Returns 0 when no pixel of the row is foreground, else bit 0 or 16 set,
+// and bit 1 or 17 when some pixel is a shadow candidate.
+HULLCAP_ALWAYS_INLINE std::uint32_t classify_row_impl(const std::uint8_t* __restrict p, const std::uint16_t* __restrict mu,
+                                                      const std::uint8_t* __restrict t, std::uint8_t* __restrict flags,
+                                                      std::uint8_t* __restrict mrow, int n, std::int16_t lf,
+                                                      std::uint32_t big_mask, std::uint32_t dark_mask) {
+  for (int i = 0; i < n; ++i) {
+    // |256 p - mu| with signed 16-bit min/max (both offset by 2^15, which
+    // keeps the order and the difference): pmaxsw/pminsw on SSE2.
+    const std::int16_t a = static_cast<std::int16_t>(static_cast<std::uint16_t>((p[i] ^ 0x80u) << 8));
+    const std::int16_t b = static_cast<std::int16_t>(mu[i] ^ 0x8000u);
+    const std::int16_t hi = std::max(a, b), lo = std::min(a, b);
+    const std::uint16_t diff = static_cast<std::uint16_t>(static_cast<std::uint16_t>(hi) - static_cast<std::uint16_t>(lo));
+    const std::int16_t d = static_cast<std::int16_t>(diff >> 6);  // Q2, <= 1023
+    const std::int16_t ti = t[i];
+    const std::int16_t big_t = static_cast<std::int16_t>(ti * lf);  // <= 255 * 128
+    const std::int16_t d16 = static_cast<std::int16_t>(d * 16);     // <= 16368
+    // bit0: (1) fails; bit1: fails by the luma factor; bit2: darker than the mean.
+    flags[i] = static_cast<std::uint8_t>((d >= ti ? 1 : 0) | (d16 >= big_t ? 2 : 0) | (b > a ? 4 : 0));
+  }
+  // Per pair, in place: the mask value of Y0 in byte 0 and of Y1 in byte 2.
+  std::uint32_t any = 0;
+  const int pairs = n / 4;
+  for (int j = 0; j < pairs; ++j) {
+    std::uint32_t w;
+    std::memcpy(&w, flags + 4 * j, 4);
+    const std::uint32_t fail = w & 0x01010101u;
+    const std::uint32_t big = (w >> 1) & big_mask;
+    // In byte 0 (Y0's result) and byte 2 (Y1's): the pixel's own Y, the
+    // other pixel's Y, and the pair's two chroma flags.
+    const std::uint32_t other_y = (fail >> 16) | (fail << 16);
+    const std::uint32_t chroma_a = fail >> 8;                   // U for byte 0, V for byte 2
+    const std::uint32_t chroma_b = (fail >> 24) | (fail << 8);  // V for byte 0, U for byte 2
+    const std::uint32_t uv_both = chroma_a & chroma_b, uv_any = chroma_a | chroma_b;
+    // 4:2:2: the pair shares U and V. When only one pixel's Y fails, a
+    // chroma difference is that pixel's (the camera averaged it in), so the
+    // other, whose Y matches the background, is not made foreground by it.
+    const std::uint32_t fg =
+        ((uv_both & (fail | (other_y ^ 0x01010101u))) | (fail & uv_any) | big) & 0x00010001u;
+    // Foreground pixels darker than the mean are shadow candidates: 0xFE
+    // (the shadow pass turns them to 0 or 0xFF), the others 0xFF.
+    const std::uint32_t cand = fg & (w >> 2) & dark_mask;
+    const std::uint32_t value = fg * 0xFFu - cand;
+    std::memcpy(flags + 4 * j, &value, 4);
+    any |= fg | (cand << 1);
+  }
+  // The low byte of each 16-bit word is one pixel's mask value.
+  for (int i = 0; i < n / 2; ++i) {
+    std::uint16_t v;
+    std::memcpy(&v, flags + 2 * i, 2);
+    mrow[i] = static_cast<std::uint8_t>(v);
+  }
+  return any;
+}
+
+// One row of the adaptive update mu += alpha (256 p - mu) (Q16 alpha,
+// rounded) on the YUYV bytes of background pixels: Y of a background pixel,
+// U and V when both pixels of the pair are background; shadow marks
+// (`shadow`, per pixel, may be null) count as not background.
+HULLCAP_ALWAYS_INLINE void adapt_row_impl(const std::uint8_t* __restrict p, std::uint16_t* __restrict mu,
+                                          const std::uint8_t* __restrict mask, const std::uint8_t* __restrict shadow,
+                                          std::uint8_t* __restrict upd, int n, std::uint16_t alpha_q16) {
+  const int pairs = n / 4;
+  if (shadow) {
+    for (int j = 0; j < pairs; ++j) {
+      std::uint16_t mm, ss;
+      std::memcpy(&mm, mask + 2 * j, 2);
+      std::memcpy(&ss, shadow + 2 * j, 2);
+      const std::uint32_t busy = static_cast<std::uint32_t>(mm | static_cast<std::uint16_t>(ss * 0xFF));
+      const std::uint32_t b0 = (busy & 0xFFu) ? 0u : 1u, b1 = (busy & 0xFF00u) ? 0u : 1u;
+      const std::uint32_t both = b0 & b1;
+      const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
+      std::memcpy(upd + 4 * j, &word, 4);
+    }
+  } else {
+    for (int j = 0; j < pairs; ++j) {
+      std::uint16_t mm;
+      std::memcpy(&mm, mask + 2 * j, 2);
+      const std::uint32_t b0 = (mm & 0xFFu) ? 0u : 1u, b1 = (mm & 0xFF00u) ? 0u : 1u;
+      const std::uint32_t both = b0 & b1;
+      const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
+      std::memcpy(upd + 4 * j, &word, 4);
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    // step = (alpha (256 p - mu) + 2^15) >> 16 exactly, in 16-bit lanes:
+    // both products as high and low halves (x a = h 2^16 + l), then
+    // step = ph - mh + carry(pl + 2^15) - borrow(pl + 2^15 - ml).
+    const std::uint16_t pq = static_cast<std::uint16_t>(p[i] << 8);
+    const std::uint16_t m = mu[i];
+    const std::uint16_t ph = static_cast<std::uint16_t>((static_cast<std::uint32_t>(pq) * alpha_q16) >> 16);
+    const std::uint16_t pl = static_cast<std::uint16_t>(pq * alpha_q16);
+    const std::uint16_t mh = static_cast<std::uint16_t>((static_cast<std::uint32_t>(m) * alpha_q16) >> 16);
+    const std::uint16_t ml = static_cast<std::uint16_t>(m * alpha_q16);
+    const std::uint16_t pl_half = static_cast<std::uint16_t>(pl + 0x8000u);
+    const std::uint16_t carry = static_cast<std::uint16_t>(pl >> 15);
+    const std::uint16_t borrow = pl_half < ml ? 1 : 0;
+    const std::uint16_t step = static_cast<std::uint16_t>(ph - mh + carry - borrow);  // two's complement
+    mu[i] = static_cast<std::uint16_t>(m + (step & static_cast<std::uint16_t>(0u - upd[i])));
+  }
+}
+
+std::uint32_t classify_row_baseline(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t, std::uint8_t* flags,
+                                    std::uint8_t* mrow, int n, std::int16_t lf, std::uint32_t big_mask,
+                                    std::uint32_t dark_mask) {
+  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+}
+void adapt_row_baseline(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask, const std::uint8_t* shadow,
+                        std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
+  adapt_row_impl(p, mu, mask, shadow, upd, n, alpha_q16);
+}
+
+// x86-64 with GCC or Clang: the same kernels compiled for AVX2 and for
+// AVX-512 (BW + VL, 512-bit vectors) as well, chosen at init() by what the
+// CPU has (BackgroundConfig::simd). The build stays baseline x86-64 (SSE2);
+// -DHULLCAP_SILHOUETTE_NO_WIDE removes the extra builds.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(HULLCAP_SILHOUETTE_NO_WIDE)
+#define HULLCAP_SILHOUETTE_WIDE 1
+#define HULLCAP_TARGET_AVX2 __attribute__((target("avx2")))
+#define HULLCAP_TARGET_AVX512 __attribute__((target("avx512bw,avx512vl,prefer-vector-width=512")))
+HULLCAP_TARGET_AVX2 std::uint32_t classify_row_avx2(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t,
+                                                    std::uint8_t* flags, std::uint8_t* mrow, int n, std::int16_t lf,
+                                                    std::uint32_t big_mask, std::uint32_t dark_mask) {
+  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+}
+HULLCAP_TARGET_AVX2 void adapt_row_avx2(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
+                                        const std::uint8_t* shadow, std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
+  adapt_row_impl(p, mu, mask, shadow, upd, n, alpha_q16);
+}
+HULLCAP_TARGET_AVX512 std::uint32_t classify_row_avx512(const std::uint8_t* p, const std::uint16_t* mu,
+                                                        const std::uint8_t* t, std::uint8_t* flags, std::uint8_t* mrow,
+                                                        int n, std::int16_t lf, std::uint32_t big_mask,
+                                                        std::uint32_t dark_mask) {
+  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+}
+HULLCAP_TARGET_AVX512 void adapt_row_avx512(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
+                                            const std::uint8_t* shadow, std::uint8_t* upd, int n,
+                                            std::uint16_t alpha_q16) {
+  adapt_row_impl(p, mu, mask, shadow, upd, n, alpha_q16);
+}
+bool cpu_has_avx2() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2");
+}
+bool cpu_has_avx512() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl");
+}
+#endif
 
 }  // namespace
 
@@ -244,6 +420,21 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
   min_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_min_ratio * 256.0));
   max_ratio_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_max_ratio * 256.0));
   slack_q8_ = static_cast<std::int32_t>(std::lround(config.shadow_chroma_slack * 256.0));
+  classify_row_ = classify_row_baseline;
+  adapt_row_ = adapt_row_baseline;
+  kernel_name_ = "baseline";
+#if defined(HULLCAP_SILHOUETTE_WIDE)
+  if (config.simd == SimdLevel::kAuto && cpu_has_avx512()) {
+    classify_row_ = classify_row_avx512;
+    adapt_row_ = adapt_row_avx512;
+    kernel_name_ = "avx512";
+  } else if ((config.simd == SimdLevel::kAuto || config.simd == SimdLevel::kAvx2) && cpu_has_avx2()) {
+    classify_row_ = classify_row_avx2;
+    adapt_row_ = adapt_row_avx2;
+    kernel_name_ = "avx2";
+  }
+#endif
+  deferred_.assign(2 * static_cast<std::size_t>(height), 0);
   return post_.init(width, height);
 }
 
@@ -317,6 +508,105 @@ Status BackgroundModel::finish_learning() {
   return {};
 }
 
+bool BackgroundModel::chromatic_shadow(const std::uint8_t* pp, const std::uint16_t* mp, const std::uint8_t* tp,
+                                       int yi) const {
+  // Darkening by r = (pY - 16) / (muY - 16): each chroma offset must lie
+  // between r (mu_c - 128) and mu_c - 128. Q8, 64-bit products.
+  // 32-bit arithmetic is exact here: a <= 239, |mu_c - 128| <= 128 levels,
+  // so a * 256 * (mu_c - 128 in Q8) < 2^31.
+  const std::int32_t a = static_cast<std::int32_t>(pp[yi]) - 16;        // levels
+  const std::int32_t b = static_cast<std::int32_t>(mp[yi]) - 16 * 256;  // Q8
+  if (!(a >= 0 && b > 0 && static_cast<std::int64_t>(a) * 65536 >= static_cast<std::int64_t>(min_ratio_q8_) * b &&
+        static_cast<std::int64_t>(a) * 65536 <= static_cast<std::int64_t>(max_ratio_q8_) * b))
+    return false;
+  for (int c : {1, 3}) {
+    const std::int32_t pc = (static_cast<std::int32_t>(pp[c]) - 128) * 256;  // Q8
+    const std::int32_t mc = static_cast<std::int32_t>(mp[c]) - 128 * 256;    // Q8
+    const std::int32_t darkened = (a * 256 * mc) / b;                        // r (mu_c - 128), Q8
+    const std::int32_t lo = std::min(darkened, mc), hi = std::max(darkened, mc);
+    const std::int32_t dev = pc < lo ? lo - pc : (pc > hi ? pc - hi : 0);
+    const std::int32_t tol = static_cast<std::int32_t>(tp[c]) * 64;  // T_c, Q8
+    if (dev >= tol + slack_q8_) return false;
+  }
+  return true;
+}
+
+void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t,
+                                      std::uint8_t* mrow, std::uint8_t* sh, int pairs, int& shadow_count) {
+  const ShadowRule rule = config_.shadow_rule;
+  const std::uint16_t ash = alpha_shadow_q4_;
+  // Shadow test on the candidates (0xFE: foreground, darker than the mean),
+  // 4 pairs (8 mask bytes) at a time, skipping words without one.
+  auto resolve_pair = [&](int j) {
+    std::uint8_t* mp2 = mrow + 2 * j;
+    const bool dark0 = mp2[0] == 0xFE, dark1 = mp2[1] == 0xFE;
+    if (!dark0 && !dark1) return;
+    const std::uint8_t* pp = p + 4 * j;
+    const std::uint16_t* mp = mu + 4 * j;
+    const std::uint8_t* tp = t + 4 * j;
+    // Test (1) with alpha_shadow * T (Q4 factor), as in the classification.
+    auto fails_widened = [&](int k) {
+      const std::uint16_t d16 = static_cast<std::uint16_t>(q2_diff(pp[k], mp[k]) << 4);
+      return d16 >= static_cast<std::uint16_t>(tp[k] * ash);
+    };
+    // Paper: similar colour = U and V within alpha_shadow * T.
+    const bool chroma_close = !fails_widened(1) && !fails_widened(3);
+    for (int k = 0; k < 2; ++k) {
+      if (!(k == 0 ? dark0 : dark1)) continue;
+      const int yi = 2 * k;
+      bool shadow = chroma_close && !fails_widened(yi);  // T_s test on Y passes
+      if (!shadow && rule == ShadowRule::kChromatic) shadow = chromatic_shadow(pp, mp, tp, yi);
+      if (shadow) {
+        mp2[k] = kBackground;
+        sh[2 * j + k] = 1;
+        shadow_rows_[y] = 1;
+        ++shadow_count;
+      } else {
+        mp2[k] = kForeground;
+      }
+    }
+  };
+  // Bytes are 0, 0xFE or 0xFF: a candidate has bit 7 set and bit 0 clear.
+  auto candidates = [](std::uint64_t w) { return (w >> 7) & ~w & 0x0101010101010101ull; };
+  const int blocks = pairs / 8;
+  for (int b = 0; b < blocks; ++b) {
+    const std::uint64_t w0 = load64(mrow + 16 * b), w1 = load64(mrow + 16 * b + 8);
+    if ((candidates(w0) | candidates(w1)) == 0) continue;
+    for (int j = 8 * b; j < 8 * b + 8; ++j) resolve_pair(j);
+  }
+  for (int j = 8 * blocks; j < pairs; ++j) resolve_pair(j);
+}
+
+// Adaptation of an update row right after its classification, while the
+// row is in cache: every pair outside [first, last] foreground pair, whose
+// pixels are background in the final mask too (a background run that
+// reaches the image border is never a filled hole, and the post-processing
+// only removes foreground). The pairs in between wait in deferred_ for the
+// post-processed mask (end of classify()). Each byte is updated once either
+// way, from the same mean, so the result is the same as one pass after the
+// post-processing.
+void BackgroundModel::adapt_early(int y, const std::uint8_t* p, const std::uint8_t* mrow, const std::uint8_t* sh,
+                                  int pairs, bool any_foreground) {
+  const std::uint16_t a = static_cast<std::uint16_t>(alpha_q16_);
+  std::uint16_t* mu = mean_q8_.data() + static_cast<std::size_t>(y) * 2 * width_;
+  const std::uint8_t* shadow = shadow_rows_[y] ? sh : nullptr;
+  int first = pairs, last = pairs;
+  if (any_foreground) {
+    first = 0;
+    while (first + 4 <= pairs && load64(mrow + 2 * first) == 0) first += 4;
+    while (first < pairs && (mrow[2 * first] | mrow[2 * first + 1]) == 0) ++first;
+    last = pairs;
+    while (last - 4 >= first && load64(mrow + 2 * (last - 4)) == 0) last -= 4;
+    while (last > first && (mrow[2 * last - 2] | mrow[2 * last - 1]) == 0) --last;
+  }
+  if (first > 0) adapt_row_(p, mu, mrow, shadow, update_.data(), 4 * first, a);
+  if (last < pairs)
+    adapt_row_(p + 4 * last, mu + 4 * last, mrow + 2 * last, shadow ? shadow + 2 * last : nullptr, update_.data(),
+               4 * (pairs - last), a);
+  deferred_[2 * static_cast<std::size_t>(y)] = first;
+  deferred_[2 * static_cast<std::size_t>(y) + 1] = last;
+}
+
 Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, SilhouetteStats* stats_out) {
   if (auto st = check_frame(frame); !st) return st;
   if (!ready_) return make_error(kSource, "classify", "background not learned (call learn() and finish_learning())");
@@ -328,110 +618,29 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   const int n = 2 * width_;
   const int pairs = width_ / 2;
   const ShadowRule rule = config_.shadow_rule;
+  const std::int16_t lf = static_cast<std::int16_t>(luma_factor_q4_ ? luma_factor_q4_ : 1);
+  const std::uint32_t big_mask = luma_factor_q4_ ? 0x01010101u : 0u;
+  const std::uint32_t dark_mask = rule == ShadowRule::kOff ? 0u : 0x00010001u;
   int shadow_count = 0;
-  std::uint8_t* flags = flags_.data();
-  const std::uint16_t ash = alpha_shadow_q4_;
-  const std::uint16_t lf = luma_factor_q4_ ? luma_factor_q4_ : 1;
-  const std::uint32_t big_mask = luma_factor_q4_ ? 1u : 0u;
+  // Adaptation of one row in update_interval per frame (rows taken in turn).
+  const bool adapting = config_.adapt && alpha_q16_ > 0;
+  const int k = update_interval_;
+  const int phase = static_cast<int>(frame_counter_ % static_cast<std::uint32_t>(k));
 
   for (int y = 0; y < height_; ++y) {
-    const std::uint8_t* __restrict p = frame.row(y);
+    const std::uint8_t* p = frame.row(y);
     const std::size_t off = static_cast<std::size_t>(y) * n;
-    const std::uint16_t* __restrict mu = mean_q8_.data() + off;
-    const std::uint8_t* __restrict t = thr_q2_.data() + off;
-    // Pass 1 (16-bit lanes; vectorizes): per YUYV byte, bit0 = (1) fails
-    // with T, bit1 = darker than the mean, bit2 = fails with alpha_shadow * T,
-    // bit3 = fails with luma_only_factor * T. Differences compared in Q2.
-    for (int i = 0; i < n; ++i) {
-      const std::uint16_t pq = static_cast<std::uint16_t>(p[i] << 8);
-      const std::uint16_t m = mu[i];
-      const std::uint16_t hi = pq > m ? pq : m, lo = pq > m ? m : pq;
-      const std::uint16_t d = static_cast<std::uint16_t>(static_cast<std::uint16_t>(hi - lo) >> 6);  // Q2
-      const std::uint16_t ti = t[i];
-      const std::uint16_t d16 = static_cast<std::uint16_t>(d << 4);
-      flags[i] = static_cast<std::uint8_t>((d >= ti) | ((pq < m) << 1) | ((d16 >= static_cast<std::uint16_t>(ti * ash)) << 2) |
-                                           ((d16 >= static_cast<std::uint16_t>(ti * lf)) << 3));
-    }
-    // Pass 2: per pixel pair, the paper's rule (byte lanes; vectorizes).
-    std::uint8_t* __restrict mrow = mask.row(y);
-    std::uint8_t* __restrict cand = cand_.data();
-    const std::uint8_t* __restrict fl = flags;
-    const std::uint8_t bigm = static_cast<std::uint8_t>(big_mask ? 8u : 0u);
-    std::uint8_t candidates = 0;
-    for (int j = 0; j < pairs; ++j) {
-      const std::uint8_t y0 = fl[4 * j], u = fl[4 * j + 1], y1 = fl[4 * j + 2], v = fl[4 * j + 3];
-      const std::uint8_t fy0 = y0 & 1u, fu = u & 1u, fy1 = y1 & 1u, fv = v & 1u;
-      const std::uint8_t uv_any = fu | fv;
-      const std::uint8_t big0 = (y0 & bigm) ? 1u : 0u, big1 = (y1 & bigm) ? 1u : 0u;
-      // 4:2:2: the pair shares U and V. When only one pixel's Y fails, a
-      // chroma difference is that pixel's (the camera averaged it in), so the
-      // other, whose Y matches the background, is not made foreground by it.
-      const std::uint8_t uv_both = fu & fv;
-      const std::uint8_t fg0 = static_cast<std::uint8_t>((uv_both & (fy0 | (fy1 ^ 1u))) | (fy0 & uv_any) | big0);
-      const std::uint8_t fg1 = static_cast<std::uint8_t>((uv_both & (fy1 | (fy0 ^ 1u))) | (fy1 & uv_any) | big1);
-      mrow[2 * j] = static_cast<std::uint8_t>(0u - fg0);
-      mrow[2 * j + 1] = static_cast<std::uint8_t>(0u - fg1);
-      const std::uint8_t c = static_cast<std::uint8_t>((fg0 & (y0 >> 1)) | (fg1 & (y1 >> 1))) & 1u;
-      cand[j] = c;
-      candidates |= c;
-    }
+    const std::uint16_t* mu = mean_q8_.data() + off;
+    const std::uint8_t* t = thr_q2_.data() + off;
+    std::uint8_t* mrow = mask.row(y);
+    const std::uint32_t any_foreground = classify_row_(p, mu, t, flags_.data(), mrow, n, lf, big_mask, dark_mask);
     std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
     if (shadow_rows_[y]) {
       std::memset(sh, 0, static_cast<std::size_t>(width_));
       shadow_rows_[y] = 0;
     }
-    if (rule == ShadowRule::kOff || !(candidates & 1u)) continue;
-    // Shadow test on the foreground pixels that are darker than expected
-    // (skipping 8 pairs at a time where there is none).
-    for (int j = 0; j < pairs; ++j) {
-      if ((j & 7) == 0 && j + 8 <= pairs && load64(cand + j) == 0) {
-        j += 7;
-        continue;
-      }
-      if (!cand[j]) continue;
-      std::uint32_t w;
-      std::memcpy(&w, flags + 4 * j, 4);
-      const bool dark0 = mrow[2 * j] && (w & 2u);
-      const bool dark1 = mrow[2 * j + 1] && (w & (2u << 16));
-      if (!dark0 && !dark1) continue;
-      const std::uint8_t* pp = p + 4 * j;
-      const std::uint16_t* mp = mu + 4 * j;
-      const std::uint8_t* tp = t + 4 * j;
-      // Paper: similar colour = U and V within alpha_shadow * T.
-      const bool chroma_close = !(w & (4u << 8)) && !(w & (4u << 24));
-      for (int k = 0; k < 2; ++k) {
-        if (!(k == 0 ? dark0 : dark1)) continue;
-        const int yi = 2 * k;
-        bool shadow = false;
-        if (chroma_close && !(w & (4u << (8 * yi)))) shadow = true;  // T_s test on Y passes
-        if (!shadow && rule == ShadowRule::kChromatic) {
-          // Darkening by r = (pY - 16) / (muY - 16): each chroma offset must
-          // lie between r (mu_c - 128) and mu_c - 128. Q8, 64-bit products.
-          const std::int64_t a = static_cast<std::int64_t>(pp[yi]) - 16;         // levels
-          const std::int64_t b = static_cast<std::int64_t>(mp[yi]) - 16 * 256;   // Q8
-          if (a >= 0 && b > 0 && a * 65536 >= static_cast<std::int64_t>(min_ratio_q8_) * b &&
-              a * 65536 <= static_cast<std::int64_t>(max_ratio_q8_) * b) {
-            bool ok = true;
-            for (int c : {1, 3}) {
-              const std::int64_t pc = (static_cast<std::int64_t>(pp[c]) - 128) * 256;  // Q8
-              const std::int64_t mc = static_cast<std::int64_t>(mp[c]) - 128 * 256;    // Q8
-              const std::int64_t darkened = (a * 256 * mc) / b;                        // r (mu_c - 128), Q8
-              const std::int64_t lo = std::min(darkened, mc), hi = std::max(darkened, mc);
-              const std::int64_t dev = pc < lo ? lo - pc : (pc > hi ? pc - hi : 0);
-              const std::int64_t tol = static_cast<std::int64_t>(tp[c]) * 64;  // T_c, Q8
-              if (dev >= tol + slack_q8_) ok = false;
-            }
-            shadow = ok;
-          }
-        }
-        if (shadow) {
-          mrow[2 * j + k] = kBackground;
-          sh[2 * j + k] = 1;
-          shadow_rows_[y] = 1;
-          ++shadow_count;
-        }
-      }
-    }
+    if ((any_foreground & 0x00020002u) != 0) resolve_shadows(y, p, mu, t, mrow, sh, pairs, shadow_count);
+    if (adapting && y % k == phase) adapt_early(y, p, mrow, sh, pairs, any_foreground != 0);
   }
   stats.shadow_pixels = shadow_count;
 
@@ -445,40 +654,23 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
     stats.x0 = tmp.x0, stats.y0 = tmp.y0, stats.x1 = tmp.x1, stats.y1 = tmp.y1;
   }
 
-  // Adaptive update of the background pixels (not shadows, not foreground).
-  if (config_.adapt && alpha_q16_ > 0) {
-    std::uint8_t* __restrict upd = update_.data();
-    const std::int32_t a = alpha_q16_;
-    const int k = update_interval_;
-    for (int y = static_cast<int>(frame_counter_ % static_cast<std::uint32_t>(k)); y < height_; y += k) {
-      const std::uint8_t* m = mask.row(y);
+  // The rest of the adaptive update (background pixels: not shadows, not
+  // foreground), now that the mask is final.
+  if (adapting) {
+    const std::uint16_t a = static_cast<std::uint16_t>(alpha_q16_);
+    for (int y = phase; y < height_; y += k) {
+      const int first = deferred_[2 * static_cast<std::size_t>(y)], last = deferred_[2 * static_cast<std::size_t>(y) + 1];
+      if (first >= last) continue;
       const std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
-      const bool any_shadow = shadow_rows_[y] != 0;
-      // Per pair: 0xFF for the bytes to update (Y of a background pixel, U
-      // and V when both pixels of the pair are background).
-      for (int j = 0; j < pairs; ++j) {
-        std::uint16_t mm, ss = 0;
-        std::memcpy(&mm, m + 2 * j, 2);
-        if (any_shadow) std::memcpy(&ss, sh + 2 * j, 2);
-        const std::uint32_t busy = static_cast<std::uint32_t>(mm | static_cast<std::uint16_t>(ss * 0xFF));
-        const std::uint32_t b0 = (busy & 0xFFu) ? 0u : 0xFFu, b1 = (busy & 0xFF00u) ? 0u : 0xFFu;
-        const std::uint32_t both = b0 & b1;
-        const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
-        std::memcpy(upd + 4 * j, &word, 4);
-      }
-      const std::uint8_t* __restrict p = frame.row(y);
-      std::uint16_t* __restrict mu = mean_q8_.data() + static_cast<std::size_t>(y) * n;
-      for (int i = 0; i < n; ++i) {
-        const std::int32_t d = (static_cast<std::int32_t>(p[i]) << 8) - static_cast<std::int32_t>(mu[i]);
-        const std::int32_t step = (d * a + (1 << 15)) >> 16;
-        const std::int32_t next = static_cast<std::int32_t>(mu[i]) + (step & -static_cast<std::int32_t>(upd[i] & 1u));
-        mu[i] = static_cast<std::uint16_t>(next);
-      }
+      adapt_row_(frame.row(y) + 4 * first, mean_q8_.data() + static_cast<std::size_t>(y) * n + 4 * first,
+                 mask.row(y) + 2 * first, shadow_rows_[y] ? sh + 2 * first : nullptr, update_.data(), 4 * (last - first), a);
     }
   }
   ++frame_counter_;
   if (stats_out) *stats_out = stats;
   return {};
 }
+
+const char* BackgroundModel::kernel_name() const { return kernel_name_; }
 
 }  // namespace hullcap

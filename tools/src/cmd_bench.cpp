@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <ctime>
 #include <string>
 #include <vector>
@@ -110,49 +111,111 @@ void record_allocs(std::uint64_t count, long frames) {
   if (g_ctx) g_ctx->json.set("allocations_per_frame", per);
 }
 
+// Thread CPU time (ms): what the stage cost this thread, without the time
+// other processes held the core (the machine is shared while we measure).
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
+bool same_pixels(const Image<std::uint8_t>& a, const Image<std::uint8_t>& b) {
+  return a.width() == b.width() && a.height() == b.height() &&
+         std::memcmp(a.data(), b.data(), static_cast<std::size_t>(a.width()) * a.height()) == 0;
+}
+
+// Silhouettes of the 5 cameras, three implementations side by side in one
+// run (interleaved per frame, so that the machine's load hits all alike):
+// classify() with the kernels init() chose (the default: AVX2 where the CPU
+// has it), classify() with the baseline kernels (SSE2 here; what NEON
+// builds run), and classify_reference() (the first implementation). Their
+// masks are compared on every frame.
 int bench_silhouettes(bench::Context& ctx) {
   auto rec = recording(ctx);
   if (!rec) return input_error(rec.error().text());
   Recording& r = **rec;
-  std::vector<BackgroundModel> models(r.cams);
-  std::vector<Image<std::uint8_t>> masks(r.cams);
-  for (int c = 0; c < r.cams; ++c) {
-    const int w = r.rig.cameras[c].intrinsics.width, h = r.rig.cameras[c].intrinsics.height;
-    if (auto st = models[c].init(w, h, {}); !st) return input_error(st.error().text());
-    masks[c].reset(w, h);
-    for (int i = 0; i < r.learn; ++i)
-      if (auto st = models[c].learn({r.empty[static_cast<std::size_t>(c) * r.learn + i].data(), w, h, 2L * w}); !st)
-        return input_error(st.error().text());
-    if (auto st = models[c].finish_learning(); !st) return input_error(st.error().text());
+  constexpr int kVariants = 3;
+  const char* names[kVariants] = {"default", "baseline", "reference"};
+  std::vector<BackgroundModel> models[kVariants];
+  std::vector<Image<std::uint8_t>> masks[kVariants];
+  for (int v = 0; v < kVariants; ++v) {
+    models[v].resize(r.cams);
+    masks[v].resize(r.cams);
+    BackgroundConfig cfg;
+    if (v == 1) cfg.simd = SimdLevel::kBaseline;
+    for (int c = 0; c < r.cams; ++c) {
+      const int w = r.rig.cameras[c].intrinsics.width, h = r.rig.cameras[c].intrinsics.height;
+      if (auto st = models[v][c].init(w, h, cfg); !st) return input_error(st.error().text());
+      masks[v][c].reset(w, h);
+      for (int i = 0; i < r.learn; ++i)
+        if (auto st = models[v][c].learn({r.empty[static_cast<std::size_t>(c) * r.learn + i].data(), w, h, 2L * w}); !st)
+          return input_error(st.error().text());
+      if (auto st = models[v][c].finish_learning(); !st) return input_error(st.error().text());
+    }
   }
   const int frames = ctx.frames;
-  std::vector<double> all_ms, per_cam_ms;
-  all_ms.reserve(frames);
+  std::vector<double> all_ms[kVariants], cpu_ms[kVariants], per_cam_ms;
+  for (int v = 0; v < kVariants; ++v) {
+    all_ms[v].reserve(frames);
+    cpu_ms[v].reserve(frames);
+  }
   per_cam_ms.reserve(static_cast<std::size_t>(frames) * r.cams);
+  long differing = 0;
   alloc::Scope scope;
   for (int f = 0; f < frames; ++f) {
     const auto& set = r.frames[f % r.frames.size()];
-    bench::Stopwatch all;
-    for (int c = 0; c < r.cams; ++c) {
-      const int w = masks[c].width(), h = masks[c].height();
-      bench::Stopwatch one;
-      if (auto st = models[c].classify({set[c].data(), w, h, 2L * w}, masks[c].view()); !st)
-        return input_error(st.error().text());
-      per_cam_ms.push_back(one.elapsed_ms());
+    for (int v = 0; v < kVariants; ++v) {
+      const double cpu0 = thread_cpu_ms();
+      bench::Stopwatch all;
+      for (int c = 0; c < r.cams; ++c) {
+        const int w = masks[v][c].width(), h = masks[v][c].height();
+        const YuyvView view{set[c].data(), w, h, 2L * w};
+        bench::Stopwatch one;
+        auto st = v == 2 ? models[v][c].classify_reference(view, masks[v][c].view())
+                         : models[v][c].classify(view, masks[v][c].view());
+        if (!st) return input_error(st.error().text());
+        if (v == 0) per_cam_ms.push_back(one.elapsed_ms());
+      }
+      all_ms[v].push_back(all.elapsed_ms());
+      cpu_ms[v].push_back(thread_cpu_ms() - cpu0);
     }
-    all_ms.push_back(all.elapsed_ms());
+    for (int c = 0; c < r.cams; ++c)
+      if (!same_pixels(masks[0][c], masks[2][c]) || !same_pixels(masks[1][c], masks[2][c])) ++differing;
   }
   const std::uint64_t allocs = scope.count();
-  const auto s = bench::summarize(all_ms), one = bench::summarize(per_cam_ms);
-  ctx.print("silhouettes, 5 cameras 640x480", s);
-  ctx.print("silhouettes, one camera", one);
-  ctx.json.set("silhouettes_ms", s.median_ms);
-  ctx.json.set("silhouettes_p99_ms", s.p99_ms);
+  bench::Summary s[kVariants], cpu[kVariants];
+  for (int v = 0; v < kVariants; ++v) {
+    s[v] = bench::summarize(all_ms[v]);
+    cpu[v] = bench::summarize(cpu_ms[v]);
+  }
+  const auto one = bench::summarize(per_cam_ms);
+  const std::string kernels = models[0][0].kernel_name();
+  ctx.print("silhouettes, 5 cameras 640x480 (" + kernels + " kernels)", s[0]);
+  ctx.print("silhouettes, one camera (" + kernels + ")", one);
+  ctx.print("silhouettes, 5 cameras, baseline kernels", s[1]);
+  ctx.print("silhouettes, 5 cameras, reference (first implementation)", s[2]);
+  std::printf("  thread CPU time, 5 cameras: median %.3f ms (%s) / %.3f ms (baseline) / %.3f ms (reference)\n",
+              cpu[0].median_ms, kernels.c_str(), cpu[1].median_ms, cpu[2].median_ms);
+  std::printf("  masks differing from the reference: %ld of %ld camera frames\n", differing,
+              static_cast<long>(frames) * r.cams);
+  ctx.json.set("silhouettes_ms", s[0].median_ms);
+  ctx.json.set("silhouettes_p99_ms", s[0].p99_ms);
   ctx.json.set("silhouettes_one_camera_ms", one.median_ms);
-  ctx.json.set("silhouettes", s.to_json());
+  ctx.json.set("silhouettes", s[0].to_json());
+  ctx.json.set("silhouettes_kernels", kernels);
+  ctx.json.set("silhouettes_cpu_ms", cpu[0].median_ms);
+  JsonValue variants = JsonValue::new_object();
+  for (int v = 0; v < kVariants; ++v) {
+    JsonValue o = s[v].to_json();
+    o.set("cpu_median", cpu[v].median_ms);
+    variants.set(names[v], o);
+  }
+  ctx.json.set("silhouettes_variants", variants);
+  ctx.json.set("silhouettes_masks_differing", static_cast<double>(differing));
   ctx.json.set("silhouettes_allocations", static_cast<double>(allocs));
-  record_allocs(allocs, frames);
-  std::printf("  allocations in the silhouette loop: %llu over %d frames\n", static_cast<unsigned long long>(allocs), frames);
+  record_allocs(allocs, static_cast<long>(frames) * kVariants);
+  std::printf("  allocations in the silhouette loop: %llu over %d frames x %d variants\n",
+              static_cast<unsigned long long>(allocs), frames, kVariants);
   return 0;
 }
 

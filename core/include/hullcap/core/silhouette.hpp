@@ -61,6 +61,13 @@ enum class ShadowRule : std::uint8_t {
   kChromatic,
 };
 
+// Which build of the row kernels classify() runs. All give identical
+// results (integer arithmetic). kAuto: on x86-64 the widest the CPU has
+// (AVX-512 BW/VL, else AVX2, else the baseline); elsewhere the baseline
+// (NEON on aarch64). kBaseline: the build's own instruction set (SSE2 on
+// x86-64). kAvx2: AVX2 if the CPU has it, else the baseline.
+enum class SimdLevel : std::uint8_t { kAuto, kBaseline, kAvx2 };
+
 struct BackgroundConfig {
   double alpha_tol = 0.9;          // tolerance factor of T_c (paper: < 1)
   double alpha_shadow = 1.2;       // T_s = alpha_shadow * T_Y (paper: 1.2); [1, 8]
@@ -84,6 +91,7 @@ struct BackgroundConfig {
   // turn, alpha raised to 1 - (1 - alpha)^interval): the same filter per
   // pixel at a quarter of the memory traffic. 1 = every row, every frame.
   int update_interval = 4;
+  SimdLevel simd = SimdLevel::kAuto;  // kernels for classify() (same results either way)
 };
 
 // What classify() saw in one frame.
@@ -150,6 +158,12 @@ class BackgroundModel {
   // and updates the background (config.adapt). Errors only for a frame or
   // mask of the wrong size or a model that has not learned.
   Status classify(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
+  // The first implementation of classify() (silhouette_reference.cpp), kept
+  // as the reference: same model state, bit-identical results, slower. For
+  // tests and `hullcap bench`.
+  Status classify_reference(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
+  // "avx512", "avx2" or "baseline": the row kernels init() chose (config().simd).
+  const char* kernel_name() const;
 
   int width() const { return width_; }
   int height() const { return height_; }
@@ -182,6 +196,22 @@ class BackgroundModel {
   std::uint16_t alpha_shadow_q4_ = 19;
   std::uint16_t luma_factor_q4_ = 24;
   MaskPostProcessor post_;
+  // Row kernels (silhouette.cpp), chosen in init().
+  using ClassifyRowFn = std::uint32_t (*)(const std::uint8_t*, const std::uint16_t*, const std::uint8_t*, std::uint8_t*,
+                                          std::uint8_t*, int, std::int16_t, std::uint32_t, std::uint32_t);
+  using AdaptRowFn = void (*)(const std::uint8_t*, std::uint16_t*, const std::uint8_t*, const std::uint8_t*,
+                              std::uint8_t*, int, std::uint16_t);
+  ClassifyRowFn classify_row_ = nullptr;
+  AdaptRowFn adapt_row_ = nullptr;
+  const char* kernel_name_ = "baseline";
+  // Per row (update rows of the current frame): the pairs [first, last)
+  // whose adaptation waits for the post-processed mask.
+  std::vector<std::int32_t> deferred_;
+  bool chromatic_shadow(const std::uint8_t* pp, const std::uint16_t* mp, const std::uint8_t* tp, int yi) const;
+  void resolve_shadows(int y, const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t, std::uint8_t* mrow,
+                       std::uint8_t* sh, int pairs, int& shadow_count);
+  void adapt_early(int y, const std::uint8_t* p, const std::uint8_t* mrow, const std::uint8_t* sh, int pairs,
+                   bool any_foreground);
   std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
   std::int32_t min_ratio_q8_ = 0;
   std::int32_t max_ratio_q8_ = 256;
