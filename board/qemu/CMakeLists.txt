@@ -2,10 +2,12 @@
 # board runs inside its VM (vivid-feed, can-demo, v4l2-check). The full
 # `hullcap` links OpenCV, whose libraries (~290 MB with their dependencies)
 # would not fit a small initramfs; this one links only core, hal and the
-# studio. Same sources as tools/, same command registry. A command is taken
-# only while every header it includes is one of cli.hpp, command.hpp or a
-# core/hal/sim public header (so a later OpenCV dependency drops it from
-# this tool instead of breaking the build).
+# studio, plus the firmware library (v4l2-check groups frames with the
+# box's own frame-set code). Same sources as tools/, same command registry.
+# A command is taken only while every header it includes is one of
+# cli.hpp, command.hpp, the firmware's frame_set.hpp or a core/hal/sim public
+# header (so a later OpenCV dependency drops it from this tool instead of
+# breaking the build).
 set(board_tool_srcs
   ${PROJECT_SOURCE_DIR}/tools/src/main.cpp
   ${PROJECT_SOURCE_DIR}/tools/src/cli.cpp
@@ -22,7 +24,7 @@ foreach(cmd cmd_can_demo cmd_v4l2_check)
     set(cmd_ok FALSE)
   endif()
   foreach(line ${quoted_includes})
-    if(NOT line MATCHES "\"(cli\\.hpp|command\\.hpp|hullcap/(core|hal|sim)/[a-z_0-9]+\\.hpp)\"")
+    if(NOT line MATCHES "\"(cli\\.hpp|command\\.hpp|frame_set\\.hpp|hullcap/(core|hal|sim)/[a-z_0-9]+\\.hpp)\"")
       set(cmd_ok FALSE)
     endif()
   endforeach()
@@ -34,6 +36,6 @@ foreach(cmd cmd_can_demo cmd_v4l2_check)
 endforeach()
 add_executable(hullcap-board ${board_tool_srcs})
 target_include_directories(hullcap-board PRIVATE ${PROJECT_SOURCE_DIR}/tools/src)
-target_link_libraries(hullcap-board PRIVATE hullcap_sim hullcap_hal hullcap_core)
+target_link_libraries(hullcap-board PRIVATE hullcap_firmware hullcap_sim hullcap_hal hullcap_core)
 target_compile_definitions(hullcap-board PRIVATE HULLCAP_SOURCE_DIR_DEFAULT="${PROJECT_SOURCE_DIR}")
 hullcap_warnings(hullcap-board)

@@ -5,8 +5,8 @@ Inside the VM, can-utils' `candump -L vcan0` (not the project's code)
 recorded what the project's SocketCAN backend sent. Here, on the host, with
 code independent of the project's C++ decoder:
   - python3-can's LogReader reads the recording (and, with --emitted, the
-    sender's own candump-format log: the frames on the wire must equal, in
-    order, the frames the sender says it emitted);
+    sender's own candump-format log, written by hullcapd just before each
+    cycle goes to the socket: see wire_vs_emitted());
   - python3-canmatrix decodes every frame with the project's DBC
     (data/can/hullcap.dbc) into pose groups (status frame + pose frames);
   - with --truth CSV (frame_counter,timestamp_s,tracking_state,<DOF>...: the
@@ -29,11 +29,89 @@ import canmatrix
 import canmatrix.formats
 
 NOT_AVAILABLE = -32768
+# Marker frames the guest script puts on the wire with cansend around an
+# outage (not in the DBC): data 00 just before vcan0 goes down, 01 half a
+# second after it is up again.
+MARKER_ID = 0x7F0
+# A frame logged this close to a marker may have gone either way (the log
+# line is written just before the socket send; cansend and `ip link` are
+# separate processes, preempted under software emulation).
+MARKER_SLACK_S = 0.2
 
 
-def read_log(path):
+def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
+    """Compares what was on the wire with what hullcapd says it emitted.
+
+    Returns (ok, detail). The wire must be the emitted log, in order and
+    unchanged, minus only frames hullcapd logged while vcan0 was down (between
+    an outage's two markers): a frame on the wire that is not in the log, out
+    of order or altered, or a frame missing outside an outage, fails. The
+    missing send cycles must also be what hullcapd itself counted as dropped
+    (tx_dropped_cycles in its heartbeats on the wire, before vs after)."""
+    windows, down = [], None
+    for t, code in markers:
+        if code == 0:
+            down = t
+        elif code == 1 and down is not None:
+            windows.append((down, t))
+            down = None
+    j, missing = 0, []
+    for e in emitted:
+        w = wire[j] if j < len(wire) else None
+        if (w is not None and w.arbitration_id == e.arbitration_id and bytes(w.data) == bytes(e.data)
+                and abs(w.timestamp - e.timestamp) < 2.0):
+            j += 1
+        else:
+            missing.append(e)
+    extra = len(wire) - j
+    t0 = emitted[0].timestamp if emitted else 0.0
+
+    def inside(t):
+        return any(a - MARKER_SLACK_S <= t <= b + MARKER_SLACK_S for a, b in windows)
+    outside = [m for m in missing if not inside(m.timestamp)]
+    # Send cycles: every frame of one cycle carries the same log timestamp.
+    cycles = len({m.timestamp for m in missing})
+    detail = (f"wire {len(wire)} frames, hullcapd's log {len(emitted)}; {len(missing)} logged frames "
+              f"({cycles} send cycles) not on the wire, {len(missing) - len(outside)} of them logged while vcan0 "
+              f"was down (" + (", ".join(f"{a - t0:.2f}-{b - t0:.2f} s" for a, b in windows) or "no outage") +
+              f" after the first frame), {len(outside)} outside; {extra} wire frames unmatched")
+    ok = not outside and extra == 0 and len(emitted) > 0
+    if outside:
+        detail += "; first missing outside an outage: " + ", ".join(
+            f"{m.arbitration_id:03X} at {m.timestamp - t0:.2f} s" for m in outside[:5])
+    if extra:
+        w = wire[j]
+        detail += f"; first unmatched wire frame: {w.arbitration_id:03X}#{bytes(w.data).hex().upper()} at {w.timestamp - t0:.2f} s"
+    # hullcapd's own count of dropped cycles, as its heartbeats on the wire say.
+    if windows and heartbeats_tx_dropped:
+        a, b = windows[0][0], windows[-1][1]
+        before = [v for t, v in heartbeats_tx_dropped if t < a]
+        after = [v for t, v in heartbeats_tx_dropped if t > b]
+        if before and after:
+            counted = after[0] - before[-1]
+            detail += (f"; hullcapd's heartbeats: tx_dropped_cycles {before[-1]} before the outage, {after[0]} after "
+                       f"(+{counted}, {cycles} cycles missing)")
+            ok = ok and counted == cycles
+        else:
+            detail += "; no heartbeat on the wire on both sides of the outage: dropped-cycle count NOT-CHECKED"
+    return ok, detail
+
+
+def read_log(path, markers=None):
+    """The data frames of a candump log; marker frames (MARKER_ID) go to
+    `markers` as (timestamp, first data byte) when a list is given, and are
+    left out either way."""
+    frames = []
     with can.LogReader(path) as reader:
-        return [m for m in reader if not m.is_error_frame]
+        for m in reader:
+            if m.is_error_frame:
+                continue
+            if m.arbitration_id == MARKER_ID and not m.is_extended_id:
+                if markers is not None:
+                    markers.append((m.timestamp, m.data[0] if len(m.data) else -1))
+                continue
+            frames.append(m)
+    return frames
 
 
 def load_dbc(path):
@@ -72,11 +150,6 @@ def main():
     ap.add_argument("--csv", help="write the decoded groups here")
     ap.add_argument("--base", type=lambda s: int(s, 0), default=0x100)
     ap.add_argument("--name", default="can")
-    ap.add_argument("--emitted-advisory", action="store_true",
-                    help="with --until: report a mismatch without failing")
-    ap.add_argument("--until", type=float,
-                    help="with --emitted: compare only up to the last pose group captured before this time (s; "
-                         "frames sent while the bus was down are in the sender's log but not on the wire)")
     a = ap.parse_args()
     failures = 0
 
@@ -85,39 +158,18 @@ def main():
         print(f"CAN-CHECK {a.name}-{check} {'PASS' if ok else 'FAIL'} {detail}")
         failures += 0 if ok else 1
 
-    wire = read_log(a.log)
-    report("read", len(wire) > 0, f"{len(wire)} frames read by python-can")
+    markers = []
+    wire = read_log(a.log, markers)
+    report("read", len(wire) > 0, f"{len(wire)} frames read by python-can" +
+           (f" (and {len(markers)} outage markers)" if markers else ""))
     db = load_dbc(a.dbc)
     if a.emitted:
         emitted = read_log(a.emitted)
-        n = min(len(wire), len(emitted))
-        diff = next((i for i in range(n) if wire[i].arbitration_id != emitted[i].arbitration_id
-                     or bytes(wire[i].data) != bytes(emitted[i].data)), None)
-        if a.until is None:
-            report("wire-equals-emitted", diff is None and len(wire) == len(emitted),
-                   f"wire {len(wire)} frames, sender's log {len(emitted)}" +
-                   ("" if diff is None else f", first difference at frame {diff}"))
-        else:
-            # The index just past the last frame of the last group before `until`.
-            limit = 0
-            current_ok = False
-            for i, msg in enumerate(wire):
-                if msg.arbitration_id == a.base:
-                    frame = db.frame_by_id(canmatrix.ArbitrationId(a.base))
-                    ts = float(frame.decode(bytes(msg.data))["timestamp"].phys_value)
-                    current_ok = ts < a.until
-                if current_ok:
-                    limit = i + 1
-            same = (diff if diff is not None else n)
-            detail = (f"the first {same} frames on the wire equal the sender's log ({len(emitted)} frames); "
-                      f"{limit} frames up to the first fault should")
-            if a.emitted_advisory and not (same >= limit and limit > 0):
-                # Seen once under heavy host load (docs/emulated-board.md):
-                # reported, not fatal, until its cause is known.
-                print(f"CAN-CHECK {a.name}-wire-equals-emitted MISMATCH {detail}"
-                      + (f"; first difference: wire {wire[diff]} vs log {emitted[diff]}" if diff is not None else ""))
-            else:
-                report("wire-equals-emitted", same >= limit and limit > 0, detail)
+        hb_frame = db.frame_by_name("HullcapHeartbeat")
+        heartbeats = [(m.timestamp, int(hb_frame.decode(bytes(m.data))["tx_dropped_cycles"].raw_value))
+                      for m in wire if m.arbitration_id == hb_frame.arbitration_id.id]
+        ok, detail = wire_vs_emitted(wire, emitted, markers, heartbeats)
+        report("wire-equals-emitted", ok, detail)
     groups, unknown, others = decode_groups(db, wire, a.base)
     complete = sum(1 for g in groups if g["pose_frames"] == 8)
     report("dbc-decode", len(groups) > 0 and unknown == 0,

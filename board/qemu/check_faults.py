@@ -16,7 +16,14 @@ Checks (each a "FAULT-CHECK" line):
   stream-recovered  camera 1 back in cameras_ok after its stream resumed
   device-degraded   camera 2 missing after its device was removed
   device-recovered  camera 2 back once vivid re-registered the node
-  log               hullcapd's log names the faults
+  log-device-lost / log-device-back   hullcapd's log names camera 2 lost / back
+  log-stream-stalled / log-stream-back  ... camera 1 stalled / frames again
+                    (the capture thread notices both whatever the
+                    processing speed)
+  log-can           the vcan0 outage in the log (bus state is logged at
+                    heartbeats: NOT-CHECKED when the outage fell between two)
+A check with nothing to judge prints NOT-CHECKED with the reason; INFO
+lines are facts, not checks.
 Exit 0 when all passed.
 """
 import argparse
@@ -120,11 +127,21 @@ def main():
     else:
         # hullcapd reconnects from its processing loop, which under software
         # emulation may sit in one slow fit for the rest of the run.
-        print("FAULT-CHECK log-device-back NOT-SEEN camera 2 not logged as back before the end of the run")
+        not_checked("log-device-back", "camera 2 not logged as back before the end of the run (hullcapd "
+                    "reconnects from its processing loop, which may sit in one slow fit under emulation)")
     cam1 = [l.strip() for l in lines if "video1" in l]
-    print(f"FAULT-CHECK log-stream INFO hullcapd's log on /dev/video1 (stream stopped): {cam1[:4] or 'nothing'}")
-    can_lines = [l.strip() for l in lines if re.search(r"\bcan\b|vcan0|bus", l, re.I)]
-    print(f"FAULT-CHECK log-can INFO hullcapd's log on CAN: {can_lines[:4] or 'nothing'}")
+    stalled = any(re.search(r"stall|lost|no frames", l, re.I) for l in cam1)
+    again = any(re.search(r"frames again|streaming again|restored|back", l, re.I) for l in cam1)
+    report("log-stream-stalled", stalled, f"hullcapd's log on /dev/video1 (stream stopped): {cam1[:4] or 'nothing'}")
+    report("log-stream-back", again, "hullcapd logged camera 1's frames again" if again else
+           "camera 1 not logged as back")
+    can_lines = [l.strip() for l in lines if re.search(r"CAN bus", l)]
+    if any("-> down" in l for l in can_lines):
+        report("log-can", any("down -> " in l for l in can_lines), f"hullcapd's log on CAN: {can_lines[:4]}")
+    else:
+        not_checked("log-can", "no bus state change in hullcapd's log (it logs the bus state at its 1 s heartbeat; "
+                    "the outage fell between two, or the box was in one slow fit): the dropped cycles are checked "
+                    "on the bus (CAN-CHECK box-wire-equals-emitted)")
     summary = [l for l in log.splitlines() if re.match(r"^\s*\d+s ", l)]
     degraded_summary = [l for l in summary if "degraded" in l]
     print(f"FAULT-CHECK log-state INFO {len(summary)} one-second summaries, {len(degraded_summary)} in state degraded")

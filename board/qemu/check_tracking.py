@@ -4,22 +4,29 @@
 hullcapd captured the studio's frames through vivid's loop and sent joint
 angles on vcan0; can-utils' candump recorded them and check_can_log.py
 decoded them with the DBC (python-can + canmatrix) into DECODED.csv. Here
-each decoded pose is paired with the ground-truth pose that was on the
-vivid output when its frames were captured:
+each decoded pose is paired with the ground-truth frame it was computed
+from, measured, not guessed:
 
-  - hullcapd stamps a group with its frame set's capture time (the V4L2
-    buffer timestamps, CLOCK_MONOTONIC), the feed logs the CLOCK_MONOTONIC
-    time it queued each frame; vivid shows a queued frame on the capture
-    side some tens of milliseconds later, and the two clocks are not locked
-    (facts: 45-80 ms, repeats and skips);
-  - so the pose shown at capture time t is the one queued last before
-    t - L; ONE loop delay L for the whole run is chosen from 0..300 ms as
-    the value with the smallest median angle error (reported), not per frame.
+  - the feed logs the CLOCK_MONOTONIC time it queued every frame ("frame n
+    pose p t_ns T" per tick), so frame k was on the vivid output from its
+    first tick q_k until the first tick of the next frame q_k+1;
+  - hullcapd stamps a pose group with its frame set's capture time t (the
+    V4L2 buffer timestamps, the same clock), carried in the status frame;
+  - vivid shows a queued frame on the capture side 45-80 ms later (facts),
+    so a set captured at t in [q_k + M, q_k+1) showed frame k for sure (M,
+    the margin, 250 ms by default, the feed's lockstep margin); a set captured
+    within M after a switch may show either frame: it is left out and
+    counted ("ambiguous"). In lockstep (vivid-feed --lockstep-can) the feed
+    holds frame k until the box has processed a set captured at >= q_k + M,
+    so every motion frame gets at least one unambiguous pose, in order.
 
 Then the pairs go to `hullcap-board vivid-feed --posture-error` (the project's
 body model: the paper's posture error, mean distance between corresponding
-mesh vertices) and the mean must meet the obe-mode goal (<= 20 mm).
-Prints "TRACK-CHECK ..." lines; exit 0 when the goal is met.
+mesh vertices). With --host-eval CSV (`hullcap eval --csv` of the same
+sequence on the host: the same fitting, each frame once) the host's error on
+exactly the paired frames is printed beside the box's. The obe-mode goal
+(<= 20 mm) is judged unless --measure-only.
+Prints "TRACK-CHECK ..." lines; exit 0 unless a judged check failed.
 """
 import argparse
 import bisect
@@ -31,14 +38,23 @@ import sys
 
 
 def load_feed(path):
-    times, poses = [], []
+    """Segments of constant frame: [(frame, pose, first tick ns, next frame's first tick ns)]."""
+    ticks = []
     with open(path) as f:
         for line in f:
             p = line.split()
             if len(p) >= 6 and p[0] == "frame":
-                times.append(int(p[5]) * 1e-9)
-                poses.append(int(p[3]))
-    return times, poses
+                ticks.append((int(p[1]), int(p[3]), int(p[5])))
+    segments = []
+    for frame, pose, t in ticks:
+        if segments and segments[-1][0] == frame:
+            continue
+        if segments:
+            segments[-1][3] = t
+        segments.append([frame, pose, t, None])
+    if segments:
+        segments[-1][3] = 1 << 62
+    return segments
 
 
 def load_truth(path):
@@ -62,11 +78,15 @@ def main():
     ap.add_argument("--measure-only", action="store_true",
                     help="report the posture error without judging it (software emulation: see the docs)")
     ap.add_argument("--min-pairs", type=int, default=10)
+    ap.add_argument("--margin-ms", type=float, default=250.0,
+                    help="a set captured this soon after a frame switch may show either frame (left out)")
+    ap.add_argument("--cameras-mask", type=int, default=0x1f, help="pair only groups carved from these cameras")
+    ap.add_argument("--host-eval", help="hullcap eval --csv of the same sequence on the host (per-frame errors)")
     ap.add_argument("--until", type=float, default=1e18, help="only groups captured before this time (s)")
     a = ap.parse_args()
 
     try:
-        times, poses = load_feed(a.feed_log)
+        segments = load_feed(a.feed_log)
     except OSError as e:
         print(f"TRACK-CHECK pairing FAIL the feed's log: {e}")
         return 1
@@ -79,9 +99,14 @@ def main():
     states = {}
     for r in rows:
         states[r["tracking_state"]] = states.get(r["tracking_state"], 0) + 1
-    tracked = []
+    tracked, fewer_cameras = [], 0
     for r in rows:
         if int(float(r["tracking_state"])) not in (3, 4):  # tracking, degraded
+            continue
+        if int(float(r["cameras_ok"])) != a.cameras_mask:
+            # Carved from fewer cameras than the host's eval uses: not the
+            # same input (an incomplete frame set or a fault).
+            fewer_cameras += 1
             continue
         if float(r["timestamp_s"]) >= a.until:
             continue
@@ -90,11 +115,24 @@ def main():
             continue
         tracked.append((float(r["timestamp_s"]), vals))
     print(f"TRACK-CHECK groups INFO {len(rows)} decoded groups, tracking_state counts {states}, "
-          f"{len(tracked)} tracked with all 32 DOF")
+          f"{len(tracked)} tracked with all 32 DOF from all cameras ({fewer_cameras} tracked from fewer cameras left out)")
 
-    def pose_at(t):
-        i = bisect.bisect_right(times, t) - 1
-        return poses[i] if i >= 0 else -1
+    starts = [sg[2] * 1e-9 for sg in segments]
+    margin = a.margin_ms * 1e-3
+    pairs, ambiguous, empty_room, before_feed = [], 0, 0, 0
+    for t, v in tracked:
+        i = bisect.bisect_right(starts, t) - 1
+        if i < 0:
+            before_feed += 1
+            continue
+        frame, pose, q0, q1 = segments[i]
+        if t < q0 * 1e-9 + margin:
+            ambiguous += 1
+            continue
+        if pose < 0 or pose not in truth:
+            empty_room += 1
+            continue
+        pairs.append((frame, pose, t, v))
 
     def angle_err(vals, ref):
         errs = []
@@ -103,31 +141,34 @@ def main():
             errs.append(abs(d))
         return sum(errs) / len(errs)
 
-    best = None
-    for ms in range(0, 301, 5):
-        L = ms * 1e-3
-        errs = [angle_err(v, truth[p]) for t, v in tracked if (p := pose_at(t - L)) >= 0 and p in truth]
-        if len(errs) >= max(1, len(tracked) // 2):
-            med = statistics.median(errs)
-            if best is None or med < best[1]:
-                best = (L, med, len(errs))
-    if best is None:
+    motion_segments = [sg for sg in segments if sg[1] >= 0]
+    shown = [sg[1] for sg in motion_segments]
+    jumps = [abs(b - a_) for a_, b in zip(shown, shown[1:])]
+    print(f"TRACK-CHECK feed INFO {len(motion_segments)} motion frames shown in turn (largest step between "
+          f"consecutive frames: {max(jumps) if jumps else 0} poses), margin M = {a.margin_ms:.0f} ms")
+    if not pairs:
         # Not enough data is not a pass: it is reported as not checked (the
         # emulated box may process too few frame sets on a loaded machine).
-        print(f"TRACK-CHECK posture NOT-CHECKED no tracked group with all 32 DOF on a motion frame "
-              f"({len(rows)} groups decoded)")
+        print(f"TRACK-CHECK posture NOT-CHECKED no tracked group with all 32 DOF captured >= M after a motion "
+              f"frame was queued ({len(rows)} groups decoded, {ambiguous} ambiguous, {empty_room} on the empty room)")
         return 0
-    L = best[0]
-    pairs = [(p, v) for t, v in tracked if (p := pose_at(t - L)) >= 0 and p in truth]
     with open(a.pairs, "w") as f:
         f.write("# decoded 32 DOF then truth 32 DOF (deg; root mm), one pair per line\n")
-        for p, v in pairs:
+        for _, p, _, v in pairs:
             f.write(" ".join(f"{x:.4f}" for x in v) + " " + " ".join(f"{x:.4f}" for x in truth[p]) + "\n")
-    ang = [angle_err(v, truth[p]) for p, v in pairs]
-    root = [math.dist(v[:3], truth[p][:3]) for p, v in pairs]
-    distinct = len({p for p, _ in pairs})
-    print(f"TRACK-CHECK pairing INFO loop delay L = {L * 1000:.0f} ms (median angle error over L), "
-          f"{len(pairs)} pairs over {distinct} distinct truth poses")
+    with open(a.pairs + ".index", "w") as f:
+        f.write("# per pair: feed frame, truth pose index, capture time s\n")
+        for fr, p, t, _ in pairs:
+            f.write(f"{fr} {p} {t:.6f}\n")
+    ang = [angle_err(v, truth[p]) for _, p, _, v in pairs]
+    root = [math.dist(v[:3], truth[p][:3]) for _, p, _, v in pairs]
+    poses_paired = [p for _, p, _, _ in pairs]
+    distinct = sorted(set(poses_paired))
+    per_frame = {p: poses_paired.count(p) for p in distinct}
+    print(f"TRACK-CHECK pairing INFO {len(pairs)} pairs over {len(distinct)} distinct truth poses "
+          f"({min(distinct)}..{max(distinct)}; pose groups per frame {min(per_frame.values())}-"
+          f"{max(per_frame.values())}), {ambiguous} ambiguous (captured < M after a switch) left out, "
+          f"{empty_room} on the empty room, {before_feed} before the feed's log")
     print(f"TRACK-CHECK angles INFO mean angle error {statistics.mean(ang):.2f} deg (median "
           f"{statistics.median(ang):.2f}), root position error mean {statistics.mean(root):.1f} mm")
     out = subprocess.run([a.tool, "vivid-feed", "--posture-error", a.pairs], capture_output=True, text=True)
@@ -136,14 +177,29 @@ def main():
         print(f"TRACK-CHECK posture FAIL {a.tool} vivid-feed --posture-error: {out.stderr.strip()}")
         return 1
     mean_mm = float(out.stdout.split("mean ")[1].split()[0])
+    if a.host_eval:
+        host = {}
+        with open(a.host_eval) as f:
+            for r in csv.DictReader(f):
+                host[int(r["frame"])] = float(r["error_mm"])
+        same = [host[p] for p in poses_paired if p in host]
+        if len(same) == len(poses_paired):
+            distinct_host = statistics.mean(host[p] for p in distinct)
+            print(f"TRACK-CHECK host-eval INFO the host's eval on the same frames (same weights): mean "
+                  f"{statistics.mean(same):.2f} mm (each paired frame once: {distinct_host:.2f} mm; all "
+                  f"{len(host)} frames: {statistics.mean(host.values()):.2f} mm); the box: {mean_mm:.2f} mm")
+        else:
+            print(f"TRACK-CHECK host-eval NOT-CHECKED {a.host_eval} lacks {len(poses_paired) - len(same)} "
+                  f"of the paired frames")
     if len(pairs) < a.min_pairs:
         print(f"TRACK-CHECK posture NOT-CHECKED mean posture error {mean_mm:.1f} mm over only {len(pairs)} pairs "
               f"(fewer than {a.min_pairs}: not enough to judge the goal <= {a.goal_mm:.0f} mm)")
         return 0
     if a.measure_only:
-        print(f"TRACK-CHECK posture MEASURED mean posture error {mean_mm:.1f} mm over {len(pairs)} pairs, not judged "
-              f"against the goal <= {a.goal_mm:.0f} mm: under software emulation hullcapd processes one frame set "
-              f"every few seconds, so its warm start sees the walk in jumps (enforced with KVM)")
+        print(f"TRACK-CHECK posture MEASURED mean posture error {mean_mm:.1f} mm over {len(pairs)} pairs "
+              f"({len(distinct)} frames), not judged against the goal <= {a.goal_mm:.0f} mm here: it measures "
+              f"the fitting (issue 4), which misses it on the host too (host-eval line); what this run shows "
+              f"is the box on real drivers beside the host on the same frames")
         return 0
     ok = mean_mm <= a.goal_mm
     print(f"TRACK-CHECK posture {'PASS' if ok else 'FAIL'} mean posture error {mean_mm:.1f} mm over {len(pairs)} "

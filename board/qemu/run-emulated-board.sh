@@ -48,7 +48,8 @@ mkdir -p "$work/share/out" "$work/share/in"
 if [[ -n "$share_in" ]]; then cp -r "$share_in"/. "$work/share/in/"; fi
 
 programs=(/sbin/ip /usr/bin/candump /usr/bin/cansend /usr/bin/cangen /usr/bin/v4l2-ctl)
-for p in hullcapd hullcap-board hullcap; do
+# hullcap-board, not the full hullcap: that one links OpenCV (~270 MB more).
+for p in hullcapd hullcap-board; do
   [[ -n "$bin_dir" && -x "$bin_dir/$p" ]] && programs+=("$bin_dir/$p")
 done
 "$here/build-initramfs.sh" "$kernel_dir" "$work/initramfs.cpio" "${programs[@]}" || {
@@ -68,7 +69,7 @@ fi
 if [[ $accel_name == kvm ]]; then accel=(-accel kvm -cpu host); else accel=(-accel tcg,thread=multi -cpu max); fi
 # HULLCAP_BOARD_APPEND: more guest settings (hullcap_repeat=N
 # hullcap_motion_seconds=S ..., see guest/tests.sh).
-cmdline="console=ttyS0 panic=-1 quiet loglevel=4 hullcap_tests=${tests// /,} hullcap_seconds=$seconds ${HULLCAP_BOARD_APPEND:-}"
+cmdline="console=ttyS0 panic=-1 quiet loglevel=4 hullcap_tests=${tests// /,} hullcap_seconds=$seconds hullcap_accel=$accel_name ${HULLCAP_BOARD_APPEND:-}"
 echo "run-emulated-board: kernel $kver, accel $accel_name, ${cpus} vCPU, ${memory} MB, tests: $tests"
 timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 "${accel[@]}" -smp "$cpus" -m "$memory" \
   -kernel "$kernel_dir/root/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio" \

@@ -55,6 +55,7 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   c.processing_cpu = extras.processing_cpu;
   c.capture_cpu = extras.capture_cpu;
   c.ring_depth = extras.ring_depth;
+  if (extras.group_max_wait_ms > 0) c.group_max_wait_ms = extras.group_max_wait_ms;
   return c;
 }
 
@@ -111,6 +112,11 @@ Status apply_config_text(std::string_view text, std::string_view source, Setting
       auto x = to_long(value, source, line_no, 1, 16);
       if (!x.ok()) return x.error();
       e.ring_depth = int(*x);
+    } else if (key == "pipeline.group_max_wait_ms") {
+      // How long a frame set waits for its last camera (0: one frame period).
+      auto x = to_long(value, source, line_no, 0, 10000);
+      if (!x.ok()) return x.error();
+      e.group_max_wait_ms = int(*x);
     } else if (key == "pipeline.learn_frames") {
       auto x = to_long(value, source, line_no, 1, 10000);
       if (!x.ok()) return x.error();

@@ -20,7 +20,7 @@ namespace hullcap::fw {
 // --config file as `rt.priority = 10`, `rt.processing_cpu = 1`,
 // `rt.capture_cpu = 0`, `watchdog.device = /dev/watchdog`,
 // `watchdog.timeout_s = 10`, `pipeline.ring_depth = 2`,
-// `pipeline.learn_frames = 50`.
+// `pipeline.learn_frames = 50`, `pipeline.group_max_wait_ms = 200`.
 struct BoxExtras {
   int rt_priority = 0;
   int processing_cpu = -1;
@@ -28,6 +28,7 @@ struct BoxExtras {
   std::string watchdog_device;
   int watchdog_timeout_s = 10;
   int ring_depth = 2;
+  int group_max_wait_ms = 0;  // `pipeline.group_max_wait_ms`; 0 = one frame period (the default)
   int learn_frames = 0;  // 0 = the setting background.frames
 };
 

@@ -86,6 +86,10 @@ class FdCanBus final : public CanBus {
 
   int send_cycle(std::span<const CanFrame> frames) override {
     if (frames.empty()) return 0;
+    // The interface may be back before the owner's next poll_events() (a
+    // slow processing turn): try the reopen here too, so that no cycle is
+    // dropped once the interface is up again (emulated board, vcan0 down/up).
+    if (state_ == BusState::kDown && kind_ == Kind::kSocketCan) reopen_if_due();
     if (state_ == BusState::kDown || state_ == BusState::kBusOff || fd_ < 0) {
       drop(frames.size());
       return state_ == BusState::kBusOff ? -ENETDOWN : -ENETDOWN;
@@ -107,6 +111,11 @@ class FdCanBus final : public CanBus {
         pollfd p{fd_, POLLOUT, 0};
         if (::poll(&p, 1, options_.tx_wait_ms) > 0 && (p.revents & POLLOUT)) r = write_frame(k, mtu);
       }
+      // A raw socket keeps the interface's going down as a pending error
+      // (sk_err) and reports it once, on the next send, even when the
+      // interface is up again by then: one retry tells the two apart
+      // (emulated board: a cycle after vcan0 down/up was dropped by it).
+      if (r == -ENETDOWN && kind_ == Kind::kSocketCan) r = write_frame(k, mtu);
       if (r < 0) {
         if (r == -ENETDOWN || r == -ENODEV || r == -ENXIO || r == -EPIPE || r == -ECONNRESET) {
           go_down();
@@ -167,12 +176,15 @@ class FdCanBus final : public CanBus {
       ring_[(ring_head_ + ring_count_) % kRing] = f;
       ++ring_count_;
     }
-    if (state_ == BusState::kDown && kind_ == Kind::kSocketCan) {
-      const std::uint64_t now = monotonic_ms();
-      if (now - last_reopen_ms_ >= 200) {
-        last_reopen_ms_ = now;
-        try_reopen();
-      }
+    if (state_ == BusState::kDown && kind_ == Kind::kSocketCan) reopen_if_due();
+  }
+
+  // At most one reopen attempt every 200 ms while the interface is down.
+  void reopen_if_due() {
+    const std::uint64_t now = monotonic_ms();
+    if (now - last_reopen_ms_ >= 200) {
+      last_reopen_ms_ = now;
+      try_reopen();
     }
   }
 

@@ -22,43 +22,71 @@ if [[ -x "$bin/hullcap-board" ]]; then
     --shared "${HULLCAP_SHARED_DIR:?}" --truth "$work/share/in/frames/truth.txt" 2>&1 | tail -2 || true
 fi
 cp "$src/data/rigs/paper-5cam.rig" "$work/share/in/paper-5cam.rig"
+# The host's reference for test 3: the same fitting as hullcapd (obe, 40 mm
+# voxels, voxels only: hullcapd gives its tracker no silhouettes) on the same
+# sequence, every frame once, natively (hullcap eval; per-frame errors).
+# Runs beside the VM.
+host_eval_csv="$work/host-eval.csv"
+rm -f "$host_eval_csv"
+if [[ -x "$bin/hullcap" ]]; then
+  nice "$bin/hullcap" eval --sequence linear_walk --voxel-mm 40 --mode obe --no-silhouettes \
+    --csv "$host_eval_csv" > "$work/host-eval.log" 2>&1 &
+  host_eval_pid=$!
+fi
 
 bash "$src/board/qemu/run-emulated-board.sh" --work "$work" --bin-dir "$bin" \
   --tests "${HULLCAP_BOARD_TESTS:-v4l2 can loop faults}" --seconds "$seconds" \
   --timeout "${HULLCAP_BOARD_TIMEOUT:-420}"
 status=$?
+[[ -n "${host_eval_pid:-}" ]] && wait "$host_eval_pid"
 [[ $status -eq 77 ]] && exit 77
 out="$work/share/out"
+# Test 1 as the project's V4L2 backend reported it (one line per check).
+[[ -f "$out/v4l2-check.log" ]] && sed 's/^/guest: /' "$out/v4l2-check.log"
 dbc="$src/data/can/hullcap.dbc"
+# Every host check's lines also go to host-checks.txt for the summary.
+checks="$work/host-checks.txt"
+: > "$checks"
+check() { "$@" 2>&1 | tee -a "$checks"; return "${PIPESTATUS[0]}"; }
 # Host side of test 2: can-utils' recording decoded with the project's DBC
 # by python3-can + python3-canmatrix, compared with what the sender encoded.
 if [[ -f "$out/can-demo.truth.csv" ]]; then
-  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name can-demo --log "$out/can-demo.candump.log" \
-    --dbc "$dbc" --truth "$out/can-demo.truth.csv" --csv "$out/can-demo.decoded.csv" 2>&1 || status=1
+  check /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name can-demo --log "$out/can-demo.candump.log" \
+    --dbc "$dbc" --truth "$out/can-demo.truth.csv" --csv "$out/can-demo.decoded.csv" || status=1
 fi
 # Host side of test 3: hullcapd's angles (can-utils' recording, decoded with
 # the DBC) against the ground truth of the frames vivid looped to it, before
 # the first fault; test 4: degraded state and recovery as seen on the bus.
 if [[ -f "$out/box.candump.log" ]]; then
   fault_start=$(sed -n 's/^fault: start at //p' "$out/box.events")
-  /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name box --log "$out/box.candump.log" \
-    --emitted "$out/box.hullcapd-can.log" --until "${fault_start:-1e18}" --emitted-advisory \
-    --dbc "$dbc" --csv "$out/box.decoded.csv" 2>&1 || status=1
-  # The obe goal is judged only where the box runs near its real speed (KVM,
-  # the same rule as run-emulated-board.sh); under TCG it is measured.
+  # The whole recording against hullcapd's own log of what it sent: only
+  # frames logged while vcan0 was down (between the guest's marker frames)
+  # may be missing, as many cycles as hullcapd counted as dropped.
+  check /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name box --log "$out/box.candump.log" \
+    --emitted "$out/box.hullcapd-can.log" --dbc "$dbc" --csv "$out/box.decoded.csv" || status=1
+  # The posture error is measured, not judged against the obe goal: it is
+  # the fitting's accuracy (issue 4: the host's eval misses the goal on
+  # these frames too, printed beside it), not the drivers'.
   measure_only=--measure-only
-  accel=${HULLCAP_BOARD_ACCEL:-}
-  if [[ -z "$accel" && -r /dev/kvm && -w /dev/kvm ]] && grep -qwE 'vmx|svm' /proc/cpuinfo; then accel=kvm; fi
-  [[ "$accel" == kvm ]] && measure_only=""
+  host_eval_arg=()
+  [[ -s "$host_eval_csv" ]] && host_eval_arg=(--host-eval "$host_eval_csv")
   if [[ -s "$out/box.decoded.csv" ]]; then
-    /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/box.decoded.csv" \
+    check /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/box.decoded.csv" \
       --feed-log "$out/box.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/box.pairs.txt" \
       --tool "$bin/hullcap-board" --until "${fault_start:-1e18}" --min-pairs "${HULLCAP_BOARD_MIN_PAIRS:-5}" \
-      $measure_only 2>&1 || status=1
+      "${host_eval_arg[@]}" $measure_only || status=1
   fi
   if grep -q "^fault: vcan0 down" "$out/box.events"; then
-    /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" --name box 2>&1 || status=1
+    check /usr/bin/python3 "$src/board/qemu/check_faults.py" --out "$out" --dbc "$dbc" --name box || status=1
   fi
 fi
+# The result, honestly: what passed, failed, was measured only or could not
+# be checked (each listed above with its reason).
+count() { cat "$checks" "$work/console.log" 2>/dev/null | tr -d '\r' | grep -cE "$1"; }
+echo "emulated board: checks passed $(count '^(HULLCAP-TEST [^ ]+|[A-Z]+-CHECK [^ ]+) PASS')," \
+  "failed $(count '^(HULLCAP-TEST [^ ]+|[A-Z]+-CHECK [^ ]+) FAIL')," \
+  "measured only $(count '^[A-Z]+-CHECK [^ ]+ MEASURED')," \
+  "not checked $(count '^(HULLCAP-TEST [^ ]+ SKIP|[A-Z]+-CHECK [^ ]+ NOT-CHECKED)')" \
+  "(exit $status)"
 echo "emulated board: console log and every recording in $work"
 exit $status

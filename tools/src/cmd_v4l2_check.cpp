@@ -7,6 +7,25 @@
 //   V4L2CHECK frame-sets-grouped: PASS ...
 //   V4L2CHECK no-buffer-lost: PASS ...
 //   V4L2CHECK RESULT: PASS
+// What each check asserts (and what it only measures, printed as MEASURED):
+//   frame-size            every frame WxH, the buffer holds W*H*2 bytes (YUYV)
+//   timestamps-monotonic  driver timestamps strictly increasing per camera
+//   frame-sets-grouped    the box's own FrameGrouper on these frames: every
+//                         frame of every set within the tolerance of the set's
+//                         reference, references increasing, each frame in
+//                         exactly one set or counted late / duplicate, no
+//                         set dropped; the share of complete sets is asserted
+//                         (>= --min-complete %, default 80) unless
+//                         --min-complete 0, then MEASURED with each camera's
+//                         phase (free-running devices such as vivid's
+//                         instances are not synchronized)
+//   no-buffer-lost        every dequeued buffer requeued (no requeue failure,
+//                         no errored buffer, no device lost); the driver's own
+//                         sequence gaps (frames it skipped while it still had
+//                         buffers queued: every buffer goes back right after
+//                         dequeue) fail too, unless --allow-driver-drops, then
+//                         MEASURED (software emulation: vivid's generator
+//                         threads fall behind)
 // Exit status 0 all passed, 1 a check failed, 2 bad arguments.
 #include <errno.h>
 #include <poll.h>
@@ -30,11 +49,15 @@ using namespace hullcap;
 const char* kUsage =
     "usage: hullcap v4l2-check --devices /dev/video0[,/dev/video1,...] [--width 640] [--height 480]\n"
     "                          [--fps 25] [--frames 100] [--buffers 4] [--format yuyv|mjpeg]\n"
+    "                          [--min-complete 80] [--allow-driver-drops] [--allow-out-of-order-sets]\n"
     "                          [--unplug-check]\n"
     "Captures --frames frames from every device at once with the project's V4L2 backend (mmap\n"
     "streaming) and checks: frame sizes right, driver timestamps monotonic per camera, frames grouped\n"
     "into multi-camera sets (tolerance half a frame period), no buffer lost (no sequence gaps, every\n"
     "buffer requeued). One 'V4L2CHECK <check>: PASS|FAIL ...' line per check, then 'V4L2CHECK RESULT:'.\n"
+    "--min-complete PCT: share of complete frame sets required (0: measured only, unsynchronized devices).\n"
+    "--allow-driver-drops: the driver's own sequence gaps are measured, not a failure (emulation).\n"
+    "--allow-out-of-order-sets: a set older than the one before is measured, not a failure (emulation).\n"
     "--unplug-check: after capturing, keeps streaming and reports when a device is lost (ENODEV) and\n"
     "when it comes back (run the module removal / re-add beside it).\n";
 
@@ -56,6 +79,9 @@ int run_v4l2_check(tools::Args& args) {
   long buffers = args.integer("buffers", 2, 16).value_or(4);
   std::string format = args.value_or("format", "yuyv");
   bool unplug_check = args.flag("unplug-check");
+  const long min_complete = args.integer("min-complete", 0, 100).value_or(80);
+  const bool allow_driver_drops = args.flag("allow-driver-drops");
+  const bool allow_out_of_order = args.flag("allow-out-of-order-sets");
   if (!args.finish()) return tools::usage_error(args, args.error());
   if (!devices) return tools::usage_error(args, "--devices is required");
   if (format != "yuyv" && format != "mjpeg") return tools::usage_error(args, "--format: expected yuyv or mjpeg");
@@ -113,6 +139,26 @@ int run_v4l2_check(tools::Args& args) {
   std::vector<long> got(std::size_t(n), 0), bad_size(std::size_t(n), 0), non_monotonic(std::size_t(n), 0);
   std::vector<std::int64_t> last_ts(std::size_t(n), 0);
   std::vector<std::uint32_t> first_seq(std::size_t(n), 0), last_seq(std::size_t(n), 0);
+  std::vector<std::int64_t> first_ts(std::size_t(n), 0);
+  long dequeued = 0, requeued = 0;
+  // The grouping as the processing side sees it (one grouper setting for
+  // the whole check: the box's defaults, tolerance half a period, wait one).
+  long frames_added = 0, frames_in_sets = 0, sets_seen = 0, outside_tolerance = 0, not_increasing = 0;
+  std::int64_t last_reference = 0;
+  auto consume_sets = [&] {
+    while (const fw::FrameSet* set = ring.acquire()) {
+      ++sets_seen;
+      if (sets_seen > 1 && set->reference_ns <= last_reference) ++not_increasing;
+      last_reference = set->reference_ns;
+      for (int k = 0; k < n; ++k)
+        if (set->has(k)) {
+          ++frames_in_sets;
+          const std::int64_t d = set->timestamp_ns[std::size_t(k)] - set->reference_ns;
+          if (d > grouper.tolerance_ns() || -d > grouper.tolerance_ns()) ++outside_tolerance;
+        }
+    }
+    ring.release();
+  };
   const std::size_t expected_bytes = std::size_t(width) * std::size_t(height) * 2;
   const std::int64_t deadline = hal::monotonic_ns() + std::int64_t((double(frames) / fps * 3.0 + 10.0) * 1e9);
   std::vector<pollfd> fds(static_cast<std::size_t>(n));
@@ -131,6 +177,7 @@ int run_v4l2_check(tools::Args& args) {
       int rc = cam.dequeue(f, 0);
       if (rc == -ENODEV) lost = true;
       if (rc != 0) continue;
+      ++dequeued;
       const std::size_t ki = std::size_t(k);
       if (got[ki] < frames) {
         std::size_t bytes = std::size_t(f.image.stride_bytes) * std::size_t(f.image.height);
@@ -139,20 +186,25 @@ int run_v4l2_check(tools::Args& args) {
                         f.bytes_used >= expected_bytes);
         if (!size_ok) ++bad_size[ki];
         if (got[ki] > 0 && f.timestamp_ns <= last_ts[ki]) ++non_monotonic[ki];
-        if (got[ki] == 0) first_seq[ki] = f.sequence;
+        if (got[ki] == 0) {
+          first_seq[ki] = f.sequence;
+          first_ts[ki] = f.timestamp_ns;
+        }
         last_seq[ki] = f.sequence;
         last_ts[ki] = f.timestamp_ns;
         ++got[ki];
+        ++frames_added;
         grouper.add(k, f, hal::monotonic_ns());
       }
+      const std::uint64_t failures_before = cam.counters().requeue_failures;
       cam.requeue(f);
+      if (cam.counters().requeue_failures == failures_before) ++requeued;
     }
     grouper.poll(hal::monotonic_ns());
-    while (ring.acquire()) {
-    }
-    ring.release();
+    consume_sets();
   }
   grouper.flush();
+  consume_sets();
 
   long total_bad = 0, total_nonmono = 0, total_got = 0;
   std::uint64_t gaps = 0, requeue_failures = 0, errors = 0;
@@ -164,7 +216,7 @@ int run_v4l2_check(tools::Args& args) {
     requeue_failures += cams[std::size_t(k)]->counters().requeue_failures;
     errors += cams[std::size_t(k)]->counters().errors;
   }
-  char d[256];
+  char d[768];
   bool complete = total_got == long(n) * frames;
   std::snprintf(d, sizeof d, "%ld frames of %ld (%ld per camera), %ld of the wrong size, expected %zu bytes", total_got,
                 long(n) * frames, frames, total_bad, expected_bytes);
@@ -174,21 +226,48 @@ int run_v4l2_check(tools::Args& args) {
   bool mono_pass = complete && total_nonmono == 0;
   marker("timestamps-monotonic", mono_pass, d);
   const auto& gs = grouper.stats();
-  std::uint64_t missing = 0;
-  for (int k = 0; k < n; ++k) missing += gs.missing[std::size_t(k)];
+  // Each camera's phase in the frame period (from its first timestamp):
+  // free-running devices drift in and out of one another's tolerance.
+  std::string phases;
+  for (int k = 0; k < n; ++k) {
+    char b[24];
+    std::snprintf(b, sizeof b, "%s%.1f", k ? " " : "", double(first_ts[std::size_t(k)] % period) * 1e-6);
+    phases += b;
+  }
+  const long accounted = frames_in_sets + long(gs.late_frames) + long(gs.duplicate_frames);
+  const bool invariants = sets_seen > 0 && std::uint64_t(sets_seen) == gs.sets && outside_tolerance == 0 &&
+                          (not_increasing == 0 || allow_out_of_order) && accounted == frames_added &&
+                          ring.dropped() == 0;
+  const double complete_pct = gs.sets ? 100.0 * double(gs.complete_sets) / double(gs.sets) : 0.0;
+  const bool complete_ok = min_complete == 0 || complete_pct >= double(min_complete);
   std::snprintf(d, sizeof d,
-                "%llu sets (%llu complete, %llu incomplete), %llu late, skew mean %.2f ms max %.2f ms, tolerance %.1f ms",
-                static_cast<unsigned long long>(gs.sets), static_cast<unsigned long long>(gs.complete_sets),
-                static_cast<unsigned long long>(gs.incomplete_sets), static_cast<unsigned long long>(gs.late_frames),
-                gs.mean_skew_ns * 1e-6, double(gs.max_skew_ns) * 1e-6, double(grouper.tolerance_ns()) * 1e-6);
-  // Unsynchronized cameras (vivid's nodes run free) drift in and out of
-  // phase, so allow some incomplete sets; most must be complete.
-  bool group_pass = complete && gs.sets > 0 && gs.complete_sets * 10 >= gs.sets * 8;
-  marker("frame-sets-grouped", group_pass, d);
-  std::snprintf(d, sizeof d, "sequence gaps %llu, requeue failures %llu, errored buffers %llu%s",
-                static_cast<unsigned long long>(gaps), static_cast<unsigned long long>(requeue_failures),
-                static_cast<unsigned long long>(errors), lost ? ", a device was lost" : "");
-  bool lost_pass = complete && gaps == 0 && requeue_failures == 0 && !lost;
+                "%ld sets, every frame within %.1f ms of its set's reference (%ld outside), references increasing "
+                "(%ld not%s), %ld frames = %ld in sets + %llu late + %llu duplicate, %llu sets dropped; ",
+                sets_seen, double(grouper.tolerance_ns()) * 1e-6, outside_tolerance, not_increasing,
+                not_increasing && allow_out_of_order ? ": MEASURED, a frame dequeued after its set closed opens an "
+                                                       "older one" : "",
+                frames_added,
+                frames_in_sets, static_cast<unsigned long long>(gs.late_frames),
+                static_cast<unsigned long long>(gs.duplicate_frames), static_cast<unsigned long long>(ring.dropped()));
+  std::string group_detail = d;
+  std::snprintf(d, sizeof d, "%s %llu of %llu sets complete (%.0f %%%s), skew mean %.2f ms max %.2f ms, camera phases %s ms",
+                min_complete == 0 ? "MEASURED" : "complete:", static_cast<unsigned long long>(gs.complete_sets),
+                static_cast<unsigned long long>(gs.sets), complete_pct,
+                min_complete == 0 ? "" : (", need " + std::to_string(min_complete) + " %").c_str(),
+                gs.mean_skew_ns * 1e-6, double(gs.max_skew_ns) * 1e-6, phases.c_str());
+  group_detail += d;
+  bool group_pass = complete && invariants && complete_ok;
+  marker("frame-sets-grouped", group_pass, group_detail);
+  const bool backend_ok = requeue_failures == 0 && errors == 0 && !lost && requeued == dequeued;
+  std::snprintf(d, sizeof d,
+                "%ld buffers dequeued, %ld requeued, requeue failures %llu, errored buffers %llu%s; driver sequence "
+                "gaps %llu%s",
+                dequeued, requeued, static_cast<unsigned long long>(requeue_failures),
+                static_cast<unsigned long long>(errors), lost ? ", a device was lost" : "",
+                static_cast<unsigned long long>(gaps),
+                gaps == 0 ? "" : (allow_driver_drops ? " MEASURED (frames the driver skipped with buffers queued)"
+                                                     : " (frames the driver skipped)"));
+  bool lost_pass = complete && backend_ok && (gaps == 0 || allow_driver_drops);
   marker("no-buffer-lost", lost_pass, d);
   all_ok = all_ok && size_pass && mono_pass && group_pass && lost_pass;
 

@@ -8,7 +8,7 @@
 //       [--dv-timings 1280x720p25] [--width 640 --height 480] [--seconds S]
 //       [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]
 //       [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]
-//       [--repeat K]
+//       [--repeat K] [--lockstep-can vcan0 [--lockstep-margin-ms 250]]
 //   hullcap vivid-feed --check-capture FILE --width 640 --height 480
 //       (frames captured from a --pattern feed: each must be some pattern frame)
 //   hullcap vivid-feed --posture-error PAIRS
@@ -25,6 +25,15 @@
 // (p = -1 for an empty-room frame); --truth: the ground-truth pose of every
 // motion frame in bus units (degrees, millimetres for the root position),
 // one line "pose <p> v0 ... v31" in kDofTable order, for the host's check.
+// --lockstep-can IFACE: a slow consumer (hullcapd under software emulation
+// processes one frame set every second or so) sees every motion frame in
+// order: the feed listens to the box's status frames on IFACE and shows
+// motion frame m until a pose group arrives whose capture time (the status
+// frame's timestamp, CLOCK_MONOTONIC like the queue times) is at least
+// --lockstep-margin-ms after frame m was first queued (longer than vivid's
+// loop delay, 45-80 ms seen), i.e. until the box has processed a set that
+// surely shows frame m. Each advance is logged:
+// "advance <m> pose <p> group <frame_counter> captured_ns <t> t_ns <now>".
 #include <fcntl.h>
 #include <linux/videodev2.h>
 #include <sys/ioctl.h>
@@ -46,6 +55,8 @@
 #include "cli.hpp"
 #include "command.hpp"
 #include "hullcap/core/body_model.hpp"
+#include "hullcap/core/can_protocol.hpp"
+#include "hullcap/hal/can_bus.hpp"
 #include "hullcap/sim/virtual_camera.hpp"
 
 namespace hullcap::tools {
@@ -480,7 +491,7 @@ int run_vivid_feed(Args& args) {
         "           [--empty N] [--frames N] [--fps 25] [--dv-timings 1280x720p25] [--width 640 --height 480]\n"
         "           [--seconds S] [--log FILE] [--truth FILE] [--pattern] [--capture /dev/video0,...]\n"
         "           [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]\n"
-        "           [--repeat K]\n"
+        "           [--repeat K] [--lockstep-can IFACE [--lockstep-margin-ms 250]]\n"
         "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
         "       hullcap vivid-feed --posture-error PAIRS   (lines of 32 decoded + 32 true DOF, deg / mm)\n"
         "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
@@ -493,6 +504,8 @@ int run_vivid_feed(Args& args) {
         "--hold-empty FILE: loop the empty room until FILE exists, then the motion.\n"
         "--loop-motion: play the motion forth and back until --seconds.\n"
         "--repeat K: show each motion frame for K ticks (slow motion).\n"
+        "--lockstep-can IFACE: show each motion frame until the box's status frames on IFACE say it\n"
+        "  processed a set captured --lockstep-margin-ms (250) after the frame was first queued.\n"
         "--capture: set the same DV timings on these capture nodes first (the loop needs them equal).\n");
     return 0;
   }
@@ -519,10 +532,14 @@ int run_vivid_feed(Args& args) {
   const std::string hold_file = args.value_or("hold-empty", "");
   const bool loop_motion = args.flag("loop-motion");
   const long repeat = args.integer("repeat", 1, 1000).value_or(1);
+  const std::string lockstep_iface = args.value_or("lockstep-can", "");
+  const double lockstep_margin_ms = args.number("lockstep-margin-ms", 0, 10000).value_or(250);
   if (!args.finish()) return usage_error(args, args.error());
   if (!out_list && render_to.empty()) return usage_error(args, "--out /dev/videoN[,...] (or --render-to DIR) is required");
   if (pattern && (!render_to.empty() || !from_dir.empty()))
     return usage_error(args, "--pattern goes with neither --render-to nor --from");
+  if (!lockstep_iface.empty() && (pattern || repeat != 1))
+    return usage_error(args, "--lockstep-can goes with neither --pattern nor --repeat");
 
   std::vector<std::string> nodes = out_list ? split_list(*out_list) : std::vector<std::string>{};
   if (nodes.empty() && render_to.empty()) return usage_error(args, "--out lists no node");
@@ -597,6 +614,22 @@ int run_vivid_feed(Args& args) {
     outs.push_back(std::move(node));
   }
 
+  // Lockstep: the box's status frames tell which frame sets it processed.
+  std::unique_ptr<hal::CanBus> lockstep_bus;
+  if (!lockstep_iface.empty()) {
+    auto bus = hal::open_socketcan(lockstep_iface, {});
+    if (!bus.ok()) {
+      std::fprintf(stderr, "hullcap vivid-feed: %s\n", bus.error().text().c_str());
+      return 1;
+    }
+    lockstep_bus = std::move(bus.value());
+  }
+  const can::ProtocolConfig can_config{};
+  const std::int64_t lockstep_margin_ns = std::int64_t(lockstep_margin_ms * 1e6);
+  std::uint64_t lockstep_index = 0;        // motion frames shown so far - 1 (the one shown now)
+  std::int64_t lockstep_shown_ns = -1;     // when the frame shown now was first queued
+  std::uint64_t lockstep_advances = 0;
+
   FILE* log = nullptr;
   if (!log_path.empty()) {
     log = std::fopen(log_path.c_str(), "w");
@@ -641,8 +674,36 @@ int run_vivid_feed(Args& args) {
         frame = n % empties;
       } else {
         // Ticks since the empty part ended (or started); with --repeat K each
-        // motion frame stays K ticks (slow motion for a slow consumer).
-        const std::uint64_t k = (n - motion_start) / std::uint64_t(repeat);
+        // motion frame stays K ticks (slow motion for a slow consumer); in
+        // lockstep, the motion frames the box has processed.
+        if (lockstep_bus) {
+          can::CanFrame rx;
+          bool advance = false;
+          std::uint32_t fc = 0;
+          std::int64_t captured_ns = 0;
+          while (lockstep_bus->receive(rx, 0) > 0) {
+            if (can::classify(can_config, rx) != can::MessageKind::kStatus) continue;
+            auto st = can::decode_status(rx);
+            if (!st.ok()) continue;
+            const std::int64_t t = std::int64_t(st->timestamp_ticks) * 100000;  // 100 us ticks
+            if (lockstep_shown_ns >= 0 && t >= lockstep_shown_ns + lockstep_margin_ns && !advance) {
+              advance = true;
+              fc = st->frame_counter;
+              captured_ns = t;
+            }
+          }
+          lockstep_bus->poll_events();  // the interface may go down and come back (fault test)
+          if (advance) {
+            ++lockstep_index;
+            ++lockstep_advances;
+            lockstep_shown_ns = -1;
+            if (log)
+              std::fprintf(log, "advance %llu group %u captured_ns %lld t_ns %lld\n",
+                           (unsigned long long)lockstep_index, fc, (long long)captured_ns,
+                           (long long)monotonic_ns());
+          }
+        }
+        const std::uint64_t k = lockstep_bus ? lockstep_index : (n - motion_start) / std::uint64_t(repeat);
         if (hold_file.empty() && k < empties) frame = k;
         else {
           const std::uint64_t m = hold_file.empty() ? k - empties : k;
@@ -673,6 +734,7 @@ int run_vivid_feed(Args& args) {
       }
     }
     const std::int64_t now = monotonic_ns();
+    if (lockstep_bus && !holding && lockstep_shown_ns < 0) lockstep_shown_ns = now;
     if (now - due > period_ns) ++late;
     if (n == 1 && !ready_file.empty()) {
       // Every node streams: tell whoever waits to start capturing.
@@ -684,6 +746,7 @@ int run_vivid_feed(Args& args) {
   std::fprintf(stderr, "vivid-feed: wrote %llu frame sets to %zu nodes at %.1f fps%s, %lld late ticks",
                (unsigned long long)written_sets,
                outs.size(), fps, g_stop ? " (stopped by a signal)" : "", (long long)late);
+  if (lockstep_bus) std::fprintf(stderr, ", lockstep: %llu advances", (unsigned long long)lockstep_advances);
   for (auto& o : outs) std::fprintf(stderr, ", %s: %llu written, %llu no free buffer", o->path.c_str(),
                                     (unsigned long long)o->written, (unsigned long long)o->no_free_buffer);
   std::fprintf(stderr, "\n");

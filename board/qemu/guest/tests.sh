@@ -59,19 +59,46 @@ else
 fi
 
 # ---- test 1: V4L2 capture from five vivid nodes -----------------------------
+# The project's V4L2 backend (hullcap-board v4l2-check: hal's V4L2 camera
+# source, mmap streaming, the box's own frame-set grouper) captures from the
+# five nodes at once and asserts its four checks; v4l2-ctl (not our code)
+# then streams the same nodes as a cross-check of the VM itself.
 if wants v4l2; then
   if vivid_webcam && wait_nodes /dev/video0 /dev/video1 /dev/video2 /dev/video3 /dev/video4; then
-    if [ -x /usr/bin/hullcap-v4l2-check ] || has hullcap && hullcap v4l2-check --help >/dev/null 2>&1; then
-      :  # the project's check program (filled in when it lands)
+    if has hullcap-board && hullcap-board v4l2-check --help >/dev/null 2>&1; then
+      # Under software emulation (hullcap_accel=tcg) vivid's five generator
+      # threads fall behind and its free-running instances are not in phase:
+      # the driver's own frame drops and the share of complete sets are then
+      # measured (printed MEASURED), everything else is asserted.
+      emu_flags=""
+      [ "${hullcap_accel:-tcg}" = kvm ] || emu_flags="--min-complete 0 --allow-driver-drops --allow-out-of-order-sets"
+      hullcap-board v4l2-check --devices /dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4 \
+        --width 640 --height 480 --fps 25 --frames $((seconds * 25)) $emu_flags > $out/v4l2-check.log 2>&1
+      check_status=$?
+      sed 's/^/  /' $out/v4l2-check.log
+      verdict=PASS; detail=""
+      for c in frame-size timestamps-monotonic frame-sets-grouped no-buffer-lost; do
+        line=$(grep "^V4L2CHECK $c: " $out/v4l2-check.log)
+        case "$line" in
+          "V4L2CHECK $c: PASS"*) detail="$detail $c=PASS";;
+          "") verdict=FAIL; detail="$detail $c=MISSING";;
+          *) verdict=FAIL; detail="$detail $c=FAIL";;
+        esac
+      done
+      grep -q "^V4L2CHECK RESULT: PASS" $out/v4l2-check.log || verdict=FAIL
+      [ $check_status = 0 ] || verdict=FAIL
+      mark v4l2-check $verdict "project V4L2 backend, 5 nodes 640x480 YUYV 25fps, $((seconds * 25)) frames each:$detail (exit $check_status)"
+    else
+      mark v4l2-check FAIL "hullcap-board has no v4l2-check"
     fi
-    # Without the project's check: prove the VM with v4l2-ctl on all five.
+    # Cross-check with v4l2-ctl on all five.
     ok=1; detail=""
     for i in 0 1 2 3 4; do
       v4l2-ctl -d /dev/video$i --set-fmt-video=width=640,height=480,pixelformat=YUYV --set-parm=25 >/dev/null 2>&1 || ok=0
     done
     count=$((seconds * 25))
     for i in 0 1 2 3 4; do
-      v4l2-ctl -d /dev/video$i --stream-mmap=4 --stream-count=$count --stream-to=/tmp/cap$i.raw \
+      v4l2-ctl -d /dev/video$i --stream-mmap=4 --stream-count=$count --stream-to=/tmp/cap$i.raw --verbose \
         >/tmp/cap$i.log 2>&1 &
     done
     wait
@@ -79,10 +106,15 @@ if wants v4l2; then
       size=$(stat -c %s /tmp/cap$i.raw 2>/dev/null || echo 0)
       frames=$((size / 614400))
       [ "$size" = $((count * 614400)) ] || ok=0
-      detail="$detail video$i=${frames}f"
+      # The driver's sequence numbers as v4l2-ctl saw them (not our code):
+      # gaps there are the driver's own drops.
+      gaps=$(sed -n 's/.*[Ss]eq[a-z]* *: *\([0-9][0-9]*\).*/\1/p' /tmp/cap$i.log |
+             awk 'NR > 1 && $1 > prev + 1 {g += $1 - prev - 1} {prev = $1} END {print (NR ? g + 0 : "n/a")}')
+      detail="$detail video$i=${frames}f,seq-gaps=$gaps"
       rm -f /tmp/cap$i.raw
+      [ $i = 0 ] && cp /tmp/cap0.log $out/v4l2-ctl-video0.log
     done
-    if [ $ok = 1 ]; then mark v4l2-ctl PASS "640x480 YUYV 25fps$detail"; else mark v4l2-ctl FAIL "$detail"; fi
+    if [ $ok = 1 ]; then mark v4l2-ctl PASS "cross-check: 640x480 YUYV 25fps$detail"; else mark v4l2-ctl FAIL "cross-check:$detail"; fi
     rmmod vivid
   else
     mark v4l2-ctl FAIL "vivid did not load or nodes missing"
@@ -164,18 +196,22 @@ fi
 #  3. The studio's frames (rendered on the host into /share/in/frames) go
 #     into the output nodes; hullcapd captures them from the capture nodes
 #     with the project's V4L2 backend, learns the background from the empty
-#     room (held until it has), then tracks the walk (slow motion: each frame
-#     shown `hullcap_repeat` ticks, because emulated hullcapd processes only a
-#     few frame sets per second) and sends joint angles on vcan0; candump
-#     records them; the host compares them with the ground truth.
+#     room (held until it has), then tracks the walk in lockstep: the feed
+#     shows each motion frame until hullcapd's status frames on vcan0 say it
+#     processed a set captured well after the frame was queued (emulated
+#     hullcapd processes about one frame set a second, so a fixed slow
+#     motion would make its tracker see jumps); joint angles go out on
+#     vcan0; candump records them; the host pairs each pose with the frame
+#     it was computed from and compares with the ground truth.
 #  4. Then, still running: vcan0 down and up again; camera 1's stream stops
 #     (vivid drops every buffer: percentage_of_dropped_buffers=100) and resumes; camera 2's
 #     device is removed (vivid's disconnect control: the node goes away until
 #     every file handle is closed, then comes back). hullcapd must report the
 #     degraded state on CAN and in its log, recover, and exit 0 on SIGTERM.
 cam_specs=v4l2:/dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4
-motion_s=${hullcap_motion_seconds:-40}
-repeat=${hullcap_repeat:-50}
+motion_s=${hullcap_motion_seconds:-60}
+# hullcap_repeat=K: the old fixed slow motion instead of the lockstep.
+if [ -n "${hullcap_repeat:-}" ]; then pace="--repeat $hullcap_repeat"; else pace="--lockstep-can vcan0"; fi
 box_summary() {  # frame sets processed and the states seen, from hullcapd's log
   sets=$(sed -n 's/.*stopped after \([0-9]*\) frame sets.*/\1/p' $out/box.hullcapd.log | tail -1)
   states=$(sed -n 's/.*state \([a-z-]*\) -> \([a-z-]*\).*/\2/p' $out/box.hullcapd.log | tr '\n' ',' | sed 's/,$//')
@@ -196,14 +232,21 @@ if wants loop || wants faults; then
   else
     rm -f /tmp/feed-ready /tmp/go
     hullcap-board vivid-feed --from /share/in/frames --out $outs --capture $caps --seconds 900 \
-      --hold-empty /tmp/go --loop-motion --repeat $repeat --log $out/box.feed.log --ready-file /tmp/feed-ready \
+      --hold-empty /tmp/go --loop-motion $pace --log $out/box.feed.log --ready-file /tmp/feed-ready \
       > $out/box.feed.stderr 2>&1 &
     feed=$!
     for n in $(seq 100); do [ -e /tmp/feed-ready ] && break; sleep 0.1; done
     candump -D -L vcan0 > $out/box.candump.log 2>/dev/null &
     dump=$!
     echo "box: hullcapd start at $(now)" > $out/box.events
-    hullcapd --cameras $cam_specs --calibration /share/in/paper-5cam.rig --can-iface vcan0 --learn-frames 25 \
+    # vivid's five instances run free (not in phase like the box's cameras),
+    # and under software emulation hullcapd's capture thread dequeues late:
+    # a whole frame period of grouping tolerance and 200 ms of waiting for a
+    # set's last camera keep the frame sets complete (the host's eval always
+    # carves from all five cameras).
+    echo "camera.sync_tolerance_ms = ${hullcap_sync_tolerance_ms:-40}" > /tmp/box.conf
+    echo "pipeline.group_max_wait_ms = ${hullcap_group_wait_ms:-200}" >> /tmp/box.conf
+    hullcapd --config /tmp/box.conf --cameras $cam_specs --calibration /share/in/paper-5cam.rig --can-iface vcan0 --learn-frames 25 \
       --log-level info --can-log $out/box.hullcapd-can.log --seconds 900 > $out/box.hullcapd.log 2>&1 &
     box=$!
     # Release the walk once the background is learned (or after 90 s).
@@ -218,8 +261,14 @@ if wants loop || wants faults; then
     echo "fault: start at $(now)" >> $out/box.events
     if wants faults; then
       (
+        # Marker frames (id 0x7F0, not in the DBC) bracket the outage on the
+        # wire itself, in candump's clock: 00 just before the interface goes
+        # down, 01 half a second after it is up again. Only frames hullcapd
+        # logged between them may be missing from the recording.
+        cansend vcan0 7F0#00
         echo "fault: vcan0 down at $(now)"; /sbin/ip link set vcan0 down
         sleep 3; echo "fault: vcan0 up at $(now)"; /sbin/ip link set vcan0 up
+        sleep 0.5; cansend vcan0 7F0#01
         sleep 5; echo "fault: video1 stream stopped at $(now)"; v4l2-ctl -d /dev/video1 -c percentage_of_dropped_buffers=100
         sleep 5; echo "fault: video1 stream resumed at $(now)"; v4l2-ctl -d /dev/video1 -c percentage_of_dropped_buffers=0
         sleep 5; echo "fault: video2 disconnected at $(now)"; v4l2-ctl -d /dev/video2 -c disconnect=1 2>&1
