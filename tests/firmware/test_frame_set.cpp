@@ -112,6 +112,77 @@ TEST_CASE("ring under a real producer and consumer thread loses nothing it does 
   CHECK(last == kSets);
 }
 
+TEST_CASE("newest-first consumer: takes the newest queued set, gives the older ones back, counts them") {
+  FrameSetRing ring;
+  REQUIRE(ring.init(3, 1, sizes(1)).ok());
+  for (int i = 1; i <= 3; ++i) {
+    ring.producer_set().index = std::uint64_t(i);
+    ring.publish();
+  }
+  const FrameSet* s = ring.acquire_newest();
+  REQUIRE(s != nullptr);
+  CHECK(s->index == 3);
+  CHECK(ring.skipped() == 2);
+  CHECK(ring.dropped() == 0);
+  CHECK(ring.queued() == 0);
+  // The skipped sets are free again: the producer fills the whole queue
+  // without dropping, and never the set the consumer holds.
+  for (int i = 4; i <= 6; ++i) {
+    REQUIRE(&ring.producer_set() != s);
+    ring.producer_set().index = std::uint64_t(i);
+    ring.publish();
+  }
+  CHECK(ring.dropped() == 0);
+  CHECK(s->index == 3);
+  const FrameSet* t = ring.acquire_newest();
+  REQUIRE(t != nullptr);
+  CHECK(t->index == 6);
+  CHECK(ring.skipped() == 4);
+  CHECK(ring.acquire_newest() == nullptr);
+}
+
+TEST_CASE("newest-first consumer under a real producer thread: no torn set, in order, everything counted") {
+  FrameSetRing ring;
+  REQUIRE(ring.init(2, 1, sizes(1)).ok());
+  constexpr std::uint64_t kSets = 200000;
+  std::atomic<bool> done{false};
+  std::uint64_t received = 0, out_of_order = 0, last = 0;
+  bool corrupt = false;
+  std::thread consumer([&] {
+    for (;;) {
+      const FrameSet* s = ring.acquire_newest();
+      if (!s) {
+        if (done.load()) {
+          s = ring.acquire_newest();
+          if (!s) break;
+        } else {
+          std::this_thread::yield();
+          continue;
+        }
+      }
+      std::uint64_t in_pixels = 0;
+      std::memcpy(&in_pixels, s->pixels[0].data(), sizeof in_pixels);
+      if (in_pixels != s->index) corrupt = true;
+      if (received && s->index <= last) ++out_of_order;
+      last = s->index;
+      ++received;
+    }
+    ring.release();
+  });
+  for (std::uint64_t i = 1; i <= kSets; ++i) {
+    FrameSet& s = ring.producer_set();
+    s.index = i;
+    std::memcpy(s.pixels[0].data(), &i, sizeof i);
+    ring.publish();
+  }
+  done = true;
+  consumer.join();
+  CHECK_FALSE(corrupt);
+  CHECK(out_of_order == 0);
+  CHECK(received + ring.dropped() + ring.skipped() == kSets);
+  CHECK(last == kSets);
+}
+
 TEST_CASE("grouper makes one set per period from frames within tolerance") {
   FrameSetRing ring;
   REQUIRE(ring.init(8, 3, sizes(3)).ok());
