@@ -47,23 +47,34 @@ inline std::uint16_t q2_diff(std::uint8_t p, std::uint16_t mu) {
 //    set (a shadow candidate; classify() resolves those to 0 or 0xFF).
 // Returns 0 when no pixel of the row is foreground, else bit 0 or 16 set,
 // and bit 1 or 17 when some pixel is a shadow candidate.
+template <bool kUnsignedMinMax>
 HULLCAP_ALWAYS_INLINE std::uint32_t classify_row_impl(const std::uint8_t* __restrict p, const std::uint16_t* __restrict mu,
                                                       const std::uint8_t* __restrict t, std::uint8_t* __restrict flags,
                                                       std::uint8_t* __restrict mrow, int n, std::int16_t lf,
                                                       std::uint32_t big_mask, std::uint32_t dark_mask) {
   for (int i = 0; i < n; ++i) {
-    // |256 p - mu| with signed 16-bit min/max (both offset by 2^15, which
-    // keeps the order and the difference): pmaxsw/pminsw on SSE2.
-    const std::int16_t a = static_cast<std::int16_t>(static_cast<std::uint16_t>((p[i] ^ 0x80u) << 8));
-    const std::int16_t b = static_cast<std::int16_t>(mu[i] ^ 0x8000u);
-    const std::int16_t hi = std::max(a, b), lo = std::min(a, b);
-    const std::uint16_t diff = static_cast<std::uint16_t>(static_cast<std::uint16_t>(hi) - static_cast<std::uint16_t>(lo));
+    // |256 p - mu|: with unsigned 16-bit min/max where the instruction set
+    // has them (AVX2, AVX-512, NEON), else with signed ones on values offset
+    // by 2^15 (same order, same difference; SSE2 has only signed min/max).
+    std::uint16_t diff;
+    bool darker;
+    if constexpr (kUnsignedMinMax) {
+      const std::uint16_t pq = static_cast<std::uint16_t>(p[i] << 8), m = mu[i];
+      diff = static_cast<std::uint16_t>(std::max(pq, m) - std::min(pq, m));
+      darker = pq < m;
+    } else {
+      const std::int16_t a = static_cast<std::int16_t>(static_cast<std::uint16_t>((p[i] ^ 0x80u) << 8));
+      const std::int16_t b = static_cast<std::int16_t>(mu[i] ^ 0x8000u);
+      const std::int16_t hi = std::max(a, b), lo = std::min(a, b);
+      diff = static_cast<std::uint16_t>(static_cast<std::uint16_t>(hi) - static_cast<std::uint16_t>(lo));
+      darker = b > a;
+    }
     const std::int16_t d = static_cast<std::int16_t>(diff >> 6);  // Q2, <= 1023
     const std::int16_t ti = t[i];
     const std::int16_t big_t = static_cast<std::int16_t>(ti * lf);  // <= 255 * 128
     const std::int16_t d16 = static_cast<std::int16_t>(d * 16);     // <= 16368
     // bit0: (1) fails; bit1: fails by the luma factor; bit2: darker than the mean.
-    flags[i] = static_cast<std::uint8_t>((d >= ti ? 1 : 0) | (d16 >= big_t ? 2 : 0) | (b > a ? 4 : 0));
+    flags[i] = static_cast<std::uint8_t>((d >= ti ? 1 : 0) | (d16 >= big_t ? 2 : 0) | (darker ? 4 : 0));
   }
   // Per pair, in place: the mask value of Y0 in byte 0 and of Y1 in byte 2.
   std::uint32_t any = 0;
@@ -147,10 +158,16 @@ HULLCAP_ALWAYS_INLINE void adapt_row_impl(const std::uint8_t* __restrict p, std:
   }
 }
 
+// Baseline: x86-64 without SSE4.1 lacks unsigned 16-bit min/max.
+#if defined(__x86_64__) && !defined(__SSE4_1__)
+constexpr bool kBaselineUnsignedMinMax = false;
+#else
+constexpr bool kBaselineUnsignedMinMax = true;
+#endif
 std::uint32_t classify_row_baseline(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t, std::uint8_t* flags,
                                     std::uint8_t* mrow, int n, std::int16_t lf, std::uint32_t big_mask,
                                     std::uint32_t dark_mask) {
-  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+  return classify_row_impl<kBaselineUnsignedMinMax>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
 }
 void adapt_row_baseline(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask, const std::uint8_t* shadow,
                         std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
@@ -168,7 +185,7 @@ void adapt_row_baseline(const std::uint8_t* p, std::uint16_t* mu, const std::uin
 HULLCAP_TARGET_AVX2 std::uint32_t classify_row_avx2(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t,
                                                     std::uint8_t* flags, std::uint8_t* mrow, int n, std::int16_t lf,
                                                     std::uint32_t big_mask, std::uint32_t dark_mask) {
-  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
 }
 HULLCAP_TARGET_AVX2 void adapt_row_avx2(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
                                         const std::uint8_t* shadow, std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
@@ -178,7 +195,7 @@ HULLCAP_TARGET_AVX512 std::uint32_t classify_row_avx512(const std::uint8_t* p, c
                                                         const std::uint8_t* t, std::uint8_t* flags, std::uint8_t* mrow,
                                                         int n, std::int16_t lf, std::uint32_t big_mask,
                                                         std::uint32_t dark_mask) {
-  return classify_row_impl(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
 }
 HULLCAP_TARGET_AVX512 void adapt_row_avx512(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
                                             const std::uint8_t* shadow, std::uint8_t* upd, int n,
@@ -246,7 +263,9 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
     const std::uint8_t* row = mask.row(y);
     int x = 0;
     while (x < w) {
-      // Skip background.
+      // Skip background (32 bytes at a time: most of a row is empty).
+      while (x + 32 <= w && (load64(row + x) | load64(row + x + 8) | load64(row + x + 16) | load64(row + x + 24)) == 0)
+        x += 32;
       while (x + 8 <= w && load64(row + x) == 0) x += 8;
       while (x < w && row[x] == 0) ++x;
       if (x >= w) break;
@@ -516,17 +535,22 @@ bool BackgroundModel::chromatic_shadow(const std::uint8_t* pp, const std::uint16
   // so a * 256 * (mu_c - 128 in Q8) < 2^31.
   const std::int32_t a = static_cast<std::int32_t>(pp[yi]) - 16;        // levels
   const std::int32_t b = static_cast<std::int32_t>(mp[yi]) - 16 * 256;  // Q8
-  if (!(a >= 0 && b > 0 && static_cast<std::int64_t>(a) * 65536 >= static_cast<std::int64_t>(min_ratio_q8_) * b &&
-        static_cast<std::int64_t>(a) * 65536 <= static_cast<std::int64_t>(max_ratio_q8_) * b))
-    return false;
+  // (a * 65536 <= 239 * 2^16 and ratio * b <= 256 * 61439: 32-bit products.)
+  if (!(a >= 0 && b > 0 && a * 65536 >= min_ratio_q8_ * b && a * 65536 <= max_ratio_q8_ * b)) return false;
   for (int c : {1, 3}) {
     const std::int32_t pc = (static_cast<std::int32_t>(pp[c]) - 128) * 256;  // Q8
     const std::int32_t mc = static_cast<std::int32_t>(mp[c]) - 128 * 256;    // Q8
-    const std::int32_t darkened = (a * 256 * mc) / b;                        // r (mu_c - 128), Q8
+    const std::int32_t tol = static_cast<std::int32_t>(tp[c]) * 64 + slack_q8_;  // T_c (+ slack), Q8
+    // The channel passes when the distance of pc from [lo, hi] (lo, hi =
+    // r (mu_c - 128) and mu_c - 128) is below tol. As r <= 1, that interval
+    // lies within [min(0, mc), max(0, mc)] and contains mc, which decides
+    // most pixels without the division.
+    if (pc - mc < tol && mc - pc < tol) continue;                                    // within tol of mc
+    if (pc <= std::min(0, mc) - tol || pc >= std::max(0, mc) + tol) return false;  // beyond the hull
+    const std::int32_t darkened = (a * 256 * mc) / b;  // r (mu_c - 128), Q8
     const std::int32_t lo = std::min(darkened, mc), hi = std::max(darkened, mc);
     const std::int32_t dev = pc < lo ? lo - pc : (pc > hi ? pc - hi : 0);
-    const std::int32_t tol = static_cast<std::int32_t>(tp[c]) * 64;  // T_c, Q8
-    if (dev >= tol + slack_q8_) return false;
+    if (dev >= tol) return false;
   }
   return true;
 }
