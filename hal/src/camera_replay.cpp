@@ -8,10 +8,11 @@
 //   DIR/camK/NNNNNN.jpg    or JPEG frames (an MJPEG recording; decoded with
 //                          hal/mjpeg.hpp, a corrupt frame counted as an error)
 //   FILE.y4m               one camera's video (hal/y4m.hpp)
-//   DIR/camK.y4m           a folder of videos, one per camera (when DIR/camK/
+//   FILE.avi               one camera's MJPEG-in-AVI video (hal/avi_mjpeg.hpp)
+//   DIR/camK.y4m|.avi      a folder of videos, one per camera (when DIR/camK/
 //                          does not exist); DIR/recording.txt is optional
 // Spec: replay:DIR?camera=K[&rate=native|fast][&loop=1][&sync=flash]
-//       replay:FILE.y4m[?rate=native|fast][&loop=1][&sync=flash]
+//       replay:FILE.y4m|FILE.avi[?rate=native|fast][&loop=1][&sync=flash]
 //   sync=flash: unsynchronized recordings (paper section 5.2) start at the
 //   first frame whose mean luminance jumps (a light flashed at the start).
 #include <dirent.h>
@@ -29,6 +30,7 @@
 
 #include "hullcap/hal/camera_source.hpp"
 #include "hullcap/hal/clock.hpp"
+#include "hullcap/hal/avi_mjpeg.hpp"
 #include "hullcap/hal/file_io.hpp"
 #include "hullcap/hal/mjpeg.hpp"
 #include "hullcap/hal/y4m.hpp"
@@ -133,7 +135,7 @@ class ReplayCamera final : public CameraSource {
     config_.buffer_count = 1;
     period_ns_ = info->period_ns;
     frame_bytes_ = std::size_t(config_.width) * 2 * std::size_t(config_.height);
-    if (video_.is_open()) return init_video();
+    if (is_video()) return init_video();
     std::string cam_dir = opt_.dir + "/cam" + std::to_string(opt_.camera);
     DIR* d = ::opendir(cam_dir.c_str());
     if (!d) return make_error(cam_dir, "", std::string("cannot open folder: ") + std::strerror(errno));
@@ -236,24 +238,34 @@ class ReplayCamera final : public CameraSource {
     std::int64_t period_ns = 40'000'000;
   };
 
-  // A .y4m file (or DIR/camK.y4m when DIR/camK/ is not there) or a frame folder.
+  // A .y4m or .avi file (or DIR/camK.y4m|.avi when DIR/camK/ is not there)
+  // or a frame folder.
   std::string video_path() const {
-    if (ends_with(opt_.dir, ".y4m")) return opt_.dir;
+    if (ends_with(opt_.dir, ".y4m") || ends_with(opt_.dir, ".avi")) return opt_.dir;
     std::string cam_dir = opt_.dir + "/cam" + std::to_string(opt_.camera);
-    std::string file = cam_dir + ".y4m";
-    if (!is_directory(cam_dir) && is_file(file)) return file;
+    if (is_directory(cam_dir)) return {};
+    for (const char* ext : {".y4m", ".avi"})
+      if (is_file(cam_dir + ext)) return cam_dir + ext;
     return {};
   }
 
   Result<Info> open_source() {
     std::string path = video_path();
-    if (path.empty()) {
-      video_.close();
-      return read_info();
+    video_.close();
+    avi_.close();
+    if (path.empty()) return read_info();
+    Info info;
+    if (ends_with(path, ".avi")) {
+      if (auto st = avi_.open(path); !st.ok()) return st.error();
+      const AviMjpegIndex& x = avi_.index();
+      info.width = x.width;
+      info.height = x.height;
+      info.fps = x.fps();
+      info.period_ns = x.frame_period_ns();
+      return info;
     }
     if (auto st = video_.open(path); !st.ok()) return st.error();
     const Y4mFormat& f = video_.format();
-    Info info;
     info.width = f.width;
     info.height = f.height;
     info.fps = f.fps();
@@ -261,19 +273,26 @@ class ReplayCamera final : public CameraSource {
     return info;
   }
 
+  bool is_video() const { return video_.is_open() || avi_.is_open(); }
+  int video_frames() const { return avi_.is_open() ? avi_.frame_count() : video_.frame_count(); }
+  const std::string& video_file() const { return avi_.is_open() ? avi_.path() : video_.path(); }
+  Status read_video_frame(int i) {
+    const std::ptrdiff_t stride = std::ptrdiff_t(config_.width) * 2;
+    return avi_.is_open() ? avi_.read_frame_yuyv(i, buffer_.data(), stride) : video_.read_frame_yuyv(i, buffer_.data(), stride);
+  }
+
   Status init_video() {
     buffer_.assign(frame_bytes_, 0);
     first_ = 0;
     if (opt_.flash_sync) {
       std::vector<double> lum;
-      lum.reserve(std::size_t(video_.frame_count()));
-      for (int i = 0; i < video_.frame_count(); ++i) {
-        if (auto st = video_.read_frame_yuyv(i, buffer_.data(), std::ptrdiff_t(config_.width) * 2); !st.ok())
-          return st.error();
+      lum.reserve(std::size_t(video_frames()));
+      for (int i = 0; i < video_frames(); ++i) {
+        if (auto st = read_video_frame(i); !st.ok()) return st.error();
         lum.push_back(mean_luminance(view()));
       }
       int flash = find_light_flash(lum);
-      if (flash < 0) return make_error(video_.path(), "", "sync=flash: no light flash found");
+      if (flash < 0) return make_error(video_file(), "", "sync=flash: no light flash found");
       first_ = std::size_t(flash);
     }
     next_ = first_;
@@ -281,7 +300,7 @@ class ReplayCamera final : public CameraSource {
     return {};
   }
 
-  std::size_t frame_count() const { return video_.is_open() ? std::size_t(video_.frame_count()) : files_.size(); }
+  std::size_t frame_count() const { return is_video() ? std::size_t(video_frames()) : files_.size(); }
   Result<Info> read_info() const {
     std::string path = opt_.dir + "/recording.txt";
     auto text = read_file(path);
@@ -313,8 +332,8 @@ class ReplayCamera final : public CameraSource {
   }
 
   int read_frame(std::size_t i) {
-    if (video_.is_open()) {
-      Status st = video_.read_frame_yuyv(int(i), buffer_.data(), std::ptrdiff_t(config_.width) * 2);
+    if (is_video()) {
+      Status st = read_video_frame(int(i));
       if (!st.ok()) {
         last_error_ = st.error().text();
         return -EIO;
@@ -366,6 +385,7 @@ class ReplayCamera final : public CameraSource {
   std::int64_t start_ns_ = 0;
   std::int64_t period_ns_ = 40'000'000;
   Y4mFile video_;
+  AviMjpegFile avi_;
   bool jpeg_mode_ = false;
   MjpegDecoder jpeg_;
   std::vector<std::uint8_t> jpeg_buffer_;
