@@ -1,6 +1,6 @@
 # tests/fuzz: libFuzzer fuzzers for the readers that take outside input:
 # the console line (editor + interpreter), the configuration file parser,
-# the candump log reader, the BVH reader and the YUV4MPEG2 (.y4m) parser. Built with Debian's clang-14
+# the candump log reader, the BVH reader, the YUV4MPEG2 (.y4m) parser and the MJPEG-AVI indexer. Built with Debian's clang-14
 # (-fsanitize=fuzzer,address,undefined) as a small project of its own,
 # because the main build uses g++.
 #
@@ -42,6 +42,8 @@ add_library(fuzz_subject STATIC
   ${root}/core/src/bvh.cpp
   ${root}/hal/src/file_io.cpp
   ${root}/hal/src/y4m.cpp
+  ${root}/hal/src/avi_mjpeg.cpp
+  ${root}/hal/src/mjpeg.cpp
   ${root}/firmware/src/settings.cpp
   ${root}/firmware/src/config_store.cpp
   ${root}/firmware/src/console.cpp)
@@ -50,7 +52,7 @@ target_link_libraries(fuzz_subject PUBLIC Eigen3::Eigen)
 target_compile_options(fuzz_subject PUBLIC -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined)
 target_link_options(fuzz_subject PUBLIC -fsanitize=address,undefined)
 
-foreach(name console_line config_parser candump_line bvh y4m)
+foreach(name console_line config_parser candump_line bvh y4m avi_mjpeg)
   add_executable(fuzz_${name} fuzz_${name}.cpp)
   target_link_libraries(fuzz_${name} PRIVATE fuzz_subject)
   target_compile_options(fuzz_${name} PRIVATE ${sanitize})

@@ -25,7 +25,7 @@ cmake -S "$src" -B "$out" "${gen[@]}" -DCMAKE_CXX_COMPILER=clang++-14 -DCMAKE_BU
 nice cmake --build "$out" -j2 || { echo "fuzz: build failed"; exit 1; }
 mkdir -p "$out/artifacts"
 status=0
-for name in console_line config_parser candump_line bvh y4m; do
+for name in console_line config_parser candump_line bvh y4m avi_mjpeg; do
   mkdir -p "$out/corpus/$name"
   log="$out/fuzz_$name.log"
   "$out/fuzz_$name" -max_total_time="$secs" -max_len=4096 -rss_limit_mb=2048 -timeout=10 \
