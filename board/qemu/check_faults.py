@@ -108,8 +108,10 @@ def main():
 
     degraded_check("stream-degraded", window(ev["video1 stream stopped"] + 0.5, ev["video1 stream resumed"]), 1,
                    "during the stop")
-    recovered_check("stream-recovered", window(ev["video1 stream resumed"] + 1.0, ev["video2 disconnected"]), 1,
-                    "after the resume")
+    # Camera 1 back in any status frame from 1 s after the resume to the end
+    # (camera 2's removal later does not touch camera 1; under emulation the
+    # first set after the resume may still be an incomplete one).
+    recovered_check("stream-recovered", window(ev["video1 stream resumed"] + 1.0, 1e9), 1, "after the resume")
     degraded_check("device-degraded", window(ev["video2 disconnected"] + 0.1, ev["video2 disconnected"] + 0.6), 2,
                    "right after the removal")
     recovered_check("device-recovered", window(ev["video2 disconnected"] + 2.0, 1e9), 2, "2 s after the removal")

@@ -82,7 +82,8 @@ def main():
                     help="a set captured this soon after a frame switch may show either frame (left out)")
     ap.add_argument("--cameras-mask", type=int, default=0x1f, help="pair only groups carved from these cameras")
     ap.add_argument("--host-eval", help="hullcap eval --csv of the same sequence on the host (per-frame errors)")
-    ap.add_argument("--until", type=float, default=1e18, help="only groups captured before this time (s)")
+    ap.add_argument("--until", type=float, default=1e18,
+                    help="the first fault (s): the figures are given for the groups before it and for all")
     a = ap.parse_args()
 
     try:
@@ -107,8 +108,6 @@ def main():
             # Carved from fewer cameras than the host's eval uses: not the
             # same input (an incomplete frame set or a fault).
             fewer_cameras += 1
-            continue
-        if float(r["timestamp_s"]) >= a.until:
             continue
         vals = [float(r[n]) if r[n] not in ("", "nan") else math.nan for n in dof_names]
         if any(math.isnan(v) for v in vals):
@@ -152,10 +151,23 @@ def main():
         print(f"TRACK-CHECK posture NOT-CHECKED no tracked group with all 32 DOF captured >= M after a motion "
               f"frame was queued ({len(rows)} groups decoded, {ambiguous} ambiguous, {empty_room} on the empty room)")
         return 0
-    with open(a.pairs, "w") as f:
-        f.write("# decoded 32 DOF then truth 32 DOF (deg; root mm), one pair per line\n")
-        for _, p, _, v in pairs:
-            f.write(" ".join(f"{x:.4f}" for x in v) + " " + " ".join(f"{x:.4f}" for x in truth[p]) + "\n")
+    def posture(subset, path):
+        """The paper's posture error of these pairs (the project's body model)."""
+        with open(path, "w") as f:
+            f.write("# decoded 32 DOF then truth 32 DOF (deg; root mm), one pair per line\n")
+            for _, p, _, v in subset:
+                f.write(" ".join(f"{x:.4f}" for x in v) + " " + " ".join(f"{x:.4f}" for x in truth[p]) + "\n")
+        out = subprocess.run([a.tool, "vivid-feed", "--posture-error", path, "--per-pair"], capture_output=True,
+                             text=True)
+        if out.returncode != 0:
+            return None, out.stderr.strip()
+        lines = out.stdout.strip().splitlines()
+        per_pair.clear()
+        per_pair.extend(float(l.split()[3]) for l in lines if l.startswith("pair "))
+        summary = [l for l in lines if l.startswith("posture-error:")][0]
+        return float(summary.split("mean ")[1].split()[0]), summary
+
+    per_pair = []
     with open(a.pairs + ".index", "w") as f:
         f.write("# per pair: feed frame, truth pose index, capture time s\n")
         for fr, p, t, _ in pairs:
@@ -165,32 +177,56 @@ def main():
     poses_paired = [p for _, p, _, _ in pairs]
     distinct = sorted(set(poses_paired))
     per_frame = {p: poses_paired.count(p) for p in distinct}
-    print(f"TRACK-CHECK pairing INFO {len(pairs)} pairs over {len(distinct)} distinct truth poses "
-          f"({min(distinct)}..{max(distinct)}; pose groups per frame {min(per_frame.values())}-"
+    before = [x for x in pairs if x[2] < a.until]
+    print(f"TRACK-CHECK pairing INFO {len(pairs)} pairs ({len(before)} before the first fault) over {len(distinct)} "
+          f"distinct truth poses ({min(distinct)}..{max(distinct)}; pose groups per frame {min(per_frame.values())}-"
           f"{max(per_frame.values())}), {ambiguous} ambiguous (captured < M after a switch) left out, "
           f"{empty_room} on the empty room, {before_feed} before the feed's log")
     print(f"TRACK-CHECK angles INFO mean angle error {statistics.mean(ang):.2f} deg (median "
           f"{statistics.median(ang):.2f}), root position error mean {statistics.mean(root):.1f} mm")
-    out = subprocess.run([a.tool, "vivid-feed", "--posture-error", a.pairs], capture_output=True, text=True)
-    print(out.stdout.strip())
-    if out.returncode != 0:
-        print(f"TRACK-CHECK posture FAIL {a.tool} vivid-feed --posture-error: {out.stderr.strip()}")
+    mean_mm, text = posture(pairs, a.pairs)
+    if mean_mm is None:
+        print(f"TRACK-CHECK posture FAIL {a.tool} vivid-feed --posture-error: {text}")
         return 1
-    mean_mm = float(out.stdout.split("mean ")[1].split()[0])
+    print(f"{text} (all pairs)")
+    errors_all = list(per_pair)
+    host = {}
     if a.host_eval:
-        host = {}
         with open(a.host_eval) as f:
             for r in csv.DictReader(f):
                 host[int(r["frame"])] = float(r["error_mm"])
-        same = [host[p] for p in poses_paired if p in host]
-        if len(same) == len(poses_paired):
-            distinct_host = statistics.mean(host[p] for p in distinct)
-            print(f"TRACK-CHECK host-eval INFO the host's eval on the same frames (same weights): mean "
-                  f"{statistics.mean(same):.2f} mm (each paired frame once: {distinct_host:.2f} mm; all "
-                  f"{len(host)} frames: {statistics.mean(host.values()):.2f} mm); the box: {mean_mm:.2f} mm")
-        else:
-            print(f"TRACK-CHECK host-eval NOT-CHECKED {a.host_eval} lacks {len(poses_paired) - len(same)} "
-                  f"of the paired frames")
+    with open(a.pairs + ".errors", "w") as f:
+        f.write("# capture_s truth_pose box_mm host_eval_mm\n")
+        for (fr, p, t, _), e in zip(pairs, errors_all):
+            f.write(f"{t:.3f} {p} {e:.2f} {host.get(p, float('nan')):.2f}\n")
+    # The first run of continuous tracking: pairs up to the first group that
+    # was lost or re-initializing after tracking began (the box then starts
+    # from a fresh search, the host's eval never lost track here).
+    first_loss = next((float(r["timestamp_s"]) for r in rows
+                       if pairs and float(r["timestamp_s"]) > pairs[0][2]
+                       and int(float(r["tracking_state"])) not in (3, 4)), 1e18)
+    run1 = [(x, e) for x, e in zip(pairs, errors_all) if x[2] < first_loss]
+    if run1 and host and all(x[1] in host for x, _ in run1):
+        print(f"TRACK-CHECK continuous INFO up to the box's first tracking loss ({len(run1)} pairs, truth poses "
+              f"{run1[0][0][1]}..{run1[-1][0][1]}): the box {statistics.mean(e for _, e in run1):.2f} mm, the host's "
+              f"eval on the same frames {statistics.mean(host[x[1]] for x, _ in run1):.2f} mm")
+    if before and len(before) < len(pairs):
+        mean_before, text_before = posture(before, a.pairs + ".before")
+        print(f"{text_before} (before the first fault)")
+    if host:
+        for label, subset in (("all pairs", pairs), ("before the first fault", before)):
+            ps = [p for _, p, _, _ in subset]
+            if not ps:
+                continue
+            if all(p in host for p in ps):
+                box_mm = mean_mm if subset is pairs else posture(subset, a.pairs + ".before")[0]
+                print(f"TRACK-CHECK host-eval INFO {label}: the host's eval (same fitting, every frame once) on "
+                      f"the same frames, same weights: {statistics.mean(host[p] for p in ps):.2f} mm "
+                      f"(each frame once: {statistics.mean(host[p] for p in set(ps)):.2f} mm; all {len(host)} "
+                      f"frames of the sequence: {statistics.mean(host.values()):.2f} mm); the box: {box_mm:.2f} mm "
+                      f"over {len(ps)} pairs")
+            else:
+                print(f"TRACK-CHECK host-eval NOT-CHECKED {a.host_eval} lacks some of the paired frames")
     if len(pairs) < a.min_pairs:
         print(f"TRACK-CHECK posture NOT-CHECKED mean posture error {mean_mm:.1f} mm over only {len(pairs)} pairs "
               f"(fewer than {a.min_pairs}: not enough to judge the goal <= {a.goal_mm:.0f} mm)")

@@ -441,7 +441,12 @@ void Pipeline::capture_loop() {
       if (st == hal::CameraState::kStreaming) {
         hal::CameraFrame f;
         int rc = 0;
-        for (int drained = 0; drained < 8; ++drained) {
+        // One frame per camera per pass (the loop comes straight back while
+        // any camera delivered): when the thread runs late and each camera
+        // has a backlog, cameras stay interleaved in time. Draining one
+        // camera's backlog first closed the open set on its second frame
+        // (sets of 1-2 cameras, seen on the emulated board).
+        for (int drained = 0; drained < 1; ++drained) {
           rc = cam.dequeue(f, 0);
           if (rc != 0) break;
           last_frame_ns[ki] = hal::monotonic_ns();

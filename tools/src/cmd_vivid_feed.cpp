@@ -436,6 +436,7 @@ std::string write_truth(const std::string& path, const std::string& sequence, co
 // root mm), for the host's end-to-end check.
 int posture_error(Args& args) {
   const std::string path = *args.value("posture-error");
+  const bool per_pair = args.flag("per-pair");  // one "pair N error_mm E" line each, then the summary
   if (!args.finish()) return usage_error(args, args.error());
   FILE* f = std::fopen(path.c_str(), "r");
   if (!f) return input_error(path + ": cannot open: " + std::strerror(errno));
@@ -471,6 +472,7 @@ int posture_error(Args& args) {
     double sum = 0;
     for (std::size_t i = 0; i < va.size(); ++i) sum += (va[i] - vb[i]).norm();
     errors.push_back(1000.0 * sum / double(va.size()));
+    if (per_pair) std::printf("pair %zu error_mm %.2f\n", errors.size() - 1, errors.back());
   }
   std::fclose(f);
   if (errors.empty()) return input_error(path + ": no pairs");
@@ -493,7 +495,7 @@ int run_vivid_feed(Args& args) {
         "           [--render-to DIR | --from DIR] [--ready-file FILE] [--hold-empty FILE] [--loop-motion]\n"
         "           [--repeat K] [--lockstep-can IFACE [--lockstep-margin-ms 250]]\n"
         "       hullcap vivid-feed --check-capture FILE [--width W --height H --camera K]\n"
-        "       hullcap vivid-feed --posture-error PAIRS   (lines of 32 decoded + 32 true DOF, deg / mm)\n"
+        "       hullcap vivid-feed --posture-error PAIRS [--per-pair]  (lines of 32 decoded + 32 true DOF, deg / mm)\n"
         "Writes the virtual studio's frames (or --pattern frames) into V4L2 output nodes at --fps\n"
         "(vivid's loop_video shows them on the capture nodes). Runs until --seconds have passed\n"
         "(default: one pass of the empty room and the sequence; SIGTERM stops it cleanly),\n"
@@ -629,6 +631,7 @@ int run_vivid_feed(Args& args) {
   std::uint64_t lockstep_index = 0;        // motion frames shown so far - 1 (the one shown now)
   std::int64_t lockstep_shown_ns = -1;     // when the frame shown now was first queued
   std::uint64_t lockstep_advances = 0;
+  std::uint64_t last_frame = ~std::uint64_t(0), same_frame_ticks = 0;
 
   FILE* log = nullptr;
   if (!log_path.empty()) {
@@ -717,15 +720,22 @@ int run_vivid_feed(Args& args) {
         }
       }
     }
-    int pose = -1;
-    for (std::size_t c = 0; c < outs.size(); ++c) {
+    const int pose = pattern ? -1 : frames.pose[frame];
+    // In lockstep a frame is shown for a second or more: queue it twice
+    // (vivid hands a buffer back once a newer one is queued, and repeats the
+    // last one when none comes), then only once a second, instead of five
+    // 600 KB copies every tick (CPU the emulated box needs).
+    const bool same_frame = frame == last_frame;
+    same_frame_ticks = same_frame ? same_frame_ticks + 1 : 0;
+    last_frame = frame;
+    const bool skip_write = lockstep_bus && !holding && same_frame_ticks >= 2 && same_frame_ticks % 25 != 0;
+    for (std::size_t c = 0; c < outs.size() && !skip_write; ++c) {
       const std::uint8_t* pixels;
       if (pattern) {
         stamp_pattern(patterns[c], n);
         pixels = patterns[c].data();
       } else {
         pixels = frames.pixels(int(c), frame);
-        pose = frames.pose[frame];
       }
       if (auto why = outs[c]->write(pixels, int(width), int(height), n == 0); !why.empty()) {
         std::fprintf(stderr, "hullcap vivid-feed: %s\n", why.c_str());
