@@ -239,6 +239,13 @@ int MaskPostProcessor::find(int i) {
   return i;
 }
 
+// Every run of [begin, end) pointed at its root. A parent index is never
+// above its own (unite() makes the smaller root the parent), so one
+// ascending pass suffices.
+void MaskPostProcessor::flatten(int begin, int end) {
+  for (int i = begin; i < end; ++i) runs_[i].parent = runs_[runs_[i].parent].parent;
+}
+
 void MaskPostProcessor::unite(int a, int b) {
   a = find(a);
   b = find(b);
@@ -300,11 +307,12 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
   stats.raw_foreground = raw;
   if (min_blob_area > 1 && fg_runs > 0) {
     connect(fg, fg_start, true, 0);
+    flatten(0, fg_runs);
     for (int i = 0; i < fg_runs; ++i) area_[i] = 0;
-    for (int i = 0; i < fg_runs; ++i) area_[find(i)] += fg[i].x1 - fg[i].x0;
+    for (int i = 0; i < fg_runs; ++i) area_[fg[i].parent] += fg[i].x1 - fg[i].x0;
     int removed = 0;
     for (int i = 0; i < fg_runs; ++i) {
-      const int r = find(i);
+      const int r = fg[i].parent;
       if (area_[r] < min_blob_area) {
         std::memset(mask.row(fg[i].y) + fg[i].x0, kBackground, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
         if (r == i) ++removed;
@@ -338,17 +346,18 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
   if (max_hole_area > 0 && m > 0) {
     const std::int32_t base = static_cast<std::int32_t>(half);
     connect(bg, bg_start, false, base);
+    flatten(base, base + m);
     for (int i = 0; i < m; ++i) {
       area_[base + i] = 0;
       touches_border_[base + i] = 0;
     }
     for (int i = 0; i < m; ++i) {
-      const int r = find(base + i);
+      const int r = bg[i].parent;
       area_[r] += bg[i].x1 - bg[i].x0;
       if (bg[i].y == 0 || bg[i].y == h - 1 || bg[i].x0 == 0 || bg[i].x1 == w) touches_border_[r] = 1;
     }
     for (int i = 0; i < m; ++i) {
-      const int r = find(base + i);
+      const int r = bg[i].parent;
       if (!touches_border_[r] && area_[r] <= max_hole_area) {
         std::memset(mask.row(bg[i].y) + bg[i].x0, kForeground, static_cast<std::size_t>(bg[i].x1 - bg[i].x0));
         if (r == base + i) ++stats.holes_filled;
@@ -371,9 +380,8 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
     stats.y1 = std::max(stats.y1, fg[i].y);
   }
   if (max_hole_area > 0) {
-    const std::int32_t base = static_cast<std::int32_t>(half);
     for (int i = 0; i < m; ++i) {
-      const int r = find(base + i);
+      const int r = bg[i].parent;
       if (!touches_border_[r] && area_[r] <= max_hole_area) area += bg[i].x1 - bg[i].x0;
     }
   }
@@ -529,30 +537,27 @@ Status BackgroundModel::finish_learning() {
 
 bool BackgroundModel::chromatic_shadow(const std::uint8_t* pp, const std::uint16_t* mp, const std::uint8_t* tp,
                                        int yi) const {
-  // Darkening by r = (pY - 16) / (muY - 16): each chroma offset must lie
-  // between r (mu_c - 128) and mu_c - 128. Q8, 64-bit products.
-  // 32-bit arithmetic is exact here: a <= 239, |mu_c - 128| <= 128 levels,
-  // so a * 256 * (mu_c - 128 in Q8) < 2^31.
-  const std::int32_t a = static_cast<std::int32_t>(pp[yi]) - 16;        // levels
-  const std::int32_t b = static_cast<std::int32_t>(mp[yi]) - 16 * 256;  // Q8
-  // (a * 65536 <= 239 * 2^16 and ratio * b <= 256 * 61439: 32-bit products.)
-  if (!(a >= 0 && b > 0 && a * 65536 >= min_ratio_q8_ * b && a * 65536 <= max_ratio_q8_ * b)) return false;
+  // Darkening by r = (pY - 16) / (muY - 16) in [min_ratio, max_ratio]; then
+  // each chroma offset pc must lie within tol = T_c (+ slack) of the interval
+  // between r mc and mc (mc = mu_c - 128; Q8): the distance of pc from
+  // [min(D, mc), max(D, mc)], D = trunc(a 256 mc / b), below tol. As r <= 1,
+  // D lies between 0 and mc, so for mc >= 0 the test is D < pc + tol and
+  // pc < mc + tol, for mc < 0 it is pc - tol < D and pc > mc - tol; and
+  // D < k <=> a 256 mc < k b (D = floor, mc >= 0), k < D <=> k b < a 256 mc
+  // (D = ceil, mc < 0), exact with 64-bit products and no division. Branch
+  // free; the result is only used where b > 0.
+  const std::int64_t a = static_cast<std::int64_t>(pp[yi]) - 16;        // levels
+  const std::int64_t b = static_cast<std::int64_t>(mp[yi]) - 16 * 256;  // Q8
+  bool ok = (a >= 0) & (b > 0) & (a * 65536 >= min_ratio_q8_ * b) & (a * 65536 <= max_ratio_q8_ * b);
   for (int c : {1, 3}) {
-    const std::int32_t pc = (static_cast<std::int32_t>(pp[c]) - 128) * 256;  // Q8
-    const std::int32_t mc = static_cast<std::int32_t>(mp[c]) - 128 * 256;    // Q8
-    const std::int32_t tol = static_cast<std::int32_t>(tp[c]) * 64 + slack_q8_;  // T_c (+ slack), Q8
-    // The channel passes when the distance of pc from [lo, hi] (lo, hi =
-    // r (mu_c - 128) and mu_c - 128) is below tol. As r <= 1, that interval
-    // lies within [min(0, mc), max(0, mc)] and contains mc, which decides
-    // most pixels without the division.
-    if (pc - mc < tol && mc - pc < tol) continue;                                    // within tol of mc
-    if (pc <= std::min(0, mc) - tol || pc >= std::max(0, mc) + tol) return false;  // beyond the hull
-    const std::int32_t darkened = (a * 256 * mc) / b;  // r (mu_c - 128), Q8
-    const std::int32_t lo = std::min(darkened, mc), hi = std::max(darkened, mc);
-    const std::int32_t dev = pc < lo ? lo - pc : (pc > hi ? pc - hi : 0);
-    if (dev >= tol) return false;
+    const std::int64_t pc = (static_cast<std::int64_t>(pp[c]) - 128) * 256;  // Q8
+    const std::int64_t mc = static_cast<std::int64_t>(mp[c]) - 128 * 256;    // Q8
+    const std::int64_t tol = static_cast<std::int64_t>(tp[c]) * 64 + slack_q8_;
+    const std::int64_t x = a * 256 * mc;  // D = x / b
+    const bool inside = mc >= 0 ? (x < (pc + tol) * b) & (pc < mc + tol) : ((pc - tol) * b < x) & (pc > mc - tol);
+    ok = ok & (tol > 0) & inside;
   }
-  return true;
+  return ok;
 }
 
 void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t,
@@ -561,10 +566,14 @@ void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::u
   const std::uint16_t ash = alpha_shadow_q4_;
   // Shadow test on the candidates (0xFE: foreground, darker than the mean),
   // 4 pairs (8 mask bytes) at a time, skipping words without one.
+  // Branch-free per pair (the outcome is data-dependent, mispredicted
+  // branches cost more than computing both pixels' tests).
+  const bool chromatic = rule == ShadowRule::kChromatic;
+  int found = 0;
   auto resolve_pair = [&](int j) {
     std::uint8_t* mp2 = mrow + 2 * j;
     const bool dark0 = mp2[0] == 0xFE, dark1 = mp2[1] == 0xFE;
-    if (!dark0 && !dark1) return;
+    if (!(dark0 | dark1)) return;
     const std::uint8_t* pp = p + 4 * j;
     const std::uint16_t* mp = mu + 4 * j;
     const std::uint8_t* tp = t + 4 * j;
@@ -573,22 +582,16 @@ void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::u
       const std::uint16_t d16 = static_cast<std::uint16_t>(q2_diff(pp[k], mp[k]) << 4);
       return d16 >= static_cast<std::uint16_t>(tp[k] * ash);
     };
-    // Paper: similar colour = U and V within alpha_shadow * T.
-    const bool chroma_close = !fails_widened(1) && !fails_widened(3);
-    for (int k = 0; k < 2; ++k) {
-      if (!(k == 0 ? dark0 : dark1)) continue;
-      const int yi = 2 * k;
-      bool shadow = chroma_close && !fails_widened(yi);  // T_s test on Y passes
-      if (!shadow && rule == ShadowRule::kChromatic) shadow = chromatic_shadow(pp, mp, tp, yi);
-      if (shadow) {
-        mp2[k] = kBackground;
-        sh[2 * j + k] = 1;
-        shadow_rows_[y] = 1;
-        ++shadow_count;
-      } else {
-        mp2[k] = kForeground;
-      }
-    }
+    // Paper: similar colour = U and V within alpha_shadow * T; then the T_s
+    // test on Y.
+    const bool chroma_close = !fails_widened(1) & !fails_widened(3);
+    const bool s0 = dark0 & ((chroma_close & !fails_widened(0)) | (chromatic & chromatic_shadow(pp, mp, tp, 0)));
+    const bool s1 = dark1 & ((chroma_close & !fails_widened(2)) | (chromatic & chromatic_shadow(pp, mp, tp, 2)));
+    if (dark0) mp2[0] = s0 ? kBackground : kForeground;
+    if (dark1) mp2[1] = s1 ? kBackground : kForeground;
+    sh[2 * j] = static_cast<std::uint8_t>(sh[2 * j] | s0);
+    sh[2 * j + 1] = static_cast<std::uint8_t>(sh[2 * j + 1] | s1);
+    found += s0 + s1;
   };
   // Bytes are 0, 0xFE or 0xFF: a candidate has bit 7 set and bit 0 clear.
   auto candidates = [](std::uint64_t w) { return (w >> 7) & ~w & 0x0101010101010101ull; };
@@ -599,6 +602,8 @@ void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::u
     for (int j = 8 * b; j < 8 * b + 8; ++j) resolve_pair(j);
   }
   for (int j = 8 * blocks; j < pairs; ++j) resolve_pair(j);
+  if (found) shadow_rows_[y] = 1;
+  shadow_count += found;
 }
 
 // Adaptation of an update row right after its classification, while the

@@ -1,8 +1,9 @@
-// The silhouette classification as first written (before the row kernels
-// of silhouette.cpp, 2026-12-12): kept unchanged as the reference that
-// tests/core/test_silhouette_reference.cpp compares classify() with, bit for
-// bit (mask, statistics, adapted means), and that `hullcap bench` times side
-// by side. Same model state as classify(); the two may be interleaved.
+// The silhouette classification and post-processing as first written
+// (before the row kernels of silhouette.cpp, 2026-12-12), kept unchanged as
+// the reference that tests/core/test_silhouette_reference.cpp compares
+// classify() and MaskPostProcessor::apply() with, bit for bit (mask,
+// statistics, adapted means), and that `hullcap bench` times side by side.
+// Same model state as classify(); the two may be interleaved.
 #include "hullcap/core/silhouette.hpp"
 
 #include "local_util.hpp"
@@ -17,6 +18,139 @@ namespace {
 constexpr const char* kSource = "silhouette";
 using detail::load64;
 }  // namespace
+
+// The post-processing as first written (run-length union-find with find()
+// on every use), the reference for MaskPostProcessor::apply().
+void MaskPostProcessor::apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats) {
+  mask_ = mask;
+  const int w = width_, h = height_;
+  const std::size_t half = runs_.size() / 2;
+  std::int32_t* fg_start = row_start_.data();
+  std::int32_t* bg_start = row_start_.data() + (h + 1);
+  Run* fg = runs_.data();
+  Run* bg = runs_.data() + half;
+
+  // 1. Foreground runs, scanning 8 bytes at a time through uniform stretches.
+  int n = 0;
+  for (int y = 0; y < h; ++y) {
+    fg_start[y] = n;
+    const std::uint8_t* row = mask.row(y);
+    int x = 0;
+    while (x < w) {
+      // Skip background.
+      while (x + 8 <= w && load64(row + x) == 0) x += 8;
+      while (x < w && row[x] == 0) ++x;
+      if (x >= w) break;
+      const int x0 = x;
+      while (x + 8 <= w && load64(row + x) == ~std::uint64_t{0}) x += 8;
+      while (x < w && row[x] != 0) ++x;
+      fg[n] = Run{x0, x, y, n};
+      ++n;
+    }
+  }
+  fg_start[h] = n;
+  const int fg_runs = n;
+
+  auto connect = [&](Run* runs, const std::int32_t* start, bool eight, std::int32_t base) {
+    for (int y = 1; y < h; ++y) {
+      int a = start[y - 1], a_end = start[y];
+      int b = start[y], b_end = start[y + 1];
+      const int d = eight ? 1 : 0;
+      while (a < a_end && b < b_end) {
+        const Run& ra = runs[a];
+        const Run& rb = runs[b];
+        if (ra.x0 < rb.x1 + d && rb.x0 < ra.x1 + d) unite(base + a, base + b);
+        // Advance the run that ends first.
+        if (ra.x1 < rb.x1) ++a; else ++b;
+      }
+    }
+  };
+
+  // 2. Specks: 8-connected foreground components smaller than min_blob_area.
+  int raw = 0;
+  for (int i = 0; i < fg_runs; ++i) raw += fg[i].x1 - fg[i].x0;
+  stats.raw_foreground = raw;
+  if (min_blob_area > 1 && fg_runs > 0) {
+    connect(fg, fg_start, true, 0);
+    for (int i = 0; i < fg_runs; ++i) area_[i] = 0;
+    for (int i = 0; i < fg_runs; ++i) area_[find(i)] += fg[i].x1 - fg[i].x0;
+    int removed = 0;
+    for (int i = 0; i < fg_runs; ++i) {
+      const int r = find(i);
+      if (area_[r] < min_blob_area) {
+        std::memset(mask.row(fg[i].y) + fg[i].x0, kBackground, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
+        if (r == i) ++removed;
+        fg[i].x1 = fg[i].x0;  // empty: dropped from the background pass
+      }
+    }
+    stats.specks_removed = removed;
+  }
+
+  // 3. Holes: 4-connected background components that do not touch the
+  // border, up to max_hole_area. Background runs are the gaps of the rows.
+  int m = 0;
+  for (int y = 0; y < h; ++y) {
+    bg_start[y] = m;
+    int x = 0;
+    for (int i = fg_start[y]; i < fg_start[y + 1]; ++i) {
+      if (fg[i].x1 == fg[i].x0) continue;  // removed speck
+      if (fg[i].x0 > x) {
+        bg[m] = Run{x, fg[i].x0, y, static_cast<std::int32_t>(half) + m};
+        ++m;
+      }
+      x = fg[i].x1;
+    }
+    if (x < w) {
+      bg[m] = Run{x, w, y, static_cast<std::int32_t>(half) + m};
+      ++m;
+    }
+  }
+  bg_start[h] = m;
+  stats.holes_filled = 0;
+  if (max_hole_area > 0 && m > 0) {
+    const std::int32_t base = static_cast<std::int32_t>(half);
+    connect(bg, bg_start, false, base);
+    for (int i = 0; i < m; ++i) {
+      area_[base + i] = 0;
+      touches_border_[base + i] = 0;
+    }
+    for (int i = 0; i < m; ++i) {
+      const int r = find(base + i);
+      area_[r] += bg[i].x1 - bg[i].x0;
+      if (bg[i].y == 0 || bg[i].y == h - 1 || bg[i].x0 == 0 || bg[i].x1 == w) touches_border_[r] = 1;
+    }
+    for (int i = 0; i < m; ++i) {
+      const int r = find(base + i);
+      if (!touches_border_[r] && area_[r] <= max_hole_area) {
+        std::memset(mask.row(bg[i].y) + bg[i].x0, kForeground, static_cast<std::size_t>(bg[i].x1 - bg[i].x0));
+        if (r == base + i) ++stats.holes_filled;
+      }
+    }
+  }
+
+  // 4. Final statistics from the mask's runs (foreground minus specks plus holes).
+  int area = 0;
+  stats.x0 = w;
+  stats.y0 = h;
+  stats.x1 = -1;
+  stats.y1 = -1;
+  for (int i = 0; i < fg_runs; ++i) {
+    if (fg[i].x1 == fg[i].x0) continue;
+    area += fg[i].x1 - fg[i].x0;
+    stats.x0 = std::min(stats.x0, fg[i].x0);
+    stats.x1 = std::max(stats.x1, fg[i].x1 - 1);
+    stats.y0 = std::min(stats.y0, fg[i].y);
+    stats.y1 = std::max(stats.y1, fg[i].y);
+  }
+  if (max_hole_area > 0) {
+    const std::int32_t base = static_cast<std::int32_t>(half);
+    for (int i = 0; i < m; ++i) {
+      const int r = find(base + i);
+      if (!touches_border_[r] && area_[r] <= max_hole_area) area += bg[i].x1 - bg[i].x0;
+    }
+  }
+  stats.foreground_pixels = area;
+}
 
 Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask, SilhouetteStats* stats_out) {
   if (auto st = check_frame(frame); !st) return st;
@@ -137,10 +271,10 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
   stats.shadow_pixels = shadow_count;
 
   if (config_.min_blob_area > 1 || config_.max_hole_area > 0) {
-    post_.apply(mask, config_.min_blob_area, config_.max_hole_area, stats);
+    post_.apply_reference(mask, config_.min_blob_area, config_.max_hole_area, stats);
   } else {
     SilhouetteStats tmp;
-    post_.apply(mask, 0, 0, tmp);  // statistics only
+    post_.apply_reference(mask, 0, 0, tmp);  // statistics only
     stats.foreground_pixels = tmp.foreground_pixels;
     stats.raw_foreground = tmp.raw_foreground;
     stats.x0 = tmp.x0, stats.y0 = tmp.y0, stats.x1 = tmp.x1, stats.y1 = tmp.y1;

@@ -1,11 +1,13 @@
-// classify() (the vectorized row kernels, baseline and AVX2 builds) gives
-// bit for bit what classify_reference() (the first, simpler implementation)
-// gives: the same mask, the same statistics and the same adapted means after
-// every frame. On synthetic frames with every switch of BackgroundConfig
+// classify() (the vectorized row kernels, baseline and AVX2 / AVX-512
+// builds) gives bit for bit what classify_reference() (the first, simpler
+// implementation) gives: the same mask, the same statistics and the same
+// adapted means after every frame; MaskPostProcessor::apply() the same as
+// apply_reference(). On synthetic frames with every switch of BackgroundConfig
 // (odd row lengths, padded strides) and, where the studio is built, on the
 // studio's 640 x 480 frames of the paper rig with shadows and noise.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <string>
@@ -201,6 +203,47 @@ TEST_CASE("classify() == classify_reference() bit for bit on synthetic frames, e
     if (k.w > 8) CHECK(foreground > 0);
     if (k.cfg.shadow_rule != ShadowRule::kOff && k.w > 8) CHECK(shadows > 0);
   }
+}
+
+TEST_CASE("MaskPostProcessor::apply() == apply_reference() on random masks (specks, holes, borders)") {
+  std::uint32_t state = 99;
+  auto rnd = [&](int n) {
+    state = state * 1664525u + 1013904223u;
+    return static_cast<int>((state >> 8) % static_cast<std::uint32_t>(n));
+  };
+  long removed = 0, filled = 0;
+  for (int trial = 0; trial < 60; ++trial) {
+    const int w = 8 + rnd(120), h = 4 + rnd(60);
+    std::vector<std::uint8_t> m(static_cast<std::size_t>(w) * h, 0);
+    // Blobs (rectangles and single pixels), some with holes, some at the border.
+    const int blobs = 1 + rnd(12);
+    for (int b = 0; b < blobs; ++b) {
+      const int x0 = rnd(w), y0 = rnd(h), bw = 1 + rnd(w / 2 + 1), bh = 1 + rnd(h / 2 + 1);
+      for (int y = y0; y < std::min(h, y0 + bh); ++y)
+        for (int x = x0; x < std::min(w, x0 + bw); ++x) m[static_cast<std::size_t>(y) * w + x] = 255;
+      if (bw > 4 && bh > 4) {
+        const int hx = x0 + 1 + rnd(bw - 3), hy = y0 + 1 + rnd(bh - 3);
+        for (int y = hy; y < std::min(h, hy + 1 + rnd(3)); ++y)
+          for (int x = hx; x < std::min(w, hx + 1 + rnd(3)); ++x) m[static_cast<std::size_t>(y) * w + x] = 0;
+      }
+    }
+    for (int k = rnd(w * h / 20 + 1); k > 0; --k) m[static_cast<std::size_t>(rnd(h)) * w + rnd(w)] ^= 255;  // noise
+    const int min_blob = rnd(3) == 0 ? 0 : 1 + rnd(40), max_hole = rnd(3) == 0 ? 0 : rnd(300);
+    std::vector<std::uint8_t> a = m, b = m;
+    MaskPostProcessor pa, pb;
+    REQUIRE(pa.init(w, h).ok());
+    REQUIRE(pb.init(w, h).ok());
+    SilhouetteStats sa, sb;
+    pa.apply({a.data(), w, h, w}, min_blob, max_hole, sa);
+    pb.apply_reference({b.data(), w, h, w}, min_blob, max_hole, sb);
+    INFO("trial " << trial << " " << w << "x" << h << " min blob " << min_blob << " max hole " << max_hole);
+    CHECK(a == b);
+    CHECK(same_stats(sa, sb));
+    removed += sa.specks_removed;
+    filled += sa.holes_filled;
+  }
+  CHECK(removed > 0);
+  CHECK(filled > 0);
 }
 
 #ifdef HAVE_STUDIO

@@ -115,6 +115,9 @@ class MaskPostProcessor {
   // fills background components (4-connected) not touching the border with
   // area <= max_hole_area. Fills stats' specks/holes/foreground/bbox fields.
   void apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
+  // The first implementation of apply() (silhouette_reference.cpp): same
+  // result, kept as the reference of tests and `hullcap bench`.
+  void apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
 
  private:
   struct Run {
@@ -124,6 +127,7 @@ class MaskPostProcessor {
   };
   int find(int i);
   void unite(int a, int b);
+  void flatten(int begin, int end);
   int label(bool foreground, bool eight_connected, int max_runs_needed);
   int width_ = 0, height_ = 0;
   std::vector<Run> runs_;
