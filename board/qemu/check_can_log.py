@@ -55,15 +55,24 @@ def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
         elif code == 1 and down is not None:
             windows.append((down, t))
             down = None
-    j, missing = 0, []
-    for e in emitted:
-        w = wire[j] if j < len(wire) else None
-        if (w is not None and w.arbitration_id == e.arbitration_id and bytes(w.data) == bytes(e.data)
-                and abs(w.timestamp - e.timestamp) < 2.0):
-            j += 1
+    # In order: the longest common subsequence of the two frame lists
+    # (difflib, no junk heuristics); logged frames outside it are missing
+    # from the wire, wire frames outside it are unmatched (extra, altered or
+    # out of order); a matched pair more than 2 s apart counts as both.
+    import difflib
+    key = lambda m: (m.arbitration_id, bytes(m.data))
+    sm = difflib.SequenceMatcher(None, [key(m) for m in emitted], [key(m) for m in wire], autojunk=False)
+    missing, unmatched = [], []
+    for op, a1, a2, b1, b2 in sm.get_opcodes():
+        if op == "equal":
+            for e, w in zip(emitted[a1:a2], wire[b1:b2]):
+                if abs(w.timestamp - e.timestamp) >= 2.0:
+                    missing.append(e)
+                    unmatched.append(w)
         else:
-            missing.append(e)
-    extra = len(wire) - j
+            missing += emitted[a1:a2]
+            unmatched += wire[b1:b2]
+    extra = len(unmatched)
     t0 = emitted[0].timestamp if emitted else 0.0
 
     def inside(t):
@@ -80,7 +89,7 @@ def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
         detail += "; first missing outside an outage: " + ", ".join(
             f"{m.arbitration_id:03X} at {m.timestamp - t0:.2f} s" for m in outside[:5])
     if extra:
-        w = wire[j]
+        w = unmatched[0]
         detail += f"; first unmatched wire frame: {w.arbitration_id:03X}#{bytes(w.data).hex().upper()} at {w.timestamp - t0:.2f} s"
     # hullcapd's own count of dropped cycles, as its heartbeats on the wire say.
     if windows and heartbeats_tx_dropped:
