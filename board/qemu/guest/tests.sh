@@ -66,12 +66,15 @@ fi
 if wants v4l2; then
   if vivid_webcam && wait_nodes /dev/video0 /dev/video1 /dev/video2 /dev/video3 /dev/video4; then
     if has hullcap-board && hullcap-board v4l2-check --help >/dev/null 2>&1; then
-      # Under software emulation (hullcap_accel=tcg) vivid's five generator
-      # threads fall behind and its free-running instances are not in phase:
-      # the driver's own frame drops and the share of complete sets are then
-      # measured (printed MEASURED), everything else is asserted.
-      emu_flags=""
-      [ "${hullcap_accel:-tcg}" = kvm ] || emu_flags="--min-complete 0 --allow-driver-drops --allow-out-of-order-sets"
+      # vivid's five instances run free (not in phase, unlike a box's
+      # cameras): the share of complete sets is measured (MEASURED, with each
+      # camera's phase), not judged. Under software emulation
+      # (hullcap_accel=tcg) vivid's generator threads also fall behind, and
+      # the capture loop runs late: the driver's own frame drops and sets
+      # older than the one before are then measured too; everything else is
+      # asserted.
+      emu_flags="--min-complete 0"
+      [ "${hullcap_accel:-tcg}" = kvm ] || emu_flags="$emu_flags --allow-driver-drops --allow-out-of-order-sets"
       hullcap-board v4l2-check --devices /dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4 \
         --width 640 --height 480 --fps 25 --frames $((seconds * 25)) $emu_flags > $out/v4l2-check.log 2>&1
       check_status=$?
