@@ -380,6 +380,9 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
     for (int i = 0; i < sil.active_count; ++i) {
       int s;
       if (reuse) {
+        // Scored at this very pose by the last evaluate_cost(): a hit has
+        // no residual and no gradient.
+        if (sil.score[i] <= 0) continue;
         s = sil.assignment[i];
       } else {
         double score;
@@ -580,6 +583,9 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
     return make_error("fit", "iterations", "must not be negative");
   if (config.init_headings < 1) return make_error("fit", "init_headings", "must be at least 1");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
+  if (!(config.silhouette_weight >= 0)) return make_error("fit", "silhouette_weight", "must not be negative");
+  if (!(config.silhouette_axis_scale >= 0.3 && config.silhouette_axis_scale <= 3))
+    return make_error("fit", "silhouette_axis_scale", "must be within 0.3 .. 3");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.segment_weights[s] > 0))
       return make_error("fit", "segment_weights", "every weight must be positive");
@@ -921,6 +927,8 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   const int step = ws_->config.silhouette_grid_px;
   if (step < 1) return make_error("fit", "silhouette_grid_px", "must be at least 1");
   if (ws_->config.silhouette_max_rays < 1) return make_error("fit", "silhouette_max_rays", "must be at least 1");
+  if (ws_->config.silhouette_band_px < 0 || ws_->config.silhouette_interior_step < 0)
+    return make_error("fit", "silhouette_band_px", "band and interior step must not be negative");
   SilhouetteRays& r = ws_->sil;
   r.dir.clear();
   r.pixel_x.clear();
@@ -930,17 +938,18 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   r.cameras = static_cast<int>(cameras.size());
   for (int c = 0; c < r.cameras; ++c) {
     const Camera& cam = cameras[c];
-    if (cam.intrinsics.width <= 0 || cam.intrinsics.height <= 0)
-      return make_error("fit", cam.name, "camera without an image size");
+    if (cam.intrinsics.width <= 0 || cam.intrinsics.height <= 0 || cam.intrinsics.width > 32767 ||
+        cam.intrinsics.height > 32767)
+      return make_error("fit", cam.name, "camera without a valid image size");
     r.centre[c] = cam.center_world();
     r.width[c] = cam.intrinsics.width;
     r.height[c] = cam.intrinsics.height;
     r.first[c] = static_cast<int>(r.dir.size());
     for (int y = step / 2; y < cam.intrinsics.height; y += step)
       for (int x = step / 2; x < cam.intrinsics.width; x += step) {
-        r.dir.push_back(cam.ray(Eigen::Vector2d(x, y)).direction);
-        r.pixel_x.push_back(x);
-        r.pixel_y.push_back(y);
+        r.dir.push_back(cam.ray(Eigen::Vector2d(x, y)).direction.cast<float>());
+        r.pixel_x.push_back(static_cast<std::int16_t>(x));
+        r.pixel_y.push_back(static_cast<std::int16_t>(y));
         r.camera.push_back(static_cast<std::uint8_t>(c));
       }
     r.count[c] = static_cast<int>(r.dir.size()) - r.first[c];
@@ -961,8 +970,22 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     if (!((enabled >> c) & 1u)) continue;
     const ConstMaskView& m = masks[c];
     if (m.empty() || m.width != r.width[c] || m.height != r.height[c]) continue;  // not this camera's image
-    for (int g = r.first[c]; g < r.first[c] + r.count[c]; ++g)
-      if (m.at(r.pixel_x[g], r.pixel_y[g]) != 0) r.active[n++] = g;
+    const int band = ws_->config.silhouette_band_px;
+    const int interior_step = ws_->config.silhouette_interior_step * ws_->config.silhouette_grid_px;
+    const auto fg = [&](int x, int y) {
+      return x >= 0 && y >= 0 && x < m.width && y < m.height && m.at(x, y) != 0;
+    };
+    for (int g = r.first[c]; g < r.first[c] + r.count[c]; ++g) {
+      const int x = r.pixel_x[g], y = r.pixel_y[g];
+      if (m.at(x, y) == 0) continue;
+      // Dense near the contour (limbs are thin: all of a limb is near it),
+      // sparse inside, where the trunk covers everything anyway.
+      if (band > 0 &&
+          (interior_step <= 0 || x % interior_step != r.pixel_x[r.first[c]] || y % interior_step != r.pixel_y[r.first[c]]) &&
+          fg(x - band, y) && fg(x + band, y) && fg(x, y - band) && fg(x, y + band))
+        continue;
+      r.active[n++] = g;
+    }
   }
   // Over capacity: a uniform subset (in place: i * n / cap >= i).
   const int cap = static_cast<int>(r.assignment.size());
@@ -1017,6 +1040,37 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
   }
   if (changed) {
     const int total = report.iterations + it;
+    fitter_.evaluate(stage, voxels, out, report);
+    report.iterations = total;
+  } else {
+    report.iterations += it;
+  }
+}
+
+void PostureTracker::reseed_legs(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
+  // Left/right swap: where the legs cross, each leg can lock onto the other
+  // one's voxels. Restart with the two legs' angles exchanged.
+  const FitConfig& cfg = fitter_.config();
+  const Stage stage = cfg.mode == FitMode::kFull ? Stage::kMesh : Stage::kObe;
+  const int left[6] = {body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation,
+                       body::kKneeLFlexion, body::kAnkleLDorsiflexion, body::kAnkleLAbduction};
+  const int right[6] = {body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation,
+                        body::kKneeRFlexion, body::kAnkleRDorsiflexion, body::kAnkleRAbduction};
+  double apart = 0;
+  for (int i = 0; i < 6; ++i) apart = std::max(apart, std::abs(out[left[i]] - out[right[i]]));
+  if (apart < cfg.leg_reseed_skip_rad) return;  // the swap would be the same pose
+  std::array<bool, kDofs> mask{};
+  Pose q = out;
+  for (int i = 0; i < 6; ++i) {
+    mask[left[i]] = mask[right[i]] = true;
+    q[left[i]] = out[right[i]];
+    q[right[i]] = out[left[i]];
+  }
+  const int it = fitter_.fit_stage(stage, voxels, q, cfg.leg_reseed_iterations, &mask);
+  const double c = fitter_.cost(stage, voxels, q);
+  if (c < report.cost * (1.0 - cfg.leg_reseed_margin)) {
+    const int total = report.iterations + it;
+    out = q;
     fitter_.evaluate(stage, voxels, out, report);
     report.iterations = total;
   } else {
@@ -1091,6 +1145,7 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       report.iterations = it;
     }
     if (cfg.arm_reseed_iterations > 0 && !report.lost) reseed_arms(voxels, out, report);
+    if (cfg.leg_reseed_iterations > 0 && !report.lost) reseed_legs(voxels, out, report);
     if (report.lost) {
       // Loss detected: re-initialise on this very frame, keep the better fit.
       Pose again;

@@ -25,7 +25,8 @@ using Eigen::Vector3d;
 
 void silhouette_shape(FitWorkspace& ws) {
   for (int s = 0; s < body::kSegments; ++s) {
-    Vector3d a = ws.obe[s].semi_axes;
+    Vector3d a = ws.obe[s].semi_axes * ws.config.silhouette_axis_scale;
+    ws.sil.inv_axes[s] = a.cwiseInverse();
     std::sort(a.data(), a.data() + 3);
     ws.sil.scale[s] = a[1];
     ws.sil.max_axis[s] = a[2];
@@ -35,7 +36,7 @@ void silhouette_shape(FitWorkspace& ws) {
 void silhouette_prepare(FitWorkspace& ws) {
   SilhouetteRays& r = ws.sil;
   for (int s = 0; s < body::kSegments; ++s) {
-    const Vector3d inv_a = ws.obe[s].semi_axes.cwiseInverse();
+    const Vector3d& inv_a = r.inv_axes[s];
     r.normalise[s] = inv_a.asDiagonal() * ws.segment_R_world[s];
     for (int c = 0; c < r.cameras; ++c) {
       const Vector3d p = ws.segment_R_world[s] * (r.centre[c] - ws.segment_t[s]) - ws.obe[s].center_local;
@@ -49,7 +50,7 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];
   const int c = r.camera[ray];
-  const Vector3d& dir = r.dir[ray];
+  const Vector3d dir = r.dir[ray].cast<double>();
   const Vector3d e = r.normalise[s] * dir;
   const Vector3d& u0 = r.centre_local[c][s];
   const double t = -u0.dot(e) / e.squaredNorm();
@@ -58,7 +59,7 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector
   const double k = r.scale[s];
   if (grad) {
     if (m > 1e-12) {
-      const Vector3d g_local = u.cwiseQuotient(ws.obe[s].semi_axes) / m;
+      const Vector3d g_local = u.cwiseProduct(r.inv_axes[s]) / m;
       *grad = k * (ws.segment_R_world[s].transpose() * g_local);
     } else {
       grad->setZero();
@@ -72,9 +73,12 @@ int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& bes
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];
   const int c = r.camera[ray];
-  const Vector3d& dir = r.dir[ray];
+  const Vector3d dir = r.dir[ray].cast<double>();
   int best_s = guess;
   best = ray_score(ws, slot, guess, nullptr, nullptr);
+  // A ray that hits its guess costs nothing whichever segment is closest
+  // (the residual is 0 for every score <= 0): most rays stop here.
+  if (best <= 0) return best_s;
   for (int s = 0; s < body::kSegments; ++s) {
     if (s == guess) continue;
     // m >= (distance of the line from the OBE centre) / (largest semi-axis).

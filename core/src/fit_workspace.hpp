@@ -44,8 +44,8 @@ struct SilhouetteRays {
   std::array<Eigen::Vector3d, kMaxFitCameras> centre{};  // camera centres, world
   std::array<int, kMaxFitCameras> width{}, height{};
   std::array<int, kMaxFitCameras> first{}, count{};      // the camera's grid rays in dir/pixel
-  std::vector<Eigen::Vector3d> dir;                       // unit world direction of every grid ray
-  std::vector<std::int32_t> pixel_x, pixel_y;
+  std::vector<Eigen::Vector3f> dir;                       // unit world direction of every grid ray
+  std::vector<std::int16_t> pixel_x, pixel_y;
   std::vector<std::uint8_t> camera;                       // camera of every grid ray
   // Per frame.
   std::vector<std::int32_t> active;                       // grid rays of foreground pixels
@@ -58,6 +58,7 @@ struct SilhouetteRays {
   std::array<Eigen::Matrix3d, body::kSegments> normalise{};
   // Per shape: metric scale k_s of the normalised miss and the largest semi-axis.
   std::array<double, body::kSegments> scale{}, max_axis{};
+  std::array<Eigen::Vector3d, body::kSegments> inv_axes{};  // 1 / (OBE semi-axes x silhouette_axis_scale)
 };
 
 struct FitWorkspace {
@@ -114,7 +115,8 @@ void silhouette_prepare(FitWorkspace& ws);
 // respect to a motion of the segment, evaluated at the ray's closest point
 // `point` (d score / d q_k = -grad . (v_k + w_k x point)).
 double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point);
-// The segment with the lowest score (bounding-sphere culling, `guess` first).
+// The segment with the lowest score (bounding-sphere culling, `guess` first;
+// the guess itself when it hits: every hit costs 0).
 int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.
 void silhouette_shape(FitWorkspace& ws);

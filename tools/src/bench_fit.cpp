@@ -1,7 +1,9 @@
 // `hullcap bench --stage fit`: posture fitting per frame, warm-started, on
 // the voxels of a real motion (linear_walk rendered in the studio with its
 // ground-truth masks, carved at 40 mm), obe and full mode, and the paper's
-// gradient method for comparison. Also counts allocations in the loop.
+// gradient method for comparison; with the silhouettes (FitInput: the
+// silhouette-consistency term, the default path when masks are given) and
+// on voxels only. Also counts allocations in the loop.
 
 #include <cstdio>
 #include <vector>
@@ -35,9 +37,11 @@ int bench_fit(bench::Context& ctx) {
   VoxelSet vs;
   if (auto st = vs.init(carver.recommended_capacity()); !st) return input_error(st.error().text());
   std::vector<std::vector<Eigen::Vector3f>> frames;
+  std::vector<std::vector<ConstMaskView>> frame_views;
   for (const auto& masks : seq->masks) {
     std::vector<ConstMaskView> views;
     for (const auto& m : masks) views.push_back(m.view());
+    frame_views.push_back(views);
     if (auto st = carver.carve(views, 0xffffffffu >> (32 - views.size()), vs); !st) return input_error(st.error().text());
     frames.emplace_back(vs.centers().begin(), vs.centers().end());
   }
@@ -49,11 +53,14 @@ int bench_fit(bench::Context& ctx) {
     const char* key;
     fit::FitMode mode;
     fit::Optimizer optimizer;
+    bool silhouettes;
   };
   const Variant variants[] = {
-      {"fit obe (LM, 40 mm, warm)", "fit_obe_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt},
-      {"fit full (LM, 40 mm, warm)", "fit_full_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt},
-      {"fit obe (paper gradient, 40 mm)", "fit_obe_gradient_ms", fit::FitMode::kObe, fit::Optimizer::kGradient},
+      {"fit obe + silhouettes (LM, 40 mm, warm)", "fit_obe_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, true},
+      {"fit full + silhouettes (LM, 40 mm, warm)", "fit_full_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, true},
+      {"fit obe, voxels only (LM, 40 mm, warm)", "fit_obe_voxels_only_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, false},
+      {"fit full, voxels only (LM, 40 mm, warm)", "fit_full_voxels_only_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, false},
+      {"fit obe (paper gradient, 40 mm, voxels only)", "fit_obe_gradient_ms", fit::FitMode::kObe, fit::Optimizer::kGradient, false},
   };
   for (const Variant& v : variants) {
     fit::FitConfig cfg;
@@ -61,6 +68,14 @@ int bench_fit(bench::Context& ctx) {
     cfg.optimizer = v.optimizer;
     fit::PostureTracker tracker;
     if (auto st = tracker.init(seq->shape, cfg); !st) return input_error(st.error().text());
+    if (v.silhouettes)
+      if (auto st = tracker.set_cameras(rig->cameras); !st) return input_error(st.error().text());
+    const auto input = [&](std::size_t f) {
+      fit::FitInput in;
+      in.voxels = frames[f];
+      if (v.silhouettes) in.masks = frame_views[f];
+      return in;
+    };
     body::Pose pose;
     fit::FitReport report;
     std::vector<double> ms;
@@ -71,11 +86,12 @@ int bench_fit(bench::Context& ctx) {
     while (static_cast<int>(ms.size()) < target) {
       // Each pass over the clip starts with an initialisation (not timed).
       tracker.reset();
-      if (auto st = tracker.track(frames[0], pose, report); !st) return input_error(st.error().text());
+      if (auto st = tracker.track(input(0), pose, report); !st) return input_error(st.error().text());
       for (std::size_t f = 1; f < frames.size() && static_cast<int>(ms.size()) < target; ++f) {
         alloc::Scope scope;
         bench::Stopwatch sw;
-        (void)tracker.track(frames[f], pose, report);
+        const fit::FitInput in = input(f);
+        (void)tracker.track(in, pose, report);
         ms.push_back(sw.elapsed_ms());
         allocations += scope.count();
         reinits += report.initialized ? 1 : 0;

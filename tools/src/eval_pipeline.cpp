@@ -176,6 +176,14 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_grid_px") fc.silhouette_grid_px = static_cast<int>(v);
         else if (key == "silhouette_max_rays") fc.silhouette_max_rays = static_cast<int>(v);
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
+        else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
+        else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
+        else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);
+        else if (key == "silhouette_band_px") fc.silhouette_band_px = static_cast<int>(v);
+        else if (key == "silhouette_interior_step") fc.silhouette_interior_step = static_cast<int>(v);
+        else if (key == "leg_reseed_iterations") fc.leg_reseed_iterations = static_cast<int>(v);
+        else if (key == "leg_reseed_margin") fc.leg_reseed_margin = v;
+        else if (key == "leg_reseed_skip_rad") fc.leg_reseed_skip_rad = v;
       }
       pos = end + 1;
     }
@@ -297,6 +305,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.truth_cost = truth_report.cost;
       fr.fit_cost = report.cost;
       fr.silhouette_missed = report.silhouette_missed;
+      fr.silhouette_rays = report.silhouette_rays;
       fr.truth_silhouette_missed = truth_report.silhouette_missed;
     }
     result.frames.push_back(fr);
@@ -343,6 +352,9 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   ms.set("total", r.ms_silhouette + r.ms_carve_median + r.ms_fit_median);
   o.set("ms_per_frame", ms);
   o.set("fit_ms_mean", r.ms_fit_mean);
+  double rays = 0;
+  for (const FrameResult& f : r.frames) rays += f.silhouette_rays;
+  o.set("silhouette_rays_mean", r.frames.empty() ? 0.0 : rays / r.frames.size());
   o.set("reinitializations", r.reinitializations);
   o.set("losses_detected", r.losses);
   o.set("mask_agreement", seq.mask_agreement);

@@ -81,6 +81,7 @@ struct FrameResult {
   double truth_coverage = 0;
   double truth_cost = 0, fit_cost = 0;
   double silhouette_missed = 0, truth_silhouette_missed = 0;  // share of silhouette rays missing the model
+  int silhouette_rays = 0;
 };
 
 struct Summary {

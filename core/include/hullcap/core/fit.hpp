@@ -110,6 +110,12 @@ struct FitConfig {
   bool arm_reseed_alternate = false;     // one arm per frame, in turn
   double arm_reseed_skip_rad = 0.3;      // skip an arm whose DOFs are all this close to the restart
   double arm_reseed_margin = 0.02;        // the restart must lower D by this fraction (docs/fitting.md)
+  // Leg re-seeding per tracked frame: the two legs' angles exchanged
+  // (left/right swap where they cross), fitted alone for this many
+  // iterations, kept when D drops by the margin. 0 = off.
+  int leg_reseed_iterations = 0;
+  double leg_reseed_skip_rad = 0.3;      // skip when the legs are this close to symmetric
+  double leg_reseed_margin = 0.02;
   double prediction_gain = 0.7;           // fraction of last frame's velocity
   int init_headings = 8;                  // heading hypotheses at (re)initialisation
   int init_iterations = 25;               // LM iterations per init hypothesis
@@ -125,9 +131,16 @@ struct FitConfig {
   double mesh_table_margin_m = 0.09;
   // Silhouette consistency (only with masks: FitInput / set_silhouettes).
   double silhouette_weight = 32.0;        // cost per ray per m^2 of miss distance (docs/fitting.md)
-  int silhouette_grid_px = 3;             // foreground pixels sampled on this grid
+  int silhouette_grid_px = 2;             // foreground pixels sampled on this grid
+  // Only grid pixels near the contour (a background pixel within
+  // silhouette_band_px left, right, above or below: all of a limb) are used;
+  // inside, every silhouette_interior_step-th grid pixel in each direction
+  // (0: none). silhouette_band_px 0: every foreground grid pixel.
+  int silhouette_band_px = 6;
+  int silhouette_interior_step = 0;
   int silhouette_max_rays = 6000;         // per frame, all cameras (uniform stride above)
   double silhouette_robust_m = 0.05;      // robust scale of the ray misses (0: plain squares)
+  double silhouette_axis_scale = 1.0;     // the rays test the OBEs scaled by this
 };
 
 // Constants of the silhouette term's capacity.
@@ -247,6 +260,7 @@ class PostureTracker {
 
  private:
   void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  void reseed_legs(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   Status track_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
