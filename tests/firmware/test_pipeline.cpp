@@ -8,6 +8,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <cmath>
@@ -42,6 +43,8 @@ std::shared_ptr<sim::VirtualFeed> shared_feed(double speed) {
     o.rig_path = std::string(HULLCAP_SOURCE_DIR) + "/data/rigs/paper-5cam.rig";
     o.empty_frames = 20;
     o.max_motion_frames = 24;  // about half the walk, forth and back: less rendering per test process
+    // Measurement aid (docs/firmware.md): HULLCAP_E2E_MOTION_FRAMES=72 the whole walk.
+    if (const char* m = std::getenv("HULLCAP_E2E_MOTION_FRAMES")) o.max_motion_frames = std::max(2, std::atoi(m));
     o.speed = speed;
     auto feed = std::make_shared<sim::VirtualFeed>();
     auto st = feed->init(o);
@@ -254,7 +257,10 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   REQUIRE(box.start().ok());
   // 15 empty sets for the background, then about 3 s of walking.
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
-  while (hal::monotonic_ns() < until && box.sets_processed() < 100) hal::sleep_for_ns(20'000'000);
+  std::uint64_t want_sets = 100;
+  if (const char* m = std::getenv("HULLCAP_E2E_SETS")) want_sets = std::uint64_t(std::max(40, std::atoi(m)));
+  const std::int64_t until_long = until + std::int64_t(double(want_sets) * 0.08e9);
+  while (hal::monotonic_ns() < until_long && box.sets_processed() < want_sets) hal::sleep_for_ns(20'000'000);
   CHECK(box.state() == fw::BoxState::kTracking);
   box.stop();
   CHECK(box.state() == fw::BoxState::kStopped);
@@ -278,12 +284,15 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   }
   // 1. The CAN log carries exactly what the pipeline computed (within the
   //    bus quantization: 0.01 deg, 1 mm), matched by the status timestamp.
-  int matched = 0, same = 0;
+  int matched = 0, same = 0, misaligned = 0;
   for (const auto& g : run.groups) {
     for (int i = 0; i < computed->count.load(); ++i) {
       if (std::uint32_t(std::uint64_t(computed->reference_ns[std::size_t(i)] / 1000) / 100) != g.status.timestamp_ticks)
         continue;
       ++matched;
+      // The ground-truth frame found from the CAN timestamp is the frame the
+      // cameras delivered in that set (frame / truth alignment).
+      if (frame_of(*feed, g.status.timestamp_ticks) != std::int64_t(computed->sequence[std::size_t(i)][0])) ++misaligned;
       bool ok = true;
       for (int d = 0; d < body::kDofs; ++d) {
         double got = g.pose[d], want = computed->pose[std::size_t(i)][d];
@@ -300,9 +309,12 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   }
   CHECK(matched >= int(run.groups.size()) - 2);
   CHECK(same == matched);
+  CHECK(misaligned == 0);
   // 2. Against the studio's ground truth.
   PostureError error;
-  std::vector<double> errors, root_errors;
+  std::vector<double> errors, root_errors, first_pass, forward, backward;
+  const std::int64_t motion_frames = std::min<std::int64_t>(std::int64_t(feed->motion().poses.size()),
+                                                            feed->options().max_motion_frames);
   for (const auto& g : run.groups) {
     std::int64_t n = frame_of(*feed, g.status.timestamp_ticks);
     int p = feed->pose_index(std::uint64_t(std::max<std::int64_t>(n, 0)));
@@ -310,6 +322,11 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
     if (!std::isfinite(g.pose[0])) continue;
     const body::Pose& truth = feed->motion().poses[std::size_t(p)];
     errors.push_back(error(truth, g.pose));
+    // Which pass of the forth-and-back loop: the first forward pass shows
+    // the frames in eval's order; the backward passes play the walk reversed.
+    const std::int64_t k = n - feed->options().empty_frames, period = 2 * motion_frames - 2;
+    if (k < motion_frames) first_pass.push_back(errors.back());
+    ((k % period) < motion_frames ? forward : backward).push_back(errors.back());
     root_errors.push_back(1000.0 * (g.pose.head<3>() - truth.head<3>()).norm());
   }
   REQUIRE(errors.size() >= 20);
@@ -321,6 +338,15 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   std::printf("e2e: %zu groups decoded, %zu with a pose: mean posture error %.1f mm, root position error %.1f mm "
               "(obe, 40 mm voxels; goal 20 mm)\n",
               run.groups.size(), errors.size(), mean, root);
+  auto mean_of = [](const std::vector<double>& v) {
+    double m = 0;
+    for (double e : v) m += e;
+    return v.empty() ? 0.0 : m / double(v.size());
+  };
+  std::printf("e2e: by pass: first forward pass %.1f mm (%zu poses), all forward passes %.1f mm (%zu), backward "
+              "passes %.1f mm (%zu)\n",
+              mean_of(first_pass), first_pass.size(), mean_of(forward), forward.size(), mean_of(backward),
+              backward.size());
   // 3. The firmware adds no error of its own: the box's stages run offline
   //    on exactly the frames the box learned and processed, in its order,
   //    give the box's poses bit for bit.
@@ -352,7 +378,7 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   straight.finish();
   std::vector<double> straight_errors;
   const std::uint64_t first_motion = std::uint64_t(feed->options().empty_frames);
-  for (int p = 0; p < int(feed->motion().poses.size()) && p < feed->options().max_motion_frames; ++p) {
+  for (int p = 0; p < int(motion_frames); ++p) {
     std::array<std::uint32_t, fw::kMaxCameras> seq{};
     seq.fill(std::uint32_t(first_motion + std::uint64_t(p)));
     REQUIRE(feed->pose_index(first_motion + std::uint64_t(p)) == p);
