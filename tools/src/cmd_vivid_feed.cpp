@@ -32,7 +32,8 @@
 // frame's timestamp, CLOCK_MONOTONIC like the queue times) is at least
 // --lockstep-margin-ms after frame m was first queued (longer than vivid's
 // loop delay, 45-80 ms seen), i.e. until the box has processed a set that
-// surely shows frame m. Each advance is logged:
+// surely shows frame m, and tracked it from every camera (or after three
+// such sets, whatever the box made of them). Each advance is logged:
 // "advance <m> pose <p> group <frame_counter> captured_ns <t> t_ns <now>".
 #include <fcntl.h>
 #include <linux/videodev2.h>
@@ -631,6 +632,8 @@ int run_vivid_feed(Args& args) {
   std::uint64_t lockstep_index = 0;        // motion frames shown so far - 1 (the one shown now)
   std::int64_t lockstep_shown_ns = -1;     // when the frame shown now was first queued
   std::uint64_t lockstep_advances = 0;
+  int lockstep_sets_on_frame = 0;  // processed sets that surely showed the frame shown now
+  const std::uint8_t all_cameras = std::uint8_t((1u << std::min<std::size_t>(outs.size(), 8)) - 1);
   std::uint64_t last_frame = ~std::uint64_t(0), same_frame_ticks = 0;
 
   FILE* log = nullptr;
@@ -689,7 +692,15 @@ int run_vivid_feed(Args& args) {
             auto st = can::decode_status(rx);
             if (!st.ok()) continue;
             const std::int64_t t = std::int64_t(st->timestamp_ticks) * 100000;  // 100 us ticks
-            if (lockstep_shown_ns >= 0 && t >= lockstep_shown_ns + lockstep_margin_ns && !advance) {
+            if (lockstep_shown_ns < 0 || t < lockstep_shown_ns + lockstep_margin_ns || advance) continue;
+            // A set that surely showed the frame. Move on once the box tracked
+            // it from every camera (what the host's eval gets), or after
+            // three such sets whatever the box made of them (lost, searching,
+            // a camera missing: a fault must not stall the walk).
+            ++lockstep_sets_on_frame;
+            const bool tracked = st->state == can::TrackingState::kTracking ||
+                                 st->state == can::TrackingState::kDegraded;
+            if ((tracked && st->cameras_ok == all_cameras) || lockstep_sets_on_frame >= 3) {
               advance = true;
               fc = st->frame_counter;
               captured_ns = t;
@@ -697,6 +708,7 @@ int run_vivid_feed(Args& args) {
           }
           lockstep_bus->poll_events();  // the interface may go down and come back (fault test)
           if (advance) {
+            lockstep_sets_on_frame = 0;
             ++lockstep_index;
             ++lockstep_advances;
             lockstep_shown_ns = -1;
