@@ -214,6 +214,7 @@ class BackgroundModel {
   bool chromatic_shadow(const std::uint8_t* pp, const std::uint16_t* mp, const std::uint8_t* tp, int yi) const;
   void resolve_shadows(int y, const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t, std::uint8_t* mrow,
                        std::uint8_t* sh, int pairs, int& shadow_count);
+  static constexpr int kPrefetchRows = 2;
   void adapt_early(int y, const std::uint8_t* p, const std::uint8_t* mrow, const std::uint8_t* sh, int pairs,
                    bool any_foreground);
   std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
