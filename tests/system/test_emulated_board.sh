@@ -69,7 +69,13 @@ if [[ -f "$out/box.candump.log" ]]; then
   # these frames too, printed beside it), not the drivers'.
   measure_only=--measure-only
   host_eval_arg=()
-  [[ -s "$host_eval_csv" ]] && host_eval_arg=(--host-eval "$host_eval_csv")
+  if [[ -s "$host_eval_csv" ]]; then
+    host_eval_arg=(--host-eval "$host_eval_csv")
+  elif [[ -x "$bin/hullcap" ]]; then
+    echo "TRACK-CHECK host-eval NOT-CHECKED hullcap eval gave no per-frame errors: $(tail -1 "$work/host-eval.log" 2>/dev/null)" | tee -a "$checks"
+  else
+    echo "TRACK-CHECK host-eval NOT-CHECKED $bin/hullcap (with eval) not built: no host figure beside the box's" | tee -a "$checks"
+  fi
   if [[ -s "$out/box.decoded.csv" ]]; then
     check /usr/bin/python3 "$src/board/qemu/check_tracking.py" --decoded "$out/box.decoded.csv" \
       --feed-log "$out/box.feed.log" --truth "$work/share/in/frames/truth.txt" --pairs "$out/box.pairs.txt" \
