@@ -97,6 +97,39 @@ with open(out_json) as f:
     figures = json.load(f)
 check(figures["sets_processed"] > 0 and figures["latency_ms"]["samples"] > 0, "final figures written as JSON")
 
+# SIGTERM while tracking (no --seconds): a clean shutdown, exit 0, the
+# threads stopped, a last heartbeat with the CANopen node state "stopped".
+import signal
+import time
+log_term = os.path.join(TMP, "hullcapd_sigterm.log")
+p = subprocess.Popen([HULLCAPD, "--sim", "--sim-frames", "6", "--learn-frames", "15", "--quiet",
+                      "--can-log", log_term], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+seen_tracking = False
+deadline = time.time() + 300
+while time.time() < deadline:
+    line = p.stderr.readline()
+    if not line:
+        break
+    if "learn-background -> tracking" in line:
+        seen_tracking = True
+        break
+time.sleep(1.0)
+p.send_signal(signal.SIGTERM)
+try:
+    out, err = p.communicate(timeout=60)
+except subprocess.TimeoutExpired:
+    p.kill()
+    out, err = p.communicate()
+check(seen_tracking, "SIGTERM run: tracking before the signal")
+check(p.returncode == 0, "SIGTERM: exit status 0 (got %r)" % p.returncode)
+check("state tracking -> stopped (shutdown)" in err and "stopped after" in err, "SIGTERM: shutdown logged")
+msgs = list(can.LogReader(log_term)) if os.path.exists(log_term) else []
+beats = [m for m in msgs if m.arbitration_id == HEARTBEAT]
+check(len(beats) >= 1 and beats[-1].data[0] == 0x04, "SIGTERM: the last heartbeat says node state stopped (0x04)")
+state_events = [m for m in msgs if m.arbitration_id == EVENT and m.data[0] == 9]
+check(len(state_events) >= 4 and state_events[-1].data[4] == 3,
+      "SIGTERM: the last state-change event leaves tracking (detail 3)")
+
 if failures:
     print("%d check(s) failed" % len(failures))
     sys.exit(1)

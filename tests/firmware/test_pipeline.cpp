@@ -804,3 +804,47 @@ TEST_CASE("timestamp skew within frame sets is measured and shown in the status"
   // The shared feed is the registered backend again for the other tests.
   (void)shared_feed(1.0);
 }
+
+TEST_CASE("background learning on command: no tracking until asked, then learned from empty sets and tracking") {
+  auto feed = shared_feed(1.0);
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.learn_at_boot = false;
+  cfg.ring_depth = 2;
+  cfg.skip_stale_sets = true;
+  const std::string log = tmp("fw_learn_cmd.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  hal::sleep_for_ns(1'500'000'000);  // ~37 frame sets offered
+  fw::PipelineStatus s;
+  box.snapshot(s);
+  CHECK(s.state == fw::BoxState::kLearnBackground);
+  CHECK(s.background_learned_sets == 0);
+  CHECK(box.sets_processed() == 0);
+  // The room is emptied (the sim's performer leaves) and the command given.
+  const std::int64_t now_frame = feed->frame_at(hal::monotonic_ns());
+  feed->show_empty(std::uint64_t(now_frame + 2), cfg.learn_frames + 10);
+  hal::sleep_for_ns(100'000'000);
+  box.request_background();
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 15) hal::sleep_for_ns(10'000'000);
+  box.snapshot(s);
+  box.stop();
+  feed->show_empty(0, 0);
+  CHECK(s.background_learned_sets == cfg.learn_frames);
+  CHECK(box.sets_processed() >= 15);
+  DecodedRun run = decode_log(log);
+  int learned = 0;
+  for (const auto& ev : run.events)
+    if (ev.code == can::EventCode::kBackgroundLearned) {
+      ++learned;
+      CHECK(ev.arg == 0x1f);  // all five cameras
+      CHECK(ev.detail == std::uint32_t(cfg.learn_frames));
+    }
+  CHECK(learned == 1);
+  bool tracked = false;
+  for (const auto& g : run.groups) tracked = tracked || std::isfinite(g.pose[0]);
+  CHECK(tracked);  // after learning on command, the person is tracked
+}
