@@ -687,7 +687,7 @@ int count_files(const std::string& dir) {
 }
 }  // namespace
 
-TEST_CASE("privacy: nothing is stored until record start; the recording holds the camera frames, replayable") {
+TEST_CASE("privacy: nothing is stored until record start, and the recording holds the camera frames, replayable") {
   auto feed = shared_feed(1.0);
   const std::string dir = tmp("fw_recording");
   (void)std::system(("rm -rf '" + dir + "'").c_str());
