@@ -934,6 +934,7 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   r.pixel_x.clear();
   r.pixel_y.clear();
   r.camera.clear();
+  r.normalized.clear();
   r.active_count = 0;
   r.cameras = static_cast<int>(cameras.size());
   for (int c = 0; c < r.cameras; ++c) {
@@ -942,12 +943,15 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
         cam.intrinsics.height > 32767)
       return make_error("fit", cam.name, "camera without a valid image size");
     r.centre[c] = cam.center_world();
+    r.world_R_camera[c] = cam.world_T_camera.linear();
     r.width[c] = cam.intrinsics.width;
     r.height[c] = cam.intrinsics.height;
     r.first[c] = static_cast<int>(r.dir.size());
     for (int y = step / 2; y < cam.intrinsics.height; y += step)
       for (int x = step / 2; x < cam.intrinsics.width; x += step) {
         r.dir.push_back(cam.ray(Eigen::Vector2d(x, y)).direction.cast<float>());
+        const Eigen::Vector3d xy1 = cam.unproject(Eigen::Vector2d(x, y));
+        r.normalized.emplace_back(static_cast<float>(xy1.x() / xy1.z()), static_cast<float>(xy1.y() / xy1.z()));
         r.pixel_x.push_back(static_cast<std::int16_t>(x));
         r.pixel_y.push_back(static_cast<std::int16_t>(y));
         r.camera.push_back(static_cast<std::uint8_t>(c));

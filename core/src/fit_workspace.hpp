@@ -47,6 +47,8 @@ struct SilhouetteRays {
   std::vector<Eigen::Vector3f> dir;                       // unit world direction of every grid ray
   std::vector<std::int16_t> pixel_x, pixel_y;
   std::vector<std::uint8_t> camera;                       // camera of every grid ray
+  std::vector<Eigen::Vector2f> normalized;                // (x, y) of the ray (x, y, 1) in the camera frame
+  std::array<Eigen::Matrix3d, kMaxFitCameras> world_R_camera{};
   // Per frame.
   std::vector<std::int32_t> active;                       // grid rays of foreground pixels
   int active_count = 0;
@@ -56,6 +58,9 @@ struct SilhouetteRays {
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> centre_local{};
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> to_obe_centre{};
   std::array<Eigen::Matrix3d, body::kSegments> normalise{};
+  // Per pose, per camera and segment, on camera-frame directions d = (x, y, 1):
+  // m^2 - 1 = d^T miss d / d^T norm d (the ray hits when d^T miss d <= 0).
+  std::array<std::array<Eigen::Matrix3d, body::kSegments>, kMaxFitCameras> conic_miss{}, conic_norm{};
   // Per shape: metric scale k_s of the normalised miss and the largest semi-axis.
   std::array<double, body::kSegments> scale{}, max_axis{};
   std::array<Eigen::Vector3d, body::kSegments> inv_axes{};  // 1 / (OBE semi-axes x silhouette_axis_scale)
@@ -118,6 +123,8 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad,
 // The segment with the lowest score (bounding-sphere culling, `guess` first;
 // the guess itself when it hits: every hit costs 0).
 int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best);
+// The same in each ellipsoid's frame (bounding-sphere culling): the reference for tests.
+int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.
 void silhouette_shape(FitWorkspace& ws);
 

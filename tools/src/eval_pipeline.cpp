@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <numbers>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -22,6 +23,13 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
+// CPU time of this thread (ms): on a loaded machine, less inflated by
+// preemption than the wall clock.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -210,7 +218,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   Xorshift rng(options.noise_seed);
   const BackgroundConfig defaults;
 
-  std::vector<double> errors, angles, carve_ms, fit_ms;
+  std::vector<double> errors, angles, carve_ms, fit_ms, fit_cpu_ms;
   std::vector<ConstMaskView> views(cams);
   const int drop_start = options.drop_start >= 0 ? options.drop_start : std::max(0, frames / 2 - options.drop_frames / 2);
   for (int f = 0; f < frames; ++f) {
@@ -254,8 +262,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     input.voxels = voxels.centers();
     if (use_silhouettes) input.masks = views;
     input.cameras = enabled;
+    const double cpu0 = thread_cpu_ms();
     if (auto st = tracker.track(input, pose, report); !st) return st.error();
     const double t_fit = ms_since(t1);
+    const double cpu_fit = thread_cpu_ms() - cpu0;
 
     body::forward_kinematics(seq.shape, seq.truth[f], sk);
     body::pose_mesh(mesh, sk, v_true);
@@ -312,7 +322,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     errors.push_back(fr.error_mm);
     angles.push_back(fr.angle_deg);
     carve_ms.push_back(t_carve);
-    if (f > 0 && !report.initialized) fit_ms.push_back(t_fit);  // warm-started frames
+    if (f > 0 && !report.initialized) {  // warm-started frames
+      fit_ms.push_back(t_fit);
+      fit_cpu_ms.push_back(cpu_fit);
+    }
     if (report.initialized && f > 0) ++result.reinitializations;
     if (report.lost) ++result.losses;
     if (options.induce_loss_frame >= 0 && f >= options.induce_loss_frame && result.recovery_frames < 0 &&
@@ -325,6 +338,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   result.ms_silhouette = seq.ms_silhouette_per_frame;
   result.ms_carve_median = median(carve_ms);
   result.ms_fit_median = median(fit_ms);
+  result.ms_fit_cpu_median = median(fit_cpu_ms);
   double s = 0;
   for (double v : fit_ms) s += v;
   result.ms_fit_mean = fit_ms.empty() ? 0 : s / fit_ms.size();
@@ -352,6 +366,7 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   ms.set("total", r.ms_silhouette + r.ms_carve_median + r.ms_fit_median);
   o.set("ms_per_frame", ms);
   o.set("fit_ms_mean", r.ms_fit_mean);
+  o.set("fit_cpu_ms_median", r.ms_fit_cpu_median);
   double rays = 0;
   for (const FrameResult& f : r.frames) rays += f.silhouette_rays;
   o.set("silhouette_rays_mean", r.frames.empty() ? 0.0 : rays / r.frames.size());

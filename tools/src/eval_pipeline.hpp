@@ -98,6 +98,7 @@ struct RunResult {
   double ms_carve_median = 0;
   double ms_fit_median = 0;
   double ms_fit_mean = 0;
+  double ms_fit_cpu_median = 0;  // thread CPU time, warm-started frames
   int reinitializations = 0;
   int losses = 0;
   // Induced loss: frames after the induced loss until the error is back
