@@ -124,8 +124,9 @@ bool same_pixels(const Image<std::uint8_t>& a, const Image<std::uint8_t>& b) {
          std::memcmp(a.data(), b.data(), static_cast<std::size_t>(a.width()) * a.height()) == 0;
 }
 
-// Silhouettes of the 5 cameras, three implementations side by side in one
-// run (interleaved per frame, so that the machine's load hits all alike):
+// Silhouettes of the 5 cameras: first the default alone (the goal's
+// figure), then three implementations side by side in one run
+// (interleaved per frame, so that the machine's load hits all alike):
 // classify() with the kernels init() chose (the default: AVX2 where the CPU
 // has it), classify() with the baseline kernels (SSE2 here; what NEON
 // builds run), and classify_reference() (the first implementation). Their
@@ -161,7 +162,29 @@ int bench_silhouettes(bench::Context& ctx) {
   }
   per_cam_ms.reserve(static_cast<std::size_t>(frames) * r.cams);
   long differing = 0;
+  std::vector<double> alone_ms, alone_cpu_ms;
+  alone_ms.reserve(frames);
+  alone_cpu_ms.reserve(frames);
+  std::vector<BackgroundModel> alone_models = models[0];  // its own copy: the side-by-side models stay in step
   alloc::Scope scope;
+  // 1. The default alone, as the box runs it (one set of 5 models): the
+  //    figures of the goal.
+  for (int f = 0; f < frames; ++f) {
+    const auto& set = r.frames[f % r.frames.size()];
+    const double cpu0 = thread_cpu_ms();
+    bench::Stopwatch all;
+    for (int c = 0; c < r.cams; ++c) {
+      const int w = masks[0][c].width(), h = masks[0][c].height();
+      bench::Stopwatch one;
+      if (auto st = alone_models[c].classify({set[c].data(), w, h, 2L * w}, masks[0][c].view()); !st)
+        return input_error(st.error().text());
+      per_cam_ms.push_back(one.elapsed_ms());
+    }
+    alone_ms.push_back(all.elapsed_ms());
+    alone_cpu_ms.push_back(thread_cpu_ms() - cpu0);
+  }
+  // 2. The three side by side, interleaved per frame (three times the
+  //    memory in use, so each runs slower than alone).
   for (int f = 0; f < frames; ++f) {
     const auto& set = r.frames[f % r.frames.size()];
     for (int v = 0; v < kVariants; ++v) {
@@ -170,11 +193,9 @@ int bench_silhouettes(bench::Context& ctx) {
       for (int c = 0; c < r.cams; ++c) {
         const int w = masks[v][c].width(), h = masks[v][c].height();
         const YuyvView view{set[c].data(), w, h, 2L * w};
-        bench::Stopwatch one;
         auto st = v == 2 ? models[v][c].classify_reference(view, masks[v][c].view())
                          : models[v][c].classify(view, masks[v][c].view());
         if (!st) return input_error(st.error().text());
-        if (v == 0) per_cam_ms.push_back(one.elapsed_ms());
       }
       all_ms[v].push_back(all.elapsed_ms());
       cpu_ms[v].push_back(thread_cpu_ms() - cpu0);
@@ -188,22 +209,26 @@ int bench_silhouettes(bench::Context& ctx) {
     s[v] = bench::summarize(all_ms[v]);
     cpu[v] = bench::summarize(cpu_ms[v]);
   }
-  const auto one = bench::summarize(per_cam_ms);
+  const auto one = bench::summarize(per_cam_ms), alone = bench::summarize(alone_ms),
+             alone_cpu = bench::summarize(alone_cpu_ms);
   const std::string kernels = models[0][0].kernel_name();
-  ctx.print("silhouettes, 5 cameras 640x480 (" + kernels + " kernels)", s[0]);
+  ctx.print("silhouettes, 5 cameras 640x480 (" + kernels + " kernels)", alone);
   ctx.print("silhouettes, one camera (" + kernels + ")", one);
-  ctx.print("silhouettes, 5 cameras, baseline kernels", s[1]);
-  ctx.print("silhouettes, 5 cameras, reference (first implementation)", s[2]);
-  std::printf("  thread CPU time, 5 cameras: median %.3f ms (%s) / %.3f ms (baseline) / %.3f ms (reference)\n",
+  std::printf("  thread CPU time, 5 cameras: median %.3f ms\n", alone_cpu.median_ms);
+  std::printf("  side by side, interleaved per frame:\n");
+  ctx.print("  default (" + kernels + " kernels)", s[0]);
+  ctx.print("  baseline kernels", s[1]);
+  ctx.print("  reference (first implementation)", s[2]);
+  std::printf("    thread CPU time: median %.3f ms (%s) / %.3f ms (baseline) / %.3f ms (reference)\n",
               cpu[0].median_ms, kernels.c_str(), cpu[1].median_ms, cpu[2].median_ms);
-  std::printf("  masks differing from the reference: %ld of %ld camera frames\n", differing,
+  std::printf("    masks differing from the reference: %ld of %ld camera frames\n", differing,
               static_cast<long>(frames) * r.cams);
-  ctx.json.set("silhouettes_ms", s[0].median_ms);
-  ctx.json.set("silhouettes_p99_ms", s[0].p99_ms);
+  ctx.json.set("silhouettes_ms", alone.median_ms);
+  ctx.json.set("silhouettes_p99_ms", alone.p99_ms);
   ctx.json.set("silhouettes_one_camera_ms", one.median_ms);
-  ctx.json.set("silhouettes", s[0].to_json());
+  ctx.json.set("silhouettes", alone.to_json());
   ctx.json.set("silhouettes_kernels", kernels);
-  ctx.json.set("silhouettes_cpu_ms", cpu[0].median_ms);
+  ctx.json.set("silhouettes_cpu_ms", alone_cpu.median_ms);
   JsonValue variants = JsonValue::new_object();
   for (int v = 0; v < kVariants; ++v) {
     JsonValue o = s[v].to_json();
@@ -213,8 +238,8 @@ int bench_silhouettes(bench::Context& ctx) {
   ctx.json.set("silhouettes_variants", variants);
   ctx.json.set("silhouettes_masks_differing", static_cast<double>(differing));
   ctx.json.set("silhouettes_allocations", static_cast<double>(allocs));
-  record_allocs(allocs, static_cast<long>(frames) * kVariants);
-  std::printf("  allocations in the silhouette loop: %llu over %d frames x %d variants\n",
+  record_allocs(allocs, static_cast<long>(frames) * (kVariants + 1));
+  std::printf("  allocations in the silhouette loops: %llu over %d frames x (1 + %d variants)\n",
               static_cast<unsigned long long>(allocs), frames, kVariants);
   return 0;
 }
