@@ -32,6 +32,12 @@
 // YUYV: bytes Y0 U Y1 V per pixel pair; the chroma model is per pair (as the
 // camera delivers it), the luma model per pixel. Means are kept in Q8 fixed
 // point (value * 256, uint16), thresholds too.
+// Speed: classify() runs branch-free row kernels the compiler vectorizes
+// (the build's baseline: SSE2 on x86-64, NEON on aarch64; on x86-64 also
+// AVX2 and AVX-512 builds of the same code, chosen at init(), see
+// SimdLevel). classify_reference() and MaskPostProcessor::apply_reference()
+// are the first implementation, kept as the bit-identical reference
+// (tests/core/test_silhouette_reference.cpp).
 // docs/silhouettes-carving.md has the measured defaults and the evaluation.
 
 #include <cstddef>
