@@ -719,7 +719,8 @@ void PoseFitter::evaluate_built(Stage stage, std::span<const Eigen::Vector3f> vo
   }
   const FitConfig& cfg = ws.config;
   report.lost = report.rms_m > cfg.loss_rms_m || report.coverage < cfg.loss_min_coverage ||
-                report.model_outside > cfg.loss_max_outside;
+                report.model_outside > cfg.loss_max_outside ||
+                report.silhouette_missed > cfg.loss_max_silhouette_missed;
 }
 
 Status PoseFitter::fit(std::span<const Eigen::Vector3f> voxels, const Pose& start, Pose& out, FitReport& report) {
@@ -842,7 +843,8 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
   const FitConfig& cfg = ws_->config;
   build_hull(*ws_, voxels);
   set_priors(*ws_, nullptr);
-  ws_->robust_active = false;  // the search: every voxel pulls
+  ws_->robust_active = false;  // the search: every voxel (and ray) pulls
+  const int rays = ws_->sil.active_count;
   // Find the person: the centroid on the floor plane and the lowest voxel.
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   double zmin = 1e300;
@@ -864,55 +866,72 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
   constexpr int kLegConfigs = 3;
   constexpr int kKeep = 3;
   const double leg_swing[kLegConfigs] = {0.0, 0.45, -0.45};
-  std::array<double, kKeep> keep_cost;
-  std::array<Pose, kKeep> keep_pose;
-  keep_cost.fill(1e300);
-  for (auto& p : keep_pose) p = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+  const bool full = cfg.mode == FitMode::kFull && ws_->tables_built;
   int iterations = 0;
-  const int screen_iterations = std::max(4, cfg.init_iterations / 3);
-  for (int h = 0; h < cfg.init_headings; ++h) {
-    for (int l = 0; l < kLegConfigs; ++l) {
-      Pose q = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
-      q[body::kRootZ] = root_z;
-      q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
-      // Arms slightly away from the body so that they can find their voxels.
-      q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
-      q[body::kHipLFlexion] = leg_swing[l];
-      q[body::kHipRFlexion] = -leg_swing[l];
-      q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
-      iterations += run_lm(*ws_, Stage::kObe, voxels, q, 4, &torso);
-      iterations += run_lm(*ws_, Stage::kObe, voxels, q, screen_iterations, nullptr);
-      const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
-      // Insert into the kept list (sorted, ascending cost).
-      for (int k = 0; k < kKeep; ++k) {
-        if (c < keep_cost[k]) {
-          for (int m = kKeep - 1; m > k; --m) {
-            keep_cost[m] = keep_cost[m - 1];
-            keep_pose[m] = keep_pose[m - 1];
+  Pose chosen = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+  double chosen_cost = 1e300;
+  // Two searches when silhouettes are given, on the voxels alone and with the
+  // rays; each winner gets the robust refinement with everything on, and the
+  // combined objective picks (neither search alone initialises every
+  // measured clip: docs/fitting.md).
+  for (int pass = 0; pass < (rays > 0 ? 2 : 1); ++pass) {
+    ws_->robust_active = false;
+    ws_->sil.active_count = pass == 0 ? 0 : rays;
+    std::array<double, kKeep> keep_cost;
+    std::array<Pose, kKeep> keep_pose;
+    keep_cost.fill(1e300);
+    for (auto& p : keep_pose) p = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+      const int screen_iterations = std::max(4, cfg.init_iterations / 3);
+    for (int h = 0; h < cfg.init_headings; ++h) {
+      for (int l = 0; l < kLegConfigs; ++l) {
+        Pose q = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
+        q[body::kRootZ] = root_z;
+        q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
+        // Arms slightly away from the body so that they can find their voxels.
+        q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
+        q[body::kHipLFlexion] = leg_swing[l];
+        q[body::kHipRFlexion] = -leg_swing[l];
+        q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
+        iterations += run_lm(*ws_, Stage::kObe, voxels, q, 4, &torso);
+        iterations += run_lm(*ws_, Stage::kObe, voxels, q, screen_iterations, nullptr);
+        const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
+        // Insert into the kept list (sorted, ascending cost).
+        for (int k = 0; k < kKeep; ++k) {
+          if (c < keep_cost[k]) {
+            for (int m = kKeep - 1; m > k; --m) {
+              keep_cost[m] = keep_cost[m - 1];
+              keep_pose[m] = keep_pose[m - 1];
+            }
+            keep_cost[k] = c;
+            keep_pose[k] = q;
+            break;
           }
-          keep_cost[k] = c;
-          keep_pose[k] = q;
-          break;
         }
       }
     }
-  }
-  double best_cost = 1e300;
-  Pose best = keep_pose[0];
-  for (int k = 0; k < kKeep; ++k) {
-    if (keep_cost[k] >= 1e300) continue;
-    Pose q = keep_pose[k];
-    iterations += run_lm(*ws_, Stage::kObe, voxels, q, cfg.init_iterations, nullptr);
-    const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
-    if (c < best_cost) {
-      best_cost = c;
-      best = q;
+    double best_cost = 1e300;
+    Pose best = keep_pose[0];
+    for (int k = 0; k < kKeep; ++k) {
+      if (keep_cost[k] >= 1e300) continue;
+      Pose q = keep_pose[k];
+      iterations += run_lm(*ws_, Stage::kObe, voxels, q, cfg.init_iterations, nullptr);
+      const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
+      if (c < best_cost) {
+        best_cost = c;
+        best = q;
+      }
+    }
+    ws_->robust_active = true;  // then the robust refinement, as in tracking
+    ws_->sil.active_count = rays;
+    iterations += run_lm(*ws_, Stage::kObe, voxels, best, cfg.obe_iterations, nullptr);
+    if (full) iterations += run_lm(*ws_, Stage::kMesh, voxels, best, cfg.mesh_iterations * 2, nullptr);
+    const double c = evaluate_cost(*ws_, full ? Stage::kMesh : Stage::kObe, voxels, best) + prior_cost(*ws_, best);
+    if (c < chosen_cost) {
+      chosen_cost = c;
+      chosen = best;
     }
   }
-  const bool full = cfg.mode == FitMode::kFull && ws_->tables_built;
-  ws_->robust_active = true;  // then the robust refinement, as in tracking
-  iterations += run_lm(*ws_, Stage::kObe, voxels, best, cfg.obe_iterations, nullptr);
-  if (full) iterations += run_lm(*ws_, Stage::kMesh, voxels, best, cfg.mesh_iterations * 2, nullptr);
+  const Pose& best = chosen;
   out = best;
   evaluate_built(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
   report.iterations = iterations;
@@ -930,11 +949,10 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   if (ws_->config.silhouette_band_px < 0 || ws_->config.silhouette_interior_step < 0)
     return make_error("fit", "silhouette_band_px", "band and interior step must not be negative");
   SilhouetteRays& r = ws_->sil;
-  r.dir.clear();
+  r.normalized.clear();
   r.pixel_x.clear();
   r.pixel_y.clear();
   r.camera.clear();
-  r.normalized.clear();
   r.active_count = 0;
   r.cameras = static_cast<int>(cameras.size());
   for (int c = 0; c < r.cameras; ++c) {
@@ -946,20 +964,19 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
     r.world_R_camera[c] = cam.world_T_camera.linear();
     r.width[c] = cam.intrinsics.width;
     r.height[c] = cam.intrinsics.height;
-    r.first[c] = static_cast<int>(r.dir.size());
+    r.first[c] = static_cast<int>(r.normalized.size());
     for (int y = step / 2; y < cam.intrinsics.height; y += step)
       for (int x = step / 2; x < cam.intrinsics.width; x += step) {
-        r.dir.push_back(cam.ray(Eigen::Vector2d(x, y)).direction.cast<float>());
         const Eigen::Vector3d xy1 = cam.unproject(Eigen::Vector2d(x, y));
         r.normalized.emplace_back(static_cast<float>(xy1.x() / xy1.z()), static_cast<float>(xy1.y() / xy1.z()));
         r.pixel_x.push_back(static_cast<std::int16_t>(x));
         r.pixel_y.push_back(static_cast<std::int16_t>(y));
         r.camera.push_back(static_cast<std::uint8_t>(c));
       }
-    r.count[c] = static_cast<int>(r.dir.size()) - r.first[c];
+    r.count[c] = static_cast<int>(r.normalized.size()) - r.first[c];
   }
-  r.active.assign(r.dir.size(), 0);
-  const std::size_t slots = std::min(r.dir.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
+  r.active.assign(r.normalized.size(), 0);
+  const std::size_t slots = std::min(r.normalized.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
   r.assignment.assign(slots, 1);  // the trunk: a central first guess
   r.score.assign(slots, 0.0f);
   return {};

@@ -20,6 +20,14 @@
 
 namespace hullcap::fit {
 
+namespace {
+// Unit world direction of grid ray `ray` of camera c (not stored: memory).
+inline Eigen::Vector3d ray_direction(const SilhouetteRays& r, int ray, int c) {
+  const Eigen::Vector3d d(r.normalized[ray].x(), r.normalized[ray].y(), 1.0);
+  return (r.world_R_camera[c] * d).normalized();
+}
+}  // namespace
+
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
@@ -57,7 +65,7 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];
   const int c = r.camera[ray];
-  const Vector3d dir = r.dir[ray].cast<double>();
+  const Vector3d dir = ray_direction(r, ray, c);
   const Vector3d e = r.normalise[s] * dir;
   const Vector3d& u0 = r.centre_local[c][s];
   const double t = -u0.dot(e) / e.squaredNorm();
@@ -112,7 +120,7 @@ int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, d
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];
   const int c = r.camera[ray];
-  const Vector3d dir = r.dir[ray].cast<double>();
+  const Vector3d dir = ray_direction(r, ray, c);
   int best_s = guess;
   best = ray_score(ws, slot, guess, nullptr, nullptr);
   // A ray that hits its guess costs nothing whichever segment is closest

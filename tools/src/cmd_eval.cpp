@@ -219,7 +219,8 @@ int run_paper_tables(Args& args) {
         "Input: " + std::string(input == "images" ? "rendered YUYV images through the background model (silhouettes)"
                                                   : "the studio's ground-truth masks") +
         ". Performer: the default 1.80 m model (the paper's dummy). Motion: real CMU clips "
-        "(../shared/benchmark/paper_sequences.json). One set of defaults for every sequence (FitConfig{}).\n\n"
+        "(../shared/benchmark/paper_sequences.json). One set of defaults for every sequence (FitConfig{}); "
+        "the fit gets the voxels and the silhouettes (silhouette-consistency term, docs/fitting.md).\n\n"
         "Posture error = mean distance between corresponding mesh vertices of the true and the recovered model, "
         "per frame; the tables give mean / max / min / std over the frames, in mm. Angular error = mean absolute "
         "error over the 29 angular DOF, per frame, in degrees.\n\n";
