@@ -37,14 +37,16 @@ inline std::uint16_t q2_diff(std::uint8_t p, std::uint16_t mu) {
 }
 
 // One row of the classification, branch-free so that the compiler
-// vectorizes both loops (SSE2 / AVX2 on x86, NEON on aarch64):
+// vectorizes its three loops (SSE2 / AVX2 / AVX-512 on x86, NEON on aarch64):
 // 1. per YUYV byte, 16-bit lanes: bit0 = test (1) fails (d >= T), bit1 = it
-//    fails by the luma-only factor (16 d >= lf T; lf in Q4);
-// 2. per pixel pair, one 32-bit word Y0 U Y1 V of those flags: the paper's
-//    rule with the 4:2:2 attribution computed for both pixels at once (Y0's
-//    result in byte 0, Y1's in byte 2), written as two mask bytes: 0, 0xFF,
-//    or 0xFE for a foreground pixel darker than the mean when dark_mask is
-//    set (a shadow candidate; classify() resolves those to 0 or 0xFF).
+//    fails by the luma-only factor (16 d >= lf T; lf in Q4), bit2 = darker
+//    than the mean;
+// 2. per pixel pair, one 32-bit word Y0 U Y1 V of those flags, in place: the
+//    paper's rule with the 4:2:2 attribution computed for both pixels at
+//    once (Y0's result in byte 0, Y1's in byte 2): 0, 0xFF, or 0xFE for a
+//    foreground pixel darker than the mean when dark_mask is set (a shadow
+//    candidate; classify() resolves those to 0 or 0xFF);
+// 3. the low byte of each 16-bit word to the mask row (one pack).
 // Returns 0 when no pixel of the row is foreground, else bit 0 or 16 set,
 // and bit 1 or 17 when some pixel is a shadow candidate.
 template <bool kUnsignedMinMax>
