@@ -13,7 +13,7 @@
 //   if (report.lost) ...                         // re-initialises on the next frame
 //
 // With the silhouettes (recommended: a term phantom volumes cannot fake):
-//   tracker.set_cameras(rig.cameras);            // once, at start-up (allocates)
+//   tracker.set_cameras(rig.cameras);            // once, after init() (allocates; init() forgets them)
 //   fit::FitInput in;
 //   in.voxels = voxel_centres;
 //   in.masks = masks;                            // std::span<const ConstMaskView>, one per camera, same order
