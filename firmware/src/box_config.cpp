@@ -56,6 +56,7 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   c.capture_cpu = extras.capture_cpu;
   c.ring_depth = extras.ring_depth;
   if (extras.group_max_wait_ms > 0) c.group_max_wait_ms = extras.group_max_wait_ms;
+  c.fit_silhouettes = extras.fit_silhouettes;
   return c;
 }
 
@@ -117,6 +118,10 @@ Status apply_config_text(std::string_view text, std::string_view source, Setting
       auto x = to_long(value, source, line_no, 0, 10000);
       if (!x.ok()) return x.error();
       e.group_max_wait_ms = int(*x);
+    } else if (key == "fit.silhouettes") {
+      auto x = to_long(value, source, line_no, 0, 1);
+      if (!x.ok()) return x.error();
+      e.fit_silhouettes = *x != 0;
     } else if (key == "pipeline.learn_frames") {
       auto x = to_long(value, source, line_no, 1, 10000);
       if (!x.ok()) return x.error();

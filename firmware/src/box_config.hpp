@@ -20,7 +20,8 @@ namespace hullcap::fw {
 // --config file as `rt.priority = 10`, `rt.processing_cpu = 1`,
 // `rt.capture_cpu = 0`, `watchdog.device = /dev/watchdog`,
 // `watchdog.timeout_s = 10`, `pipeline.ring_depth = 2`,
-// `pipeline.learn_frames = 50`, `pipeline.group_max_wait_ms = 200`.
+// `pipeline.learn_frames = 50`, `pipeline.group_max_wait_ms = 200`,
+// `fit.silhouettes = 0` (the voxels alone).
 struct BoxExtras {
   int rt_priority = 0;
   int processing_cpu = -1;
@@ -30,6 +31,7 @@ struct BoxExtras {
   int ring_depth = 2;
   int group_max_wait_ms = 0;  // `pipeline.group_max_wait_ms`; 0 = one frame period (the default)
   int learn_frames = 0;  // 0 = the setting background.frames
+  bool fit_silhouettes = true;  // `fit.silhouettes = 0|1`: the fit's silhouette term
 };
 
 // The camera specs the settings describe (camera.backend, camera.devices,

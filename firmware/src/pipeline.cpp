@@ -229,6 +229,9 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   fc.obe_iterations = config.obe_iterations;
   fc.max_voxels = int(std::min<std::size_t>(carver_.recommended_capacity(), 65536));
   if (auto st = tracker_.init(body::default_body_shape(), fc); !st.ok()) return fail(st.error());
+  if (config.fit_silhouettes) {
+    if (auto st = tracker_.set_cameras(rig_.cameras); !st.ok()) return fail(st.error());
+  }
   backgrounds_ = std::vector<BackgroundModel>(std::size_t(camera_count_));
   masks_ = std::vector<Image<std::uint8_t>>(std::size_t(camera_count_));
   for (int k = 0; k < camera_count_; ++k) {
@@ -744,7 +747,13 @@ void Pipeline::process_set(const FrameSet& set) {
                                   usable, voxels_, &cs);
     t_carve = hal::monotonic_ns();
     if (carved.ok() && voxels_.size() > 0) {
-      Status tracked = tracker_.track(voxels_.centers(), pose_, report);
+      fit::FitInput input;
+      input.voxels = voxels_.centers();
+      if (config_.fit_silhouettes) {
+        input.masks = std::span<const ConstMaskView>(mask_views_.data(), std::size_t(camera_count_));
+        input.cameras = usable;
+      }
+      Status tracked = tracker_.track(input, pose_, report);
       valid = tracked.ok() && !report.lost;
     }
     t_fit = hal::monotonic_ns();

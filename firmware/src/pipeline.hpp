@@ -73,6 +73,10 @@ struct PipelineConfig {
   double voxel_mm = 40.0;
   fit::FitMode fit_mode = fit::FitMode::kObe;
   int obe_iterations = 12;
+  // The fit also checks the model against every camera's silhouette (rays
+  // of foreground pixels must hit the model: docs/fitting.md); false = the
+  // voxels alone (the paper's distance function).
+  bool fit_silhouettes = true;
   int learn_frames = 50;                  // empty frame sets for the background
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters

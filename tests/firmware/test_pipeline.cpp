@@ -204,6 +204,7 @@ struct OfflineChain {
     fc.obe_iterations = cfg.obe_iterations;
     fc.max_voxels = int(std::min<std::size_t>(carver.recommended_capacity(), 65536));
     REQUIRE(tracker.init(body::default_body_shape(), fc).ok());
+    if (cfg.fit_silhouettes) REQUIRE(tracker.set_cameras(feed.rig().cameras).ok());
     bg = std::vector<BackgroundModel>(std::size_t(cams));
     masks = std::vector<Image<std::uint8_t>>(std::size_t(cams));
     views.resize(std::size_t(cams));
@@ -238,7 +239,13 @@ struct OfflineChain {
         voxels.size() == 0)
       return false;
     fit::FitReport report;
-    return tracker.track(voxels.centers(), pose, report).ok() && !report.lost;
+    fit::FitInput input;
+    input.voxels = voxels.centers();
+    if (cfg.fit_silhouettes) {
+      input.masks = std::span<const ConstMaskView>(views.data(), views.size());
+      input.cameras = usable;
+    }
+    return tracker.track(input, pose, report).ok() && !report.lost;
   }
 };
 
@@ -391,11 +398,11 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   std::printf("e2e: the same stages offline on motion frames 0..%zu straight through (eval's order): mean posture "
               "error %.1f mm (the box, forth and back with its drops: %.1f mm)\n",
               straight_errors.size() - 1, straight_mean, mean);
-  // The box finds and follows the person.
+  // The box finds and follows the person, within the obe accuracy goal
+  // (issue 5: 20 mm mean posture error; 15.0 mm measured 2026-12-12 with the
+  // fit's silhouette term).
   CHECK(root <= 150.0);
-  // The obe accuracy goal (issue 4's fitting decides it; reported, shown in
-  // the test output when missed, not failing the firmware's test).
-  CHECK_NOFAIL(mean <= 20.0);
+  CHECK(mean <= 20.0);
 }
 
 TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on, then tracking again") {
@@ -459,11 +466,12 @@ TEST_CASE("a frame set with a missing camera is closed after the wait, counted, 
   REQUIRE(box.start().ok());
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
   while (hal::monotonic_ns() < until && box.sets_processed() < 25) hal::sleep_for_ns(10'000'000);
-  // Camera 1 skips 3 frames a little ahead.
-  std::int64_t n = feed->frame_at(hal::monotonic_ns()) + 3;
+  // Camera 1 skips 3 frames 0.4 s ahead (far enough that a capture thread
+  // running late on a loaded machine has not passed them yet).
+  std::int64_t n = feed->frame_at(hal::monotonic_ns()) + 10;
   feed->skip_frames(1, std::uint64_t(n), 3);
   std::uint64_t before = box.sets_processed();
-  while (hal::monotonic_ns() < until && box.sets_processed() < before + 15) hal::sleep_for_ns(10'000'000);
+  while (hal::monotonic_ns() < until && box.sets_processed() < before + 25) hal::sleep_for_ns(10'000'000);
   fw::PipelineStatus s;
   box.snapshot(s);
   box.stop();
