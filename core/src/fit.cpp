@@ -1152,7 +1152,12 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       start += cfg.prediction_gain * velocity;
     }
     if (auto st = fitter_.fit(voxels, start, out, report); !st) return st;
-    if (cfg.track_hypotheses >= 2 && cfg.predict_constant_velocity && have_velocity_) {
+    const auto cost_per_residual = [](const FitReport& r) {
+      return r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
+    };
+    const bool cost_jumped = cfg.retry_cost_ratio > 0 && previous_cost_per_residual_ > 0 &&
+                             cost_per_residual(report) > cfg.retry_cost_ratio * previous_cost_per_residual_;
+    if ((cfg.track_hypotheses >= 2 || cost_jumped) && cfg.predict_constant_velocity && have_velocity_) {
       // A second start, the previous pose itself: keeps the fit out of a
       // wrong basin that a bad prediction led into.
       Pose other;
@@ -1189,6 +1194,7 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
   }
   before_previous_ = have_previous_ ? previous_ : out;
   have_velocity_ = have_previous_;
+  previous_cost_per_residual_ = report.cost / std::max(1, report.voxels_used + report.silhouette_rays);
   previous_ = out;
   have_previous_ = true;
   if (report.initialized) have_velocity_ = false;

@@ -102,6 +102,10 @@ struct FitConfig {
   // Starts tried per tracked frame (the lowest D wins): 1 = the prediction
   // only; 2 = also the previous pose unpredicted.
   int track_hypotheses = 1;
+  // ... and the second start only on frames where D per residual rose by
+  // more than this factor over the last frame (a prediction that overshot);
+  // 0 = never.
+  double retry_cost_ratio = 0.0;
   // Arm re-seeding per tracked frame: each arm is also restarted from its
   // rest configuration (hanging) and fitted alone for this many iterations;
   // the restart is kept when D is lower. Gets an arm out of a hull bulge
@@ -269,6 +273,7 @@ class PostureTracker {
   bool have_previous_ = false;
   bool have_velocity_ = false;
   int reseed_turn_ = 0;
+  double previous_cost_per_residual_ = 0;
 };
 
 // Performer calibration (paper section 5.2): estimate shape parameters
