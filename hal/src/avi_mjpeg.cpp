@@ -3,6 +3,8 @@
 // reader (pread) and the in-memory indexer (tests, fuzzer).
 #include "hullcap/hal/avi_mjpeg.hpp"
 
+#include "byte_source.hpp"
+
 #include <errno.h>
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -15,48 +17,10 @@
 namespace hullcap::hal {
 namespace {
 
-class Source {
- public:
-  virtual ~Source() = default;
-  // Reads exactly n bytes at offset; false when they are not all there.
-  virtual bool read(std::uint64_t offset, void* out, std::size_t n) const = 0;
-  virtual std::uint64_t size() const = 0;
-};
+using Source = detail::ByteSource;
+using detail::FdSource;
+using detail::MemorySource;
 
-class MemorySource final : public Source {
- public:
-  explicit MemorySource(std::string_view b) : b_(b) {}
-  bool read(std::uint64_t off, void* out, std::size_t n) const override {
-    if (off > b_.size() || n > b_.size() - off) return false;
-    std::memcpy(out, b_.data() + off, n);
-    return true;
-  }
-  std::uint64_t size() const override { return b_.size(); }
-
- private:
-  std::string_view b_;
-};
-
-class FdSource final : public Source {
- public:
-  FdSource(int fd, std::uint64_t size) : fd_(fd), size_(size) {}
-  bool read(std::uint64_t off, void* out, std::size_t n) const override {
-    auto* p = static_cast<std::uint8_t*>(out);
-    std::size_t got = 0;
-    while (got < n) {
-      ssize_t r = ::pread(fd_, p + got, n - got, off_t(off + got));
-      if (r < 0 && errno == EINTR) continue;
-      if (r <= 0) return false;
-      got += std::size_t(r);
-    }
-    return true;
-  }
-  std::uint64_t size() const override { return size_; }
-
- private:
-  int fd_;
-  std::uint64_t size_;
-};
 
 std::uint32_t le32(const std::uint8_t* p) {
   return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
@@ -91,7 +55,7 @@ class Walker {
   Result<AviMjpegIndex> run() {
     const std::uint64_t size = src_.size();
     std::uint8_t head[12];
-    if (!src_.read(0, head, std::min<std::uint64_t>(12, size))) return make_error(source_, at(0), "cannot read");
+    if (!src_.read_exact(0, head, std::min<std::uint64_t>(12, size))) return make_error(source_, at(0), "cannot read");
     if (size < 12) {
       if (size >= 4 && !is(head, "RIFF")) return make_error(source_, at(0), "not a RIFF file (starts with '" + fourcc_text(head) + "')");
       return make_error(source_, at(size), "truncated RIFF header");
@@ -103,7 +67,7 @@ class Walker {
     while (pos < size) {
       std::uint8_t h[12];
       if (size - pos < 12) return make_error(source_, at(pos), "truncated: " + std::to_string(size - pos) + " bytes after the last RIFF chunk");
-      if (!src_.read(pos, h, 12)) return make_error(source_, at(pos), "cannot read");
+      if (!src_.read_exact(pos, h, 12)) return make_error(source_, at(pos), "cannot read");
       if (!is(h, "RIFF"))
         return make_error(source_, at(pos), "unexpected '" + fourcc_text(h) + "' after the RIFF chunk (expected RIFF AVIX or the end)");
       if (!first && !is(h + 8, "AVIX"))
@@ -131,7 +95,7 @@ class Walker {
       if (end - pos < 8)
         return make_error(source_, at(pos), "chunk header cut: " + std::to_string(end - pos) + " bytes left in its list");
       std::uint8_t h[12];
-      if (!src_.read(pos, h, 8)) return make_error(source_, at(pos), "cannot read");
+      if (!src_.read_exact(pos, h, 8)) return make_error(source_, at(pos), "cannot read");
       const std::uint32_t size = le32(h + 4);
       const std::uint64_t data = pos + 8, data_end = data + size;
       if (data_end > end)
@@ -140,7 +104,7 @@ class Walker {
                               " (truncated file?)");
       if (is(h, "LIST")) {
         if (size < 4) return make_error(source_, chunk_at(h, pos), "LIST shorter than its type");
-        if (!src_.read(data, h + 8, 4)) return make_error(source_, at(data), "cannot read");
+        if (!src_.read_exact(data, h + 8, 4)) return make_error(source_, at(data), "cannot read");
         Context inner = Context::kOther;
         if (is(h + 8, "hdrl") && ctx == Context::kTop) inner = Context::kHdrl;
         else if (is(h + 8, "strl") && ctx == Context::kHdrl) {
@@ -178,7 +142,7 @@ class Walker {
   Status read_avih(const std::uint8_t* h, std::uint64_t pos, std::uint64_t data, std::uint32_t size) {
     std::uint8_t b[40];
     if (size < 40) return make_error(source_, chunk_at(h, pos), "avih shorter than 40 bytes");
-    if (!src_.read(data, b, 40)) return make_error(source_, at(data), "cannot read");
+    if (!src_.read_exact(data, b, 40)) return make_error(source_, at(data), "cannot read");
     avih_usec_ = le32(b);
     avih_width_ = le32(b + 32);
     avih_height_ = le32(b + 36);
@@ -188,7 +152,7 @@ class Walker {
   Status read_strh(const std::uint8_t* h, std::uint64_t pos, std::uint64_t data, std::uint32_t size) {
     std::uint8_t b[28];
     if (size < 28) return make_error(source_, chunk_at(h, pos), "strh shorter than 28 bytes");
-    if (!src_.read(data, b, 28)) return make_error(source_, at(data), "cannot read");
+    if (!src_.read_exact(data, b, 28)) return make_error(source_, at(data), "cannot read");
     if (!is(b, "vids") || video_stream_ >= 0) return {};
     const int stream = stream_count_ - 1;
     if (stream > 99) return make_error(source_, chunk_at(h, pos), "more than 100 streams");
@@ -215,7 +179,7 @@ class Walker {
   Status read_strf(const std::uint8_t* h, std::uint64_t pos, std::uint64_t data, std::uint32_t size) {
     std::uint8_t b[20];
     if (size < 20) return make_error(source_, chunk_at(h, pos), "video strf shorter than a BITMAPINFOHEADER");
-    if (!src_.read(data, b, 20)) return make_error(source_, at(data), "cannot read");
+    if (!src_.read_exact(data, b, 20)) return make_error(source_, at(data), "cannot read");
     const auto w = std::int32_t(le32(b + 4));
     auto hgt = std::int32_t(le32(b + 8));
     if (hgt < 0 && hgt > -(1 << 30)) hgt = -hgt;  // top-down DIB
@@ -271,14 +235,9 @@ void AviMjpegFile::close() {
 Status AviMjpegFile::open(const std::string& path) {
   close();
   path_ = path;
-  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd_ < 0) return make_error(path, "", std::string("cannot open: ") + std::strerror(errno));
-  struct stat st{};
-  if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-    close();
-    return make_error(path, "", "not a regular file");
-  }
-  FdSource src(fd_, std::uint64_t(st.st_size));
+  std::uint64_t size = 0;
+  if (auto st = detail::open_regular_file(path, fd_, size); !st.ok()) return st;
+  FdSource src(fd_, size);
   auto index = index_source(src, path);
   if (!index.ok()) {
     close();
@@ -301,7 +260,7 @@ Status AviMjpegFile::read_frame_yuyv(int i, std::uint8_t* yuyv, std::ptrdiff_t s
   const auto& f = index_.frames[std::size_t(k)];
   auto where = [&] { return "frame " + std::to_string(k) + " at byte " + std::to_string(f.offset); };  // errors only
   FdSource src(fd_, 0);
-  if (!src.read(f.offset, jpeg_.data(), f.size)) return make_error(path_, where(), "file shrank or cannot be read");
+  if (!src.read_exact(f.offset, jpeg_.data(), f.size)) return make_error(path_, where(), "file shrank or cannot be read");
   if (decoder_.decode(jpeg_.data(), f.size, yuyv, stride) != 0) return make_error(path_, where(), decoder_.last_error());
   return {};
 }

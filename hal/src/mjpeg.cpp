@@ -2,6 +2,8 @@
 // The JPEG's own YCbCr planes are decoded (no RGB round trip) and packed.
 #include "hullcap/hal/mjpeg.hpp"
 
+#include "planar_yuv.hpp"
+
 #include <errno.h>
 
 #include <cstdio>
@@ -102,37 +104,11 @@ int MjpegDecoder::decode(const std::uint8_t* jpeg, std::size_t size, std::uint8_
     reset_handle();
     return -EBADMSG;
   }
-  for (int y = 0; y < h; ++y) {
-    const unsigned char* yr = planes[0] + std::size_t(y) * w;
-    std::uint8_t* o = yuyv + std::ptrdiff_t(y) * stride;
-    if (subsamp == TJSAMP_GRAY) {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = 128;
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = 128;
-      }
-      continue;
-    }
-    const int cy = subsamp == TJSAMP_420 ? y / 2 : y;
-    const unsigned char* ur = planes[1] + std::size_t(cy) * cw;
-    const unsigned char* vr = planes[2] + std::size_t(cy) * cw;
-    if (subsamp == TJSAMP_444) {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = std::uint8_t((ur[x] + ur[x + 1] + 1) / 2);
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = std::uint8_t((vr[x] + vr[x + 1] + 1) / 2);
-      }
-    } else {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = ur[x / 2];
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = vr[x / 2];
-      }
-    }
-  }
+  const detail::PlanarChroma chroma = subsamp == TJSAMP_GRAY  ? detail::PlanarChroma::kMono
+                                      : subsamp == TJSAMP_420 ? detail::PlanarChroma::k420
+                                      : subsamp == TJSAMP_444 ? detail::PlanarChroma::k444
+                                                              : detail::PlanarChroma::k422;
+  detail::planar_to_yuyv(chroma, planes[0], planes[1], planes[2], w, h, cw, yuyv, stride);
   error_[0] = 0;
   return 0;
 }

@@ -5,6 +5,9 @@
 // very same checks.
 #include "hullcap/hal/y4m.hpp"
 
+#include "byte_source.hpp"
+#include "planar_yuv.hpp"
+
 #include <errno.h>
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -17,50 +20,10 @@
 namespace hullcap::hal {
 namespace {
 
-// Reads up to n bytes at offset; returns the count (short at the end) or -errno.
-class ByteSource {
- public:
-  virtual ~ByteSource() = default;
-  virtual long read_at(std::uint64_t offset, void* buffer, std::size_t n) const = 0;
-  virtual std::uint64_t size() const = 0;
-};
+using detail::ByteSource;
+using detail::FdSource;
+using detail::MemorySource;
 
-class MemorySource final : public ByteSource {
- public:
-  explicit MemorySource(std::string_view bytes) : bytes_(bytes) {}
-  long read_at(std::uint64_t offset, void* buffer, std::size_t n) const override {
-    if (offset >= bytes_.size()) return 0;
-    std::size_t k = std::min<std::size_t>(n, bytes_.size() - std::size_t(offset));
-    std::memcpy(buffer, bytes_.data() + offset, k);
-    return long(k);
-  }
-  std::uint64_t size() const override { return bytes_.size(); }
-
- private:
-  std::string_view bytes_;
-};
-
-class FdSource final : public ByteSource {
- public:
-  FdSource(int fd, std::uint64_t size) : fd_(fd), size_(size) {}
-  long read_at(std::uint64_t offset, void* buffer, std::size_t n) const override {
-    std::size_t got = 0;
-    auto* p = static_cast<std::uint8_t*>(buffer);
-    while (got < n) {
-      ssize_t r = ::pread(fd_, p + got, n - got, off_t(offset + got));
-      if (r < 0 && errno == EINTR) continue;
-      if (r < 0) return -errno;
-      if (r == 0) break;
-      got += std::size_t(r);
-    }
-    return long(got);
-  }
-  std::uint64_t size() const override { return size_; }
-
- private:
-  int fd_;
-  std::uint64_t size_;
-};
 
 std::string at_byte(std::uint64_t offset) { return "byte " + std::to_string(offset); }
 std::string at_frame(std::size_t frame, std::uint64_t offset) {
@@ -297,40 +260,16 @@ Result<Y4mIndex> index_y4m(std::string_view bytes, const std::string& source) {
 
 void y4m_planar_to_yuyv(const Y4mFormat& f, const std::uint8_t* planar, std::uint8_t* yuyv, std::ptrdiff_t stride) {
   const int w = f.width, h = f.height, cw = f.chroma_width(), ch = f.chroma_height();
-  const std::uint8_t* y_plane = planar;
   const std::uint8_t* u_plane = planar + std::size_t(w) * h;
   const std::uint8_t* v_plane = u_plane + std::size_t(cw) * ch;
-  for (int y = 0; y < h; ++y) {
-    const std::uint8_t* yr = y_plane + std::size_t(y) * w;
-    std::uint8_t* o = yuyv + std::ptrdiff_t(y) * stride;
-    if (f.chroma == Y4mChroma::kMono) {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = 128;
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = 128;
-      }
-      continue;
-    }
-    const int cy = f.chroma == Y4mChroma::k420 ? y / 2 : y;
-    const std::uint8_t* ur = u_plane + std::size_t(cy) * cw;
-    const std::uint8_t* vr = v_plane + std::size_t(cy) * cw;
-    if (f.chroma == Y4mChroma::k444) {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = std::uint8_t((ur[x] + ur[x + 1] + 1) / 2);
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = std::uint8_t((vr[x] + vr[x + 1] + 1) / 2);
-      }
-    } else {
-      for (int x = 0; x + 1 < w; x += 2) {
-        o[2 * x] = yr[x];
-        o[2 * x + 1] = ur[x / 2];
-        o[2 * x + 2] = yr[x + 1];
-        o[2 * x + 3] = vr[x / 2];
-      }
-    }
+  detail::PlanarChroma chroma = detail::PlanarChroma::k422;
+  switch (f.chroma) {
+    case Y4mChroma::kMono: chroma = detail::PlanarChroma::kMono; break;
+    case Y4mChroma::k420: chroma = detail::PlanarChroma::k420; break;
+    case Y4mChroma::k422: chroma = detail::PlanarChroma::k422; break;
+    case Y4mChroma::k444: chroma = detail::PlanarChroma::k444; break;
   }
+  detail::planar_to_yuyv(chroma, planar, u_plane, v_plane, w, h, cw, yuyv, stride);
 }
 
 void yuyv_to_y4m_422(const YuyvView& image, std::uint8_t* planar) {
@@ -364,14 +303,9 @@ void Y4mFile::close() {
 Status Y4mFile::open(const std::string& path) {
   close();
   path_ = path;
-  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd_ < 0) return make_error(path, "", std::string("cannot open: ") + std::strerror(errno));
-  struct stat st{};
-  if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-    close();
-    return make_error(path, "", "not a regular file");
-  }
-  FdSource src(fd_, std::uint64_t(st.st_size));
+  std::uint64_t size = 0;
+  if (auto st = detail::open_regular_file(path, fd_, size); !st.ok()) return st;
+  FdSource src(fd_, size);
   auto index = index_source(src, path);
   if (!index.ok()) {
     close();
