@@ -21,6 +21,13 @@ using Eigen::Vector3d;
 using Stage = PoseFitter::Stage;
 using Hessian = Eigen::Matrix<double, kDofs, kDofs>;
 
+// a += phi phi^T on the lower triangle (Eigen's rankUpdate is a generic,
+// out-of-line product for a 6x6: this is 21 multiply-adds inline).
+inline void rank_update_lower(Eigen::Matrix<double, 6, 6>& a, const Eigen::Matrix<double, 6, 1>& phi) {
+  for (int col = 0; col < 6; ++col)
+    for (int row = col; row < 6; ++row) a(row, col) += phi[row] * phi[col];
+}
+
 std::array<double, kSegments> default_segment_weights() {
   // Relative weights w_j, pelvis .. foot_r. Small parts count more so that
   // a forearm's few voxels are not outvoted by the trunk's many (section 4);
@@ -48,6 +55,9 @@ void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
     ws.segment_R_world[s] = t.linear().transpose();
     ws.segment_t[s] = t.translation();
     ws.obe_centre_world[s] = t * ws.obe[s].center_local;
+    ws.cull_cx[s] = static_cast<float>(ws.obe_centre_world[s].x());
+    ws.cull_cy[s] = static_cast<float>(ws.obe_centre_world[s].y());
+    ws.cull_cz[s] = static_cast<float>(ws.obe_centre_world[s].z());
   }
   if (ws.config.model_weight > 0 && ws.hull.valid) body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
   if (ws.sil.active_count > 0 && ws.config.silhouette_weight > 0) silhouette_prepare(ws);
@@ -68,7 +78,8 @@ inline double segment_distance(const FitWorkspace& ws, Stage stage, int s, const
   if (stage == Stage::kMesh && ws.tables_built && ws.tables[s].sample(p, d, grad_world ? &g : nullptr)) {
     // mesh distance from the table
   } else {
-    d = ellipsoid_distance(p - ws.obe[s].center_local, ws.obe[s].semi_axes, grad_world ? &g : nullptr);
+    d = ellipsoid_distance_inv(p - ws.obe[s].center_local, ws.obe_inv_axes[s], ws.obe_min_axis[s],
+                               grad_world ? &g : nullptr);
   }
   if (grad_world) *grad_world = ws.segment_R_world[s].transpose() * g;
   return d;
@@ -80,8 +91,17 @@ inline double segment_distance(const FitWorkspace& ws, Stage stage, int s, const
 inline int closest_segment(const FitWorkspace& ws, Stage stage, const Vector3d& c, int guess, double& best_d) {
   int best = guess;
   best_d = segment_distance(ws, stage, guess, c, nullptr);
+  // Vectorised pre-test of all 16 spheres in float against the guess's
+  // distance, 1 mm looser than the exact test below (float rounding is far
+  // below that): a superset of the segments the exact test keeps.
+  using Array16f = Eigen::Array<float, 16, 1>;
+  const Array16f dx = ws.cull_cx - static_cast<float>(c.x());
+  const Array16f dy = ws.cull_cy - static_cast<float>(c.y());
+  const Array16f dz = ws.cull_cz - static_cast<float>(c.z());
+  const Array16f reach_f = (ws.cull_radius_f + static_cast<float>(best_d + 1e-3)).max(0.0f);
+  const Array16f excess = dx * dx + dy * dy + dz * dz - reach_f * reach_f;
   for (int s = 0; s < kSegments; ++s) {
-    if (s == guess) continue;
+    if (s == guess || excess[s] > 0) continue;
     // d_s >= |c - centre_s| - R_s: skip when that bound exceeds best_d.
     const double reach = best_d + ws.cull_radius[s];
     if (reach <= 0 || (c - ws.obe_centre_world[s]).squaredNorm() > reach * reach) continue;
@@ -92,6 +112,39 @@ inline int closest_segment(const FitWorkspace& ws, Stage stage, const Vector3d& 
     }
   }
   return best;
+}
+
+// Partial fit: the best frozen segment of voxel i is known; only the moving
+// segments can beat it.
+inline int closest_segment_partial(const FitWorkspace& ws, Stage stage, const Vector3d& c, int i, double& best_d) {
+  int best = ws.fixed_segment[i];
+  best_d = ws.fixed_distance[i];
+  for (int m = 0; m < ws.moving_count; ++m) {
+    const int s = ws.moving_list[m];
+    const double reach = best_d + ws.cull_radius[s];
+    if (reach <= 0 || (c - ws.obe_centre_world[s]).squaredNorm() > reach * reach) continue;
+    const double d = segment_distance(ws, stage, s, c, nullptr);
+    if (d < best_d) {
+      best_d = d;
+      best = s;
+    }
+  }
+  return best;
+}
+
+inline int assign_voxel(const FitWorkspace& ws, Stage stage, const Vector3d& c, int i, double& d) {
+  return ws.partial ? closest_segment_partial(ws, stage, c, i, d) : closest_segment(ws, stage, c, ws.assignment[i], d);
+}
+
+inline int assign_ray(const FitWorkspace& ws, int i, double& score) {
+  if (!ws.partial) return closest_segment_ray(ws, i, ws.sil.assignment[i], score);
+  const SilhouetteRays& sil = ws.sil;
+  if (sil.fixed_score[i] <= 0) {  // a frozen segment hits it: no cost, whatever moves
+    score = sil.fixed_score[i];
+    return sil.fixed_segment[i];
+  }
+  return closest_segment_ray_among(ws, i, ws.moving_list.data(), ws.moving_count, sil.fixed_segment[i],
+                                   sil.fixed_score[i], score);
 }
 
 inline double residual_scale(const FitWorkspace& ws, int s, double d) {
@@ -287,7 +340,7 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
   double cost = 0;
   for (int i = 0; i < n; ++i) {
     double d;
-    const int s = closest_segment(ws, stage, voxel_at(voxels, i, n), ws.assignment[i], d);
+    const int s = assign_voxel(ws, stage, voxel_at(voxels, i, n), i, d);
     ws.assignment[i] = static_cast<std::uint8_t>(s);
     ws.distance[i] = static_cast<float>(d);
     double unused;
@@ -306,7 +359,7 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
     SilhouetteRays& sil = ws.sil;
     for (int i = 0; i < sil.active_count; ++i) {
       double score;
-      const int s = closest_segment_ray(ws, i, sil.assignment[i], score);
+      const int s = assign_ray(ws, i, score);
       sil.assignment[i] = static_cast<std::uint8_t>(s);
       sil.score[i] = static_cast<float>(score);
       double unused;
@@ -324,7 +377,17 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
 // chain. `reuse` keeps the assignment of the last evaluate_cost() at `pose`.
 double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose, Hessian& h,
                 Eigen::Matrix<double, kDofs, 1>& g, bool reuse) {
-  prepare(ws, pose, true);
+  // `reuse`: the last evaluate_cost() ran at this very pose, so the segment
+  // frames and the silhouette conics are current; only the twists are new.
+  if (reuse) {
+    if (ws.numeric_twists) {
+      numeric_twists(ws.shape, pose, ws.twist_v, ws.twist_w);
+    } else {
+      analytic_twists(ws.shape, pose, ws.skeleton, ws.twist_v, ws.twist_w);
+    }
+  } else {
+    prepare(ws, pose, true);
+  }
   using Mat6 = Eigen::Matrix<double, 6, 6>;
   using Vec6 = Eigen::Matrix<double, 6, 1>;
   std::array<Mat6, kSegments> a;
@@ -342,8 +405,17 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       s = ws.assignment[i];
     } else {
       double dmin;
-      s = closest_segment(ws, stage, c, ws.assignment[i], dmin);
+      s = assign_voxel(ws, stage, c, i, dmin);
       ws.assignment[i] = static_cast<std::uint8_t>(s);
+    }
+    if (ws.partial && !ws.moving[s]) {
+      // A frozen segment: constant distance, no gradient on a free DOF.
+      const double d = ws.fixed_distance[i];
+      ws.distance[i] = static_cast<float>(d);
+      double unused;
+      const double r = robust_residual(ws, s, d, unused);
+      cost += r * r;
+      continue;
     }
     Vector3d grad;
     const double d = segment_distance(ws, stage, s, c, &grad);
@@ -354,7 +426,7 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
     Vec6 phi;
     phi.head<3>() = -scale * grad;
     phi.tail<3>() = -scale * c.cross(grad);
-    a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
+    rank_update_lower(a[s], phi);
     b[s] += phi * r;
   }
   if (model_term_on(ws)) {
@@ -371,7 +443,7 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       Vec6 phi;
       phi.head<3>() = sw * grad;
       phi.tail<3>() = sw * p.cross(grad);
-      a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
+      rank_update_lower(a[s], phi);
       b[s] += phi * r;
     }
   }
@@ -386,8 +458,20 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
         s = sil.assignment[i];
       } else {
         double score;
-        s = closest_segment_ray(ws, i, sil.assignment[i], score);
+        s = assign_ray(ws, i, score);
         sil.assignment[i] = static_cast<std::uint8_t>(s);
+        if (ws.partial && score <= 0) {
+          sil.score[i] = static_cast<float>(score);
+          continue;  // hits a segment: no residual
+        }
+      }
+      if (ws.partial && !ws.moving[s]) {
+        const double score = ray_score(ws, i, s, nullptr, nullptr);
+        sil.score[i] = static_cast<float>(score);
+        double unused;
+        const double r = ray_residual(ws, score, unused);
+        cost += r * r;
+        continue;
       }
       Vector3d grad, x;
       const double score = ray_score(ws, i, s, &grad, &x);
@@ -399,13 +483,14 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       Vec6 phi;
       phi.head<3>() = -scale * grad;
       phi.tail<3>() = -scale * x.cross(grad);
-      a[s].selfadjointView<Eigen::Lower>().rankUpdate(phi);
+      rank_update_lower(a[s], phi);
       b[s] += phi * r;
     }
   }
   h.setZero();
   g.setZero();
   for (int s = 0; s < kSegments; ++s) {
+    if (ws.partial && !ws.moving[s]) continue;  // nothing accumulated
     const int len = ws.chain_length[s];
     const auto& chain = ws.chain[s];
     const Mat6 full = a[s].selfadjointView<Eigen::Lower>();
@@ -458,6 +543,69 @@ void set_priors(FitWorkspace& ws, const Pose* temporal_target) {
     ws.axial_weight[k] = ws.config.axial_prior_weight;
 }
 
+// A fit with a DOF mask that freezes whole segments (the arm re-seeding:
+// 4 DOFs, 3 moving segments): precompute every voxel's and ray's best
+// frozen segment at the start pose (frozen segments keep their frames), so
+// that each pose tests only the moving segments. The assignment's argmin is
+// the same as with every segment tested.
+class PartialFit {
+ public:
+  PartialFit(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& q,
+             const std::array<bool, kDofs>* mask)
+      : ws_(ws) {
+    if (!mask || ws.config.model_weight > 0) return;
+    ws.moving_count = ws.fixed_count = 0;
+    for (int s = 0; s < kSegments; ++s) {
+      bool moves = false;
+      for (int x = 0; x < ws.chain_length[s]; ++x) moves = moves || (*mask)[ws.chain[s][x]];
+      ws.moving[s] = moves;
+      if (moves) {
+        ws.moving_list[ws.moving_count++] = static_cast<std::int8_t>(s);
+      } else {
+        ws.fixed_list[ws.fixed_count++] = static_cast<std::int8_t>(s);
+      }
+    }
+    if (ws.fixed_count == 0 || ws.moving_count == 0) return;
+    prepare(ws, q, false);
+    const int n = used_count(ws, voxels);
+    for (int i = 0; i < n; ++i) {
+      const Vector3d c = voxel_at(voxels, i, n);
+      int best = ws.moving[ws.assignment[i]] ? ws.fixed_list[0] : ws.assignment[i];
+      double best_d = segment_distance(ws, stage, best, c, nullptr);
+      for (int f = 0; f < ws.fixed_count; ++f) {
+        const int s = ws.fixed_list[f];
+        if (s == best) continue;
+        const double reach = best_d + ws.cull_radius[s];
+        if (reach <= 0 || (c - ws.obe_centre_world[s]).squaredNorm() > reach * reach) continue;
+        const double d = segment_distance(ws, stage, s, c, nullptr);
+        if (d < best_d) {
+          best_d = d;
+          best = s;
+        }
+      }
+      ws.fixed_segment[i] = static_cast<std::uint8_t>(best);
+      ws.fixed_distance[i] = best_d;
+    }
+    if (silhouette_on(ws)) {
+      SilhouetteRays& sil = ws.sil;
+      for (int i = 0; i < sil.active_count; ++i) {
+        double score;
+        const int s = closest_segment_ray_among(ws, i, ws.fixed_list.data(), ws.fixed_count, ws.fixed_list[0], 1e300,
+                                                score);
+        sil.fixed_segment[i] = static_cast<std::uint8_t>(s);
+        sil.fixed_score[i] = score;
+      }
+    }
+    ws.partial = true;
+  }
+  ~PartialFit() { ws_.partial = false; }
+  PartialFit(const PartialFit&) = delete;
+  PartialFit& operator=(const PartialFit&) = delete;
+
+ private:
+  FitWorkspace& ws_;
+};
+
 // Projected Levenberg-Marquardt. Returns iterations run.
 int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& q, int iterations,
            const std::array<bool, kDofs>* mask) {
@@ -466,6 +614,7 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
   double lambda = 1e-3;
   int it = 0;
   clamp_pose(q);
+  const PartialFit partial(ws, stage, voxels, q, mask);
   for (; it < iterations; ++it) {
     const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
     prior_add(ws, q, h, g);
@@ -536,6 +685,7 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
   double step = 1.0;
   int it = 0;
   clamp_pose(q);
+  const PartialFit partial(ws, stage, voxels, q, mask);
   for (; it < iterations; ++it) {
     const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
     prior_add(ws, q, h, g);
@@ -596,6 +746,8 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   ws->mesh = std::make_unique<body::BodyMesh>();
   ws->assignment.assign(static_cast<std::size_t>(config.max_voxels), 0);
   ws->distance.assign(static_cast<std::size_t>(config.max_voxels), 0.0f);
+  ws->fixed_distance.assign(static_cast<std::size_t>(config.max_voxels), 0.0);
+  ws->fixed_segment.assign(static_cast<std::size_t>(config.max_voxels), 0);
   ws->vertices.assign(body::kMaxMeshVertices, Vector3d::Zero());
   if (config.model_weight > 0) {
     if (config.max_grid_cells < 1000) return make_error("fit", "max_grid_cells", "must be at least 1000");
@@ -628,7 +780,12 @@ Status PoseFitter::set_shape(const body::BodyShape& shape) {
   body::build_mesh(shape, *ws.mesh);
   if (ws.mesh->vertex_count == 0) return make_error("fit", "shape", "the shape builds no mesh");
   ws.obe = body::bounding_ellipsoids(*ws.mesh);
-  for (int s = 0; s < kSegments; ++s) ws.cull_radius[s] = ws.obe[s].semi_axes.norm() + 1e-3;
+  for (int s = 0; s < kSegments; ++s) {
+    ws.cull_radius[s] = ws.obe[s].semi_axes.norm() + 1e-3;
+    ws.obe_inv_axes[s] = ws.obe[s].semi_axes.cwiseInverse();
+    ws.obe_min_axis[s] = ws.obe[s].semi_axes.minCoeff();
+    ws.cull_radius_f[s] = static_cast<float>(ws.cull_radius[s]);
+  }
   silhouette_shape(ws);
   ws.tables_built = false;
   if (ws.config.mode == FitMode::kFull) {
@@ -979,6 +1136,8 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   const std::size_t slots = std::min(r.normalized.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
   r.assignment.assign(slots, 1);  // the trunk: a central first guess
   r.score.assign(slots, 0.0f);
+  r.fixed_score.assign(slots, 0.0);
+  r.fixed_segment.assign(slots, 0);
   return {};
 }
 

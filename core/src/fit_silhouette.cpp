@@ -116,6 +116,32 @@ int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& bes
   return best_s;
 }
 
+int closest_segment_ray_among(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
+                              double start_best, double& best) {
+  const SilhouetteRays& r = ws.sil;
+  const int ray = r.active[slot];
+  const int c = r.camera[ray];
+  const Vector3d d(r.normalized[ray].x(), r.normalized[ray].y(), 1.0);
+  const auto& miss = r.conic_miss[c];
+  const auto& norm = r.conic_norm[c];
+  int best_s = start_segment;
+  best = start_best;
+  for (int i = 0; i < count; ++i) {
+    const int s = list[i];
+    const double p = d.dot(miss[s] * d);
+    if (p <= 0) {
+      best = -1e-3;
+      return s;
+    }
+    const double v = r.scale[s] * (std::sqrt(1.0 + p / d.dot(norm[s] * d)) - 1.0);
+    if (v < best) {
+      best = v;
+      best_s = s;
+    }
+  }
+  return best_s;
+}
+
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best) {
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];

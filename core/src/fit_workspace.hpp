@@ -20,6 +20,26 @@ namespace hullcap::fit {
 // inside. Gradient (d/dp) in `grad` when not null.
 double ellipsoid_distance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, Eigen::Vector3d* grad);
 
+// The same with the inverse semi-axes and the smallest semi-axis given
+// (precomputed per shape: the hot path of the OBE stage). Same arithmetic.
+inline double ellipsoid_distance_inv(const Eigen::Vector3d& p, const Eigen::Vector3d& inv_a, double min_axis,
+                                     Eigen::Vector3d* grad) {
+  const Eigen::Vector3d u = p.cwiseProduct(inv_a);
+  const double r = u.norm();
+  const Eigen::Vector3d q = u.cwiseProduct(inv_a);
+  const double qn = q.norm();
+  if (r < 1e-9 || qn < 1e-12) {
+    if (grad) grad->setZero();
+    return -min_axis;
+  }
+  const double d = (r - 1.0) * r / qn;
+  if (grad) {
+    const Eigen::Vector3d q_over_a2 = q.cwiseProduct(inv_a).cwiseProduct(inv_a);
+    *grad = ((2.0 * r - 1.0) / (r * qn)) * q - ((r * r - r) / (qn * qn * qn)) * q_over_a2;
+  }
+  return d;
+}
+
 // Exact distance from p to the triangle (a, b, c) (unsigned).
 double point_triangle_distance_sq(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
                                   const Eigen::Vector3d& b, const Eigen::Vector3d& c);
@@ -53,6 +73,10 @@ struct SilhouetteRays {
   int active_count = 0;
   std::vector<std::uint8_t> assignment;                   // per active ray: its segment
   std::vector<float> score;                               // per active ray: k_s (m - 1)
+  // Partial fits (some segments frozen): per active ray, the best of the
+  // frozen segments (score <= 0: one of them hits, the ray costs nothing).
+  std::vector<double> fixed_score;
+  std::vector<std::uint8_t> fixed_segment;
   // Per pose: A^-1 (R (o_c - t_s) - c_s) and diag(1/a) R per segment.
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> centre_local{};
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> to_obe_centre{};
@@ -72,6 +96,8 @@ struct FitWorkspace {
   std::array<body::Ellipsoid, body::kSegments> obe{};
   std::array<DistanceTable, body::kSegments> tables;
   bool tables_built = false;
+  std::array<Eigen::Vector3d, body::kSegments> obe_inv_axes{};  // 1 / OBE semi-axes (per shape)
+  std::array<double, body::kSegments> obe_min_axis{};
   std::array<double, body::kSegments> cull_radius{};  // |semi axes|: bounds the segment around the OBE centre
   std::array<double, body::kSegments> sqrt_weight{};
   // DOFs that move each segment (its own and its ancestors'), in order.
@@ -85,6 +111,12 @@ struct FitWorkspace {
   std::array<Eigen::Matrix3d, body::kSegments> segment_R_world;
   std::array<Eigen::Vector3d, body::kSegments> segment_t;      // world position of the origin
   std::array<Eigen::Vector3d, body::kSegments> obe_centre_world;
+  // The same as float arrays of 16 (the 16th far away), for the vectorised
+  // bounding-sphere pre-test of the voxel assignment; cull_radius_f per shape.
+  Eigen::Array<float, 16, 1> cull_cx = Eigen::Array<float, 16, 1>::Constant(1e18f);
+  Eigen::Array<float, 16, 1> cull_cy = Eigen::Array<float, 16, 1>::Constant(1e18f);
+  Eigen::Array<float, 16, 1> cull_cz = Eigen::Array<float, 16, 1>::Constant(1e18f);
+  Eigen::Array<float, 16, 1> cull_radius_f = Eigen::Array<float, 16, 1>::Zero();
   std::array<Eigen::Vector3d, body::kDofs> twist_v, twist_w;  // point velocity v + w x p per unit DOF
 
   // The visual hull as a grid (per frame): 0 inside, distance outside.
@@ -108,6 +140,17 @@ struct FitWorkspace {
   // Per voxel (capacity max_voxels).
   std::vector<std::uint8_t> assignment;
   std::vector<float> distance;
+
+  // Partial fit (a DOF mask that freezes whole segments, e.g. the arm
+  // re-seeding): the frozen segments do not move, so every voxel's best
+  // frozen segment and distance are computed once per fit and only the
+  // moving segments are tested per pose. Same argmin, less work.
+  bool partial = false;
+  std::array<bool, body::kSegments> moving{};
+  std::array<std::int8_t, body::kSegments> moving_list{}, fixed_list{};
+  int moving_count = 0, fixed_count = 0;
+  std::vector<double> fixed_distance;        // per voxel
+  std::vector<std::uint8_t> fixed_segment;   // per voxel
 };
 
 // Silhouette rays (core/src/fit_silhouette.cpp). Per pose (after the
@@ -122,6 +165,11 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad,
 // The segment with the lowest score (bounding-sphere culling, `guess` first;
 // the guess itself when it hits: every hit costs 0).
 int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best);
+// The lowest score over the segments `list[0..count)`, starting from
+// (start_segment, start_best); returns at the first segment that the ray hits
+// (best = -1e-3). For partial fits.
+int closest_segment_ray_among(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
+                              double start_best, double& best);
 // The same in each ellipsoid's frame (bounding-sphere culling): the reference for tests.
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.

@@ -54,10 +54,13 @@ int bench_fit(bench::Context& ctx) {
     fit::FitMode mode;
     fit::Optimizer optimizer;
     bool silhouettes;
+    bool arm_reseed = true;  // false: FitConfig::arm_reseed_iterations = 0 (to show what the re-seeding costs)
   };
   const Variant variants[] = {
       {"fit obe + silhouettes (LM, 40 mm, warm)", "fit_obe_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, true},
       {"fit full + silhouettes (LM, 40 mm, warm)", "fit_full_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, true},
+      {"fit obe + silhouettes, no arm re-seeding (LM, 40 mm, warm)", "fit_obe_no_reseed_ms", fit::FitMode::kObe,
+       fit::Optimizer::kLevenbergMarquardt, true, false},
       {"fit obe, voxels only (LM, 40 mm, warm)", "fit_obe_voxels_only_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, false},
       {"fit full, voxels only (LM, 40 mm, warm)", "fit_full_voxels_only_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, false},
       {"fit obe (paper gradient, 40 mm, voxels only)", "fit_obe_gradient_ms", fit::FitMode::kObe, fit::Optimizer::kGradient, false},
@@ -66,6 +69,7 @@ int bench_fit(bench::Context& ctx) {
     fit::FitConfig cfg;
     cfg.mode = v.mode;
     cfg.optimizer = v.optimizer;
+    if (!v.arm_reseed) cfg.arm_reseed_iterations = 0;
     fit::PostureTracker tracker;
     if (auto st = tracker.init(seq->shape, cfg); !st) return input_error(st.error().text());
     if (v.silhouettes)
@@ -83,6 +87,7 @@ int bench_fit(bench::Context& ctx) {
     ms.reserve(static_cast<std::size_t>(target));  // so that only the tracker's allocations are counted
     std::uint64_t allocations = 0;
     int reinits = 0;
+    long iterations = 0;  // optimiser iterations of the timed frames (re-seeding included)
     while (static_cast<int>(ms.size()) < target) {
       // Each pass over the clip starts with an initialisation (not timed).
       tracker.reset();
@@ -95,13 +100,16 @@ int bench_fit(bench::Context& ctx) {
         ms.push_back(sw.elapsed_ms());
         allocations += scope.count();
         reinits += report.initialized ? 1 : 0;
+        iterations += report.iterations;
       }
     }
     const auto s = bench::summarize(ms);
     ctx.print(v.label, s);
+    std::printf("    %.1f optimiser iterations per frame\n", static_cast<double>(iterations) / static_cast<double>(ms.size()));
     JsonValue j = s.to_json();
     j.set("allocations", static_cast<double>(allocations));
     j.set("reinitializations", reinits);
+    j.set("iterations_per_frame", static_cast<double>(iterations) / static_cast<double>(ms.size()));
     j.set("mean_voxels", static_cast<double>(voxel_sum) / frames.size());
     ctx.json.set(v.key, j);
   }
