@@ -233,9 +233,10 @@ def main():
         return 0
     if a.measure_only:
         print(f"TRACK-CHECK posture MEASURED mean posture error {mean_mm:.1f} mm over {len(pairs)} pairs "
-              f"({len(distinct)} frames), not judged against the goal <= {a.goal_mm:.0f} mm here: it measures "
-              f"the fitting (issue 4), which misses it on the host too (host-eval line); what this run shows "
-              f"is the box on real drivers beside the host on the same frames")
+              f"({len(distinct)} frames) against the obe goal <= {a.goal_mm:.0f} mm: reported, not asserted, "
+              f"because under software emulation vivid drops frames and the box may re-initialise from a "
+              f"partial set, which spreads single runs (docs/emulated-board.md); the host-eval line gives "
+              f"the same fitting on the same frames")
         return 0
     ok = mean_mm <= a.goal_mm
     print(f"TRACK-CHECK posture {'PASS' if ok else 'FAIL'} mean posture error {mean_mm:.1f} mm over {len(pairs)} "

@@ -23,13 +23,13 @@ if [[ -x "$bin/hullcap-board" ]]; then
 fi
 cp "$src/data/rigs/paper-5cam.rig" "$work/share/in/paper-5cam.rig"
 # The host's reference for test 3: the same fitting as hullcapd (obe, 40 mm
-# voxels, voxels only: hullcapd gives its tracker no silhouettes) on the same
+# voxels, with the silhouette term as hullcapd's default fit.silhouettes) on the same
 # sequence, every frame once, natively (hullcap eval; per-frame errors).
 # Runs beside the VM.
 host_eval_csv="$work/host-eval.csv"
 rm -f "$host_eval_csv"
 if [[ -x "$bin/hullcap" ]]; then
-  nice "$bin/hullcap" eval --sequence linear_walk --voxel-mm 40 --mode obe --no-silhouettes \
+  nice "$bin/hullcap" eval --sequence linear_walk --voxel-mm 40 --mode obe \
     --csv "$host_eval_csv" > "$work/host-eval.log" 2>&1 &
   host_eval_pid=$!
 fi
@@ -64,10 +64,12 @@ if [[ -f "$out/box.candump.log" ]]; then
   # may be missing, as many cycles as hullcapd counted as dropped.
   check /usr/bin/python3 "$src/board/qemu/check_can_log.py" --name box --log "$out/box.candump.log" \
     --emitted "$out/box.hullcapd-can.log" --dbc "$dbc" --csv "$out/box.decoded.csv" || status=1
-  # The posture error is measured, not judged against the obe goal: it is
-  # the fitting's accuracy (issue 4: the host's eval misses the goal on
-  # these frames too, printed beside it), not the drivers'.
+  # The posture error is measured against the obe goal and printed beside
+  # the host's eval on the same frames, not asserted: under software
+  # emulation single runs spread (vivid's frame drops, a re-initialisation
+  # from a partial set). HULLCAP_BOARD_JUDGE_POSTURE=1 asserts it.
   measure_only=--measure-only
+  [[ "${HULLCAP_BOARD_JUDGE_POSTURE:-0}" == 1 ]] && measure_only=
   host_eval_arg=()
   if [[ -s "$host_eval_csv" ]]; then
     host_eval_arg=(--host-eval "$host_eval_csv")
