@@ -7,6 +7,7 @@
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numbers>
 
 #include "fit_workspace.hpp"
@@ -1131,6 +1132,7 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
         r.camera.push_back(static_cast<std::uint8_t>(c));
       }
     r.count[c] = static_cast<int>(r.normalized.size()) - r.first[c];
+    r.grid_cols[c] = cam.intrinsics.width > step / 2 ? (cam.intrinsics.width - step / 2 + step - 1) / step : 0;
   }
   r.active.assign(r.normalized.size(), 0);
   const std::size_t slots = std::min(r.normalized.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
@@ -1155,16 +1157,34 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     const auto fg = [&](int x, int y) {
       return x >= 0 && y >= 0 && x < m.width && y < m.height && m.at(x, y) != 0;
     };
-    for (int g = r.first[c]; g < r.first[c] + r.count[c]; ++g) {
-      const int x = r.pixel_x[g], y = r.pixel_y[g];
-      if (m.at(x, y) == 0) continue;
-      // Dense near the contour (limbs are thin: all of a limb is near it),
-      // sparse inside, where the trunk covers everything anyway.
-      if (band > 0 &&
-          (interior_step <= 0 || x % interior_step != r.pixel_x[r.first[c]] || y % interior_step != r.pixel_y[r.first[c]]) &&
-          fg(x - band, y) && fg(x + band, y) && fg(x, y - band) && fg(x, y + band))
-        continue;
-      r.active[n++] = g;
+    // Row by row over the grid (the order of set_cameras), skipping 8
+    // background bytes at a time: most of an image is background.
+    const int step = ws_->config.silhouette_grid_px;
+    const int x0 = step / 2, y0 = step / 2;
+    const int cols = r.grid_cols[c];
+    const int skip = (8 + step - 1) / step;  // grid pixels within 8 bytes from x
+    int g_row = r.first[c];
+    for (int y = y0; y < m.height; y += step, g_row += cols) {
+      const std::uint8_t* row = m.row(y);
+      for (int j = 0; j < cols;) {
+        const int x = x0 + j * step;
+        if (step <= 8 && x + 8 <= m.width) {
+          std::uint64_t eight;
+          std::memcpy(&eight, row + x, sizeof eight);
+          if (eight == 0) {
+            j += skip;
+            continue;
+          }
+        }
+        ++j;
+        if (row[x] == 0) continue;
+        // Dense near the contour (limbs are thin: all of a limb is near it),
+        // sparse inside, where the trunk covers everything anyway.
+        if (band > 0 && (interior_step <= 0 || x % interior_step != x0 || y % interior_step != y0) &&
+            fg(x - band, y) && fg(x + band, y) && fg(x, y - band) && fg(x, y + band))
+          continue;
+        r.active[n++] = g_row + j - 1;
+      }
     }
   }
   // Over capacity: a uniform subset (in place: i * n / cap >= i).

@@ -64,6 +64,7 @@ struct SilhouetteRays {
   std::array<Eigen::Vector3d, kMaxFitCameras> centre{};  // camera centres, world
   std::array<int, kMaxFitCameras> width{}, height{};
   std::array<int, kMaxFitCameras> first{}, count{};      // the camera's grid rays in normalized/pixel
+  std::array<int, kMaxFitCameras> grid_cols{};            // grid rays per image row (row-major from first)
   std::vector<std::int16_t> pixel_x, pixel_y;
   std::vector<std::uint8_t> camera;                       // camera of every grid ray
   std::vector<Eigen::Vector2f> normalized;                // (x, y) of the ray (x, y, 1) in the camera frame
