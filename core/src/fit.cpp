@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <numbers>
 
 #include "fit_workspace.hpp"
@@ -617,7 +618,8 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
   clamp_pose(q);
   const PartialFit partial(ws, stage, voxels, q, mask);
   for (; it < iterations; ++it) {
-    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
+    ws.last_data_cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    const double cost = ws.last_data_cost + prior_cost(ws, q);
     prior_add(ws, q, h, g);
     if (cost <= 0) break;
     std::array<bool, kDofs> free{};
@@ -656,8 +658,10 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
       delta *= ratio;
       Pose trial = q + delta;
       clamp_pose(trial);
-      new_cost = evaluate_cost(ws, stage, voxels, trial) + prior_cost(ws, trial);
+      const double data_cost = evaluate_cost(ws, stage, voxels, trial);
+      new_cost = data_cost + prior_cost(ws, trial);
       if (std::isfinite(new_cost) && new_cost < cost) {
+        ws.last_data_cost = data_cost;
         q = trial;
         accepted = true;
         lambda = std::max(1e-7, lambda / 3);
@@ -688,7 +692,8 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
   clamp_pose(q);
   const PartialFit partial(ws, stage, voxels, q, mask);
   for (; it < iterations; ++it) {
-    const double cost = assemble(ws, stage, voxels, q, h, g, it > 0) + prior_cost(ws, q);
+    ws.last_data_cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    const double cost = ws.last_data_cost + prior_cost(ws, q);
     prior_add(ws, q, h, g);
     if (cost <= 0) break;
     Eigen::Matrix<double, kDofs, 1> dir;
@@ -701,8 +706,10 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
     for (int attempt = 0; attempt < 8; ++attempt) {
       Pose trial = q + step * 0.25 * dir;
       clamp_pose(trial);
-      new_cost = evaluate_cost(ws, stage, voxels, trial) + prior_cost(ws, trial);
+      const double data_cost = evaluate_cost(ws, stage, voxels, trial);
+      new_cost = data_cost + prior_cost(ws, trial);
       if (new_cost < cost) {
+        ws.last_data_cost = data_cost;
         q = trial;
         accepted = true;
         step = std::min(1.0, step * 1.5);
@@ -811,11 +818,16 @@ Status PoseFitter::set_shape(const body::BodyShape& shape) {
 
 int PoseFitter::fit_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& pose, int iterations,
                           const std::array<bool, kDofs>* dof_mask) {
+  if (ws_) ws_->last_data_cost = std::numeric_limits<double>::quiet_NaN();
   if (!ws_ || voxels.empty() || iterations <= 0) return 0;
   if (stage == Stage::kMesh && !ws_->tables_built) stage = Stage::kObe;
   build_hull(*ws_, voxels);
   set_priors(*ws_, nullptr);
   return run_stage(stage, voxels, pose, iterations, dof_mask);
+}
+
+double PoseFitter::last_stage_cost() const {
+  return ws_ ? ws_->last_data_cost : std::numeric_limits<double>::quiet_NaN();
 }
 
 int PoseFitter::run_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& pose, int iterations,
@@ -1231,7 +1243,9 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
     for (int k : arm) away = std::max(away, std::abs(std::remainder(out[k] - q[k], 2 * kPi)));
     if (away < cfg.arm_reseed_skip_rad) continue;
     it += fitter_.fit_stage(stage, voxels, q, cfg.arm_reseed_iterations, &mask);
-    const double c = fitter_.cost(stage, voxels, q);
+    // D at q as the fit left it (what cost() would recompute).
+    double c = fitter_.last_stage_cost();
+    if (!std::isfinite(c)) c = fitter_.cost(stage, voxels, q);
     if (c < best * (1.0 - cfg.arm_reseed_margin)) {
       best = c;
       out = q;

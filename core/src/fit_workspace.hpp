@@ -146,6 +146,7 @@ struct FitWorkspace {
   // re-seeding): the frozen segments do not move, so every voxel's best
   // frozen segment and distance are computed once per fit and only the
   // moving segments are tested per pose. Same argmin, less work.
+  double last_data_cost = 0;  // D (no priors) at the pose the last run_lm / run_gradient left
   bool partial = false;
   std::array<bool, body::kSegments> moving{};
   std::array<std::int8_t, body::kSegments> moving_list{}, fixed_list{};

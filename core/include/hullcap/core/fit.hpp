@@ -201,6 +201,9 @@ class PoseFitter {
   // `dof_mask[k]` false freezes DOF k (hierarchical initialisation).
   int fit_stage(Stage stage, std::span<const Eigen::Vector3f> voxels, body::Pose& pose,
                 int iterations, const std::array<bool, body::kDofs>* dof_mask = nullptr);
+  // D (no priors) at the pose the last fit_stage() returned, as cost() would
+  // compute it, without another pass; NaN when that call ran no iteration.
+  double last_stage_cost() const;
 
   // The distance function D of a pose (assigns voxels, no optimisation).
   double cost(Stage stage, std::span<const Eigen::Vector3f> voxels, const body::Pose& pose);
