@@ -1363,6 +1363,22 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       }
       report.iterations = it;
     }
+    // A warm fit that failed the loss test after a jump (frame sets skipped
+    // behind a slow turn, a fast limb) mostly recovers when continued from
+    // where it stopped, for a few ms instead of a re-initialisation's
+    // 200-400 ms, which would skip the next sets and jump again.
+    for (int retry = 0; retry < cfg.loss_retry_fits && report.lost; ++retry) {
+      Pose again;
+      FitReport again_report;
+      if (auto st = fitter_.fit(voxels, out, again, again_report); !st) return st;
+      again_report.iterations += report.iterations;
+      if (!again_report.lost || again_report.cost < report.cost) {
+        out = again;
+        report = again_report;
+      } else {
+        report.iterations = again_report.iterations;
+      }
+    }
     if (cfg.arm_reseed_iterations > 0 && !report.lost) reseed_arms(voxels, out, report);
     if (cfg.leg_reseed_iterations > 0 && !report.lost) reseed_legs(voxels, out, report);
     if (report.lost) {

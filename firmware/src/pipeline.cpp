@@ -759,8 +759,8 @@ void Pipeline::process_set(const FrameSet& set) {
     t_fit = hal::monotonic_ns();
     if (!valid && !tracking_lost_) {
       tracking_lost_ = true;
-      HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f)", voxels_.size(),
-           report.rms_m * 1000, report.coverage);
+      HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f, silhouette rays missed %.3f of %d)",
+           voxels_.size(), report.rms_m * 1000, report.coverage, report.silhouette_missed, report.silhouette_rays);
       send_event(can::EventCode::kTrackingLost, 0, std::uint32_t(voxels_.size()));
       std::lock_guard<std::mutex> lock(status_mutex_);
       ++status_.tracking_losses;

@@ -161,3 +161,39 @@ TEST_CASE("an arm stuck in a wrong place is restored by the per-frame arm re-see
   CHECK(error[1] < 0.012);
   CHECK(error[1] < 0.5 * error[0]);
 }
+
+TEST_CASE("a warm fit that fails the loss test after a jump is continued before a re-initialisation") {
+  // A jump as after frame sets skipped behind a slow turn: the warm start
+  // is the pose of several frames before, moved. Without continuation fits
+  // the tracker re-initialises (hundreds of ms on the box); with them the
+  // same frame is recovered from where the fit stopped.
+  const body::BodyShape shape = body::default_body_shape();
+  const auto volume = fit_test::exact_volume(shape, walk_frame(6), 0.045);
+  int recovered_by_continuation = 0;
+  for (double shift : {0.5, 0.6, 0.7, 0.8}) {
+    int reinit[2] = {0, 0};
+    double error[2] = {0, 0};
+    for (int retries : {0, 2}) {
+      fit::FitConfig cfg;
+      cfg.loss_retry_fits = retries;
+      fit::PostureTracker tracker;
+      REQUIRE(tracker.init(shape, cfg));
+      body::Pose out;
+      fit::FitReport report;
+      REQUIRE(tracker.track(fit_test::exact_volume(shape, walk_frame(0), 0.045), out, report));
+      body::Pose start = walk_frame(0);
+      start[body::kRootX] += shift;
+      tracker.inject_pose(start);
+      REQUIRE(tracker.track(volume, out, report));
+      reinit[retries ? 1 : 0] = report.initialized ? 1 : 0;
+      error[retries ? 1 : 0] = fit_test::posture_error(shape, walk_frame(6), out);
+    }
+    INFO("shift " << shift << " m: re-initialised " << reinit[0] << " / " << reinit[1] << ", error "
+                  << error[0] * 1000 << " / " << error[1] * 1000 << " mm (without / with continuation)");
+    CHECK(error[1] < 0.03);  // either way the frame is recovered
+    if (reinit[0] == 1 && reinit[1] == 0) ++recovered_by_continuation;
+  }
+  // Measured 2026-12-12: shifts of 0.7 and 0.8 m re-initialise without
+  // continuation and are recovered by it (7.4 / 7.1 mm).
+  CHECK(recovered_by_continuation >= 1);
+}

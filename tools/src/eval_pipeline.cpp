@@ -176,6 +176,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "weight_scale")
           for (double& w : fc.segment_weights) w = 1.0 + (w - 1.0) * v;
         else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
+        else if (key == "loss_retry_fits") fc.loss_retry_fits = static_cast<int>(v);
         else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
         else if (key == "arm_reseed_alternate") fc.arm_reseed_alternate = v != 0;
         else if (key == "arm_reseed_skip_rad") fc.arm_reseed_skip_rad = v;

@@ -129,7 +129,8 @@ struct FitConfig {
   double loss_rms_m = 0.08;
   double loss_min_coverage = 0.30;
   double loss_max_outside = 0.10;
-  double loss_max_silhouette_missed = 0.03;  // share of silhouette rays missing the model by > coverage_radius_m
+  double loss_max_silhouette_missed = 0.03;
+  int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation  // share of silhouette rays missing the model by > coverage_radius_m
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
