@@ -291,13 +291,16 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     for (int k = 3; k < body::kDofs; ++k)
       asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
     fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
-    if (std::getenv("HULLCAP_EVAL_DOFS")) {
-      // Developer aid: the DOFs with the largest error on this frame.
+    if (const char* dofs_env = std::getenv("HULLCAP_EVAL_DOFS")) {
+      // Developer aid: the DOFs with the largest error on this frame (those
+      // above the variable's value in deg / mm when it is a number > 1, else
+      // 15; HULLCAP_EVAL_DOFS=0.001 prints them all).
+      const double threshold = std::atof(dofs_env) > 0 && std::atof(dofs_env) != 1.0 ? std::atof(dofs_env) : 15.0;
       std::fprintf(stderr, "frame %d %.1f mm:", f, fr.error_mm);
       for (int k = 0; k < body::kDofs; ++k) {
         const double e = k < 3 ? (pose[k] - seq.truth[f][k]) * 1000.0
                                : std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi) * 180.0 / std::numbers::pi;
-        if (std::abs(e) > 15.0) std::fprintf(stderr, " %.*s %+.0f", static_cast<int>(body::kDofTable[k].name.size()), body::kDofTable[k].name.data(), e);
+        if (std::abs(e) > threshold) std::fprintf(stderr, " %.*s %+.0f", static_cast<int>(body::kDofTable[k].name.size()), body::kDofTable[k].name.data(), e);
       }
       std::fprintf(stderr, "\n");
     }
