@@ -293,7 +293,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
     if (const char* dofs_env = std::getenv("HULLCAP_EVAL_DOFS")) {
       // Developer aid: the DOFs with the largest error on this frame (those
-      // above the variable's value in deg / mm when it is a number > 1, else
+      // above the variable's value in deg / mm; "1" keeps the old meaning,
       // 15; HULLCAP_EVAL_DOFS=0.001 prints them all).
       const double threshold = std::atof(dofs_env) > 0 && std::atof(dofs_env) != 1.0 ? std::atof(dofs_env) : 15.0;
       std::fprintf(stderr, "frame %d %.1f mm:", f, fr.error_mm);
