@@ -124,4 +124,19 @@ inline hullcap::body::Pose walking_pose(double x = 0.2, double y = -0.1, double 
   return q;
 }
 
+// Frame i of a short synthetic walk: the walking pose swinging its legs and
+// arms while moving forward 4.5 cm a frame.
+inline hullcap::body::Pose walk_frame(int i) {
+  using namespace hullcap::body;
+  Pose q = walking_pose(-0.3 + 0.045 * i, 0.1, 0.3);
+  const double phase = 0.35 * i;
+  q[kHipLFlexion] = 0.3 * std::sin(phase);
+  q[kHipRFlexion] = -0.3 * std::sin(phase);
+  q[kKneeLFlexion] = 0.25 + 0.2 * std::cos(phase);
+  q[kKneeRFlexion] = 0.25 - 0.2 * std::cos(phase);
+  q[kShoulderLFlexion] = -0.3 * std::sin(phase);
+  q[kShoulderRFlexion] = 0.3 * std::sin(phase);
+  return q;
+}
+
 }  // namespace fit_test

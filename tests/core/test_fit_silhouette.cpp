@@ -60,17 +60,6 @@ struct Scene {
   }
 };
 
-body::Pose walk_frame(int i) {
-  body::Pose q = fit_test::walking_pose(-0.3 + 0.045 * i, 0.1, 0.3);
-  const double phase = 0.35 * i;
-  q[body::kHipLFlexion] = 0.3 * std::sin(phase);
-  q[body::kHipRFlexion] = -0.3 * std::sin(phase);
-  q[body::kKneeLFlexion] = 0.25 + 0.2 * std::cos(phase);
-  q[body::kKneeRFlexion] = 0.25 - 0.2 * std::cos(phase);
-  q[body::kShoulderLFlexion] = -0.3 * std::sin(phase);
-  q[body::kShoulderRFlexion] = 0.3 * std::sin(phase);
-  return q;
-}
 
 }  // namespace
 
@@ -192,7 +181,7 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   std::vector<std::vector<Eigen::Vector3f>> volumes;
   std::vector<std::vector<Image<std::uint8_t>>> masks(frames);
   for (int i = 0; i < frames; ++i) {
-    REQUIRE(scene.show(walk_frame(i), i));
+    REQUIRE(scene.show(fit_test::walk_frame(i), i));
     volumes.emplace_back(scene.voxels.centers().begin(), scene.voxels.centers().end());
     for (const auto& m : scene.masks) masks[i].push_back(m);
   }
@@ -220,7 +209,7 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   CHECK(rays > 200);
   double worst = 0;
   for (int i = 1; i < frames; ++i)
-    worst = std::max(worst, fit_test::posture_error(body::default_body_shape(), walk_frame(i), outs[i]));
+    worst = std::max(worst, fit_test::posture_error(body::default_body_shape(), fit_test::walk_frame(i), outs[i]));
   INFO("worst posture error " << worst * 1000 << " mm");
   CHECK(worst < 0.03);
   CHECK(alloc::hooks_installed());

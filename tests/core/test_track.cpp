@@ -13,28 +13,11 @@
 
 using namespace hullcap;
 
-namespace {
-
-// A short synthetic walk: the walking pose swinging and moving forward.
-body::Pose walk_frame(int i) {
-  body::Pose q = fit_test::walking_pose(-0.3 + 0.045 * i, 0.1, 0.3);
-  const double phase = 0.35 * i;
-  q[body::kHipLFlexion] = 0.3 * std::sin(phase);
-  q[body::kHipRFlexion] = -0.3 * std::sin(phase);
-  q[body::kKneeLFlexion] = 0.25 + 0.2 * std::cos(phase);
-  q[body::kKneeRFlexion] = 0.25 - 0.2 * std::cos(phase);
-  q[body::kShoulderLFlexion] = -0.3 * std::sin(phase);
-  q[body::kShoulderRFlexion] = 0.3 * std::sin(phase);
-  return q;
-}
-
-}  // namespace
-
 TEST_CASE("tracking follows a walk warm-started, allocating nothing per frame") {
   const body::BodyShape shape = body::default_body_shape();
   const int frames = 8;
   std::vector<std::vector<Eigen::Vector3f>> volumes;
-  for (int i = 0; i < frames; ++i) volumes.push_back(fit_test::exact_volume(shape, walk_frame(i), 0.045));
+  for (int i = 0; i < frames; ++i) volumes.push_back(fit_test::exact_volume(shape, fit_test::walk_frame(i), 0.045));
   fit::FitConfig cfg;
   cfg.mode = fit::FitMode::kFull;
   fit::PostureTracker tracker;
@@ -57,7 +40,7 @@ TEST_CASE("tracking follows a walk warm-started, allocating nothing per frame") 
   CHECK(reinits == 0);
   CHECK(losses == 0);
   double worst = 0;
-  for (int i = 1; i < frames; ++i) worst = std::max(worst, fit_test::posture_error(shape, walk_frame(i), outs[i]));
+  for (int i = 1; i < frames; ++i) worst = std::max(worst, fit_test::posture_error(shape, fit_test::walk_frame(i), outs[i]));
   INFO("worst posture error " << worst * 1000 << " mm");
   CHECK(worst < 0.015);
   CHECK(alloc::hooks_installed());
@@ -71,20 +54,20 @@ TEST_CASE("an induced tracking loss is detected and re-initialised within 10 fra
   REQUIRE(tracker.init(shape, cfg));
   body::Pose out;
   fit::FitReport report;
-  const auto v0 = fit_test::exact_volume(shape, walk_frame(0), 0.045);
+  const auto v0 = fit_test::exact_volume(shape, fit_test::walk_frame(0), 0.045);
   REQUIRE(tracker.track(v0, out, report));
   // Drift: as if the tracker had locked onto a pose 1.5 m away, turned round.
-  body::Pose wrong = walk_frame(1);
+  body::Pose wrong = fit_test::walk_frame(1);
   wrong[body::kRootX] += 1.5;
   wrong[body::kPelvisRotation] += 2.0;
   tracker.inject_pose(wrong);
   int recovered_at = -1;
   bool detected = false;
   for (int i = 1; i <= 10 && recovered_at < 0; ++i) {
-    const auto v = fit_test::exact_volume(shape, walk_frame(i), 0.045);
+    const auto v = fit_test::exact_volume(shape, fit_test::walk_frame(i), 0.045);
     REQUIRE(tracker.track(v, out, report));
     detected = detected || report.lost;
-    if (fit_test::posture_error(shape, walk_frame(i), out) < 0.03) recovered_at = i;
+    if (fit_test::posture_error(shape, fit_test::walk_frame(i), out) < 0.03) recovered_at = i;
   }
   CHECK(detected);
   CHECK(recovered_at >= 1);
@@ -97,7 +80,7 @@ TEST_CASE("performer calibration finds a 10 % taller performer and longer legs")
     const body::BodyShape tall = body::default_body_shape(1.98);
     std::vector<std::vector<Eigen::Vector3f>> volumes;
     for (int i = 0; i < frames; ++i) {
-      body::Pose q = walk_frame(2 * i);
+      body::Pose q = fit_test::walk_frame(2 * i);
       q[body::kRootZ] = body::standing_root_height(tall) - 0.03;
       volumes.push_back(fit_test::exact_volume(tall, q, 0.04));
     }
@@ -114,7 +97,7 @@ TEST_CASE("performer calibration finds a 10 % taller performer and longer legs")
     const body::BodyShape longlegs = fit::scaled_shape(1.80, 1.0, 1.10, 1.0);
     std::vector<std::vector<Eigen::Vector3f>> volumes;
     for (int i = 0; i < frames; ++i) {
-      body::Pose q = walk_frame(2 * i);
+      body::Pose q = fit_test::walk_frame(2 * i);
       q[body::kRootZ] = body::standing_root_height(longlegs) - 0.03;
       volumes.push_back(fit_test::exact_volume(longlegs, q, 0.04));
     }
@@ -136,8 +119,8 @@ TEST_CASE("an arm stuck in a wrong place is restored by the per-frame arm re-see
   // warm start. Re-seeding restarts each arm from hanging and keeps the
   // restart when D is lower.
   const body::BodyShape shape = body::default_body_shape();
-  const auto volume = fit_test::exact_volume(shape, walk_frame(2), 0.035);
-  body::Pose stuck = walk_frame(2);
+  const auto volume = fit_test::exact_volume(shape, fit_test::walk_frame(2), 0.035);
+  body::Pose stuck = fit_test::walk_frame(2);
   stuck[body::kShoulderRFlexion] = -1.2;
   stuck[body::kShoulderRAbduction] = -0.3;
   stuck[body::kShoulderRRotation] = -0.9;
@@ -155,7 +138,7 @@ TEST_CASE("an arm stuck in a wrong place is restored by the per-frame arm re-see
     fit::FitReport report;
     REQUIRE(tracker.track(volume, out, report));
     CHECK_FALSE(report.initialized);  // restored by the re-seeding, not by a re-initialisation
-    error[reseed] = fit_test::posture_error(shape, walk_frame(2), out);
+    error[reseed] = fit_test::posture_error(shape, fit_test::walk_frame(2), out);
   }
   INFO("posture error without re-seeding " << error[0] * 1000 << " mm, with " << error[1] * 1000 << " mm");
   CHECK(error[1] < 0.012);
@@ -168,7 +151,7 @@ TEST_CASE("a warm fit that fails the loss test after a jump is continued before 
   // the tracker re-initialises (hundreds of ms on the box); with them the
   // same frame is recovered from where the fit stopped.
   const body::BodyShape shape = body::default_body_shape();
-  const auto volume = fit_test::exact_volume(shape, walk_frame(6), 0.045);
+  const auto volume = fit_test::exact_volume(shape, fit_test::walk_frame(6), 0.045);
   int recovered_by_continuation = 0;
   for (double shift : {0.5, 0.6, 0.7, 0.8}) {
     int reinit[2] = {0, 0};
@@ -180,13 +163,13 @@ TEST_CASE("a warm fit that fails the loss test after a jump is continued before 
       REQUIRE(tracker.init(shape, cfg));
       body::Pose out;
       fit::FitReport report;
-      REQUIRE(tracker.track(fit_test::exact_volume(shape, walk_frame(0), 0.045), out, report));
-      body::Pose start = walk_frame(0);
+      REQUIRE(tracker.track(fit_test::exact_volume(shape, fit_test::walk_frame(0), 0.045), out, report));
+      body::Pose start = fit_test::walk_frame(0);
       start[body::kRootX] += shift;
       tracker.inject_pose(start);
       REQUIRE(tracker.track(volume, out, report));
       reinit[retries ? 1 : 0] = report.initialized ? 1 : 0;
-      error[retries ? 1 : 0] = fit_test::posture_error(shape, walk_frame(6), out);
+      error[retries ? 1 : 0] = fit_test::posture_error(shape, fit_test::walk_frame(6), out);
     }
     INFO("shift " << shift << " m: re-initialised " << reinit[0] << " / " << reinit[1] << ", error "
                   << error[0] * 1000 << " / " << error[1] * 1000 << " mm (without / with continuation)");
