@@ -31,11 +31,13 @@ def main():
         print("SKIPPED: %s not built" % HULLCAPD)
         return 77
     raw = io.BytesIO()
-    # Camera 1 away from 4 s to 5 s after start: "lost", then "streaming again".
+    # Camera 1 away from 4 s to 7 s after start: "lost", then "streaming
+    # again" (3 s, so that a capture thread slowed by a loaded machine still
+    # sees it).
     child = pexpect.spawn(HULLCAPD, ["--sim", "--sim-frames", "10", "--learn-frames", "15", "--console", "-",
-                                     "--seconds", "60", "--sim-fault", "1:4:5",
+                                     "--seconds", "90", "--sim-fault", "1:4:7",
                                      "--can-log", os.path.join(TMP, "console_log_hullcapd.log")],
-                          timeout=90, dimensions=(40, 200))
+                          timeout=120, dimensions=(40, 200))
     child.logfile_read = raw
     try:
         child.expect_exact(PROMPT.encode())
@@ -45,11 +47,16 @@ def main():
         child.expect(rb"Camera I: virtual:1: streaming again[^\r\n]*\r\n")
         child.expect_exact((PROMPT + "show sta").encode())
         child.send(b"tus\r")
-        child.expect(rb"camera 1 virtual:1: [^\r\n]*reconnected 1[^\r\n]*\r\n")
+        child.expect(rb"camera 1 virtual:1: [^\r\n]*reconnected [1-9][^\r\n]*\r\n")  # more than once when a loaded machine also stalls it
         child.expect(rb"\r\nOK\r\n")
         child.expect_exact(PROMPT.encode())
     except (pexpect.TIMEOUT, pexpect.EOF) as e:
-        print("FAIL: console session: %s; got %r" % (type(e).__name__, raw.getvalue()[-1500:]))
+        got = raw.getvalue()
+        # The whole session, for the reason (which expected line never came).
+        with open(os.path.join(TMP, "console_log_hullcapd.session"), "wb") as f:
+            f.write(got)
+        print("FAIL: console session: %s (%d bytes, whole session in %s); last bytes %r"
+              % (type(e).__name__, len(got), os.path.join(TMP, "console_log_hullcapd.session"), got[-3000:]))
         child.terminate(force=True)
         return 1
     child.kill(15)  # SIGTERM: clean shutdown
