@@ -774,7 +774,10 @@ TEST_CASE("privacy: nothing is stored until record start, and the recording hold
     if (ev.code == can::EventCode::kRecordingStarted) ++started;
     if (ev.code == can::EventCode::kRecordingStopped) {
       ++stopped;
-      CHECK(ev.detail >= std::uint32_t(files / 5));
+      // The event counts the sets written when the stop was asked for; the
+      // recorder may still finish the one set it was writing then.
+      CHECK(ev.detail + 1 >= std::uint32_t(files / 5));
+      CHECK(ev.detail <= std::uint32_t(files / 5));
     }
   }
   CHECK(started == 1);
