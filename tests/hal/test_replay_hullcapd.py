@@ -49,8 +49,14 @@ def main():
     if rc != 0 or "%d empty + %d frames per camera" % (EMPTY, FRAMES) not in out:
         fail("hullcap y4m exit %d" % rc, out)
     specs = ",".join("replay:%s?camera=%d" % (videos, k) for k in range(CAMERAS))
+    # This test is about the replay path; the fit on voxels alone starts
+    # tracking in about half the time of the silhouette term's double search,
+    # which on a loaded machine left too few of the 40 native-rate frames.
+    conf = os.path.join(TMP, "replay_hullcapd.conf")
+    with open(conf, "w") as f:
+        f.write("fit.silhouettes = 0\n")
     rc, out = run([HULLCAPD, "--cameras", specs, "--calibration", os.path.join(studio, "rig.rig"), "--learn-frames",
-                   str(EMPTY), "--seconds", "7", "--can-log", log], timeout=120)
+                   str(EMPTY), "--seconds", "7", "--can-log", log, "--config", conf], timeout=120)
     if rc != 0:
         fail("hullcapd exit %d" % rc, out)
     for needle in ["background learned from %d frame sets" % EMPTY, "learn-background -> tracking"] + [
