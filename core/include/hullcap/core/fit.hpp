@@ -123,6 +123,11 @@ struct FitConfig {
   double prediction_gain = 0.7;           // fraction of last frame's velocity
   int init_headings = 8;                  // heading hypotheses at (re)initialisation
   int init_iterations = 25;               // LM iterations per init hypothesis
+  // Real-time budget of a (re)initialisation: at most this many LM
+  // iterations per track() call, the search resumed on the next frames
+  // (report.searching) while the output holds the best pose so far;
+  // 0 = the whole search on the one frame (the eval's default).
+  int init_iterations_per_frame = 0;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -163,6 +168,7 @@ struct FitInput {
 
 struct FitReport {
   bool initialized = false;    // this frame ran an automatic initialisation
+  bool searching = false;      // a budgeted (re)initialisation is still under way
   bool lost = false;           // the fit failed the residual/coverage test
   int iterations = 0;          // total optimiser iterations this frame
   int voxels_used = 0;         // voxel centres used (capacity may clip)
