@@ -187,6 +187,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
         else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
         else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
+        else if (key == "init_iterations") fc.init_iterations = static_cast<int>(v);
+        else if (key == "init_iterations_per_frame") fc.init_iterations_per_frame = static_cast<int>(v);
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);
         else if (key == "loss_max_silhouette_missed") fc.loss_max_silhouette_missed = v;
         else if (key == "retry_cost_ratio") fc.retry_cost_ratio = v;
@@ -195,6 +197,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "leg_reseed_iterations") fc.leg_reseed_iterations = static_cast<int>(v);
         else if (key == "leg_reseed_margin") fc.leg_reseed_margin = v;
         else if (key == "leg_reseed_skip_rad") fc.leg_reseed_skip_rad = v;
+        else std::fprintf(stderr, "HULLCAP_FIT_TWEAK: unknown key '%s' ignored\n", key.c_str());
       }
       pos = end + 1;
     }
