@@ -3,9 +3,12 @@
 // fit.cpp (fit_stages.hpp). See fit.hpp for the contract and
 // docs/fitting.md for the design.
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
+#include <utility>
 
 #include "fit_stages.hpp"
 #include "fit_workspace.hpp"
@@ -23,19 +26,87 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 }  // namespace
 
-Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
+// ------------------------------------------------- automatic initialisation
+//
+// One search, run either on one frame (initialize(), the eval's default) or
+// a few LM iterations per frame (search_step() with a budget: the box). The
+// search is a list of jobs, each a few LM runs from a start pose followed by
+// one cost evaluation:
+//   seeds   (budgeted, after a loss only): the last good pose, its heading
+//           + pi, its legs swapped; accepted when one passes the loss test;
+//   screen  every hypothesis (headings x leg configurations from a standing
+//           pose, and the whole-body orientations of the volume's principal
+//           axes): root and trunk first, then everything, a short fit;
+//   refine  the kKeep best of the screen: the full init budget;
+//   robust  the best of those: the tracking objective (robust, rays);
+// run once on the voxels alone and, with silhouettes, once more with the
+// rays; the lower combined D of the two passes wins. With an unlimited
+// budget on one frame the calls and their order are exactly those of the
+// one-frame search before the budget existed (bit-identical results).
+
+namespace {
+
+enum SearchPhase : std::uint8_t { kPhaseSeed, kPhaseScreen, kPhaseRefine, kPhaseRobust, kPhaseDone };
+constexpr int kLegConfigs = 3;
+constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
+constexpr int kSeedStarts = 3;
+constexpr int kUnlimited = std::numeric_limits<int>::max();
+
+// Pelvis rotation (yaw, pitch, roll) of a world_R_pelvis (the root's
+// Rz(rotation) Ry(tilt) Rx(obliquity)).
+void set_root_rotation(const Eigen::Matrix3d& world_R_pelvis, Pose& q) {
+  const Eigen::Matrix3d& r = world_R_pelvis;
+  q[body::kPelvisRotation] = std::atan2(r(1, 0), r(0, 0));
+  q[body::kPelvisTilt] = std::asin(std::clamp(-r(2, 0), -1.0, 1.0));
+  q[body::kPelvisObliquity] = std::atan2(r(2, 1), r(2, 2));
+}
+
+}  // namespace
+
+void PoseFitter::search_begin(InitSearchState& s, const Pose* last_good) const {
+  s.active = true;
+  s.budgeted = true;
+  s.frames = 0;
+  s.iterations = 0;
+  s.pass = 0;
+  s.index = 0;
+  s.stage = 0;
+  s.remaining = 0;
+  s.job_started = false;
+  s.have_best = s.have_chosen = false;
+  s.axis_hypotheses = 0;
+  s.seeds = 0;
+  s.seed_max_cost_per_residual = 0;
+  s.phase = kPhaseScreen;
+  if (last_good && ws_ && ws_->config.init_seed_last_pose) {
+    s.seed = *last_good;
+    s.seeds = kSeedStarts;
+    s.phase = kPhaseSeed;
+  }
+}
+
+Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector3f> voxels, int budget, Pose& out,
+                               bool& have_out, bool& done, FitReport& report) {
   if (!ws_) return make_error("fit", "", "initialize before init");
   report = FitReport{};
+  have_out = false;
+  done = false;
+  if (!s.active) return make_error("fit", "", "search_step without search_begin");
   if (voxels.empty()) {
     out = body::rest_pose(ws_->shape);
     report.lost = true;
+    s.active = false;
+    done = true;
     return {};
   }
-  const FitConfig& cfg = ws_->config;
-  build_hull(*ws_, voxels);
-  set_priors(*ws_, nullptr);
-  ws_->robust_active = false;  // the search: every voxel (and ray) pulls
-  const int rays = ws_->sil.active_count;
+  FitWorkspace& ws = *ws_;
+  const FitConfig& cfg = ws.config;
+  build_hull(ws, voxels);
+  set_priors(ws, nullptr);
+  const int rays = ws.sil.active_count;
+  const bool full = cfg.mode == FitMode::kFull && ws.tables_built;
+  const Stage final_stage = full ? Stage::kMesh : Stage::kObe;
+
   // Find the person: the centroid on the floor plane and the lowest voxel.
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   double zmin = 1e300;
@@ -44,90 +115,354 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
     zmin = std::min(zmin, static_cast<double>(v.z()));
   }
   const Eigen::Vector3d centroid = sum / static_cast<double>(voxels.size());
-  // Standing on the lowest voxel (whose centre is about half a voxel up).
-  const double root_z = std::max(0.0, zmin - 0.02) + body::standing_root_height(ws_->shape);
-
-  // Hierarchical: root and trunk first (limbs frozen), then everything.
-  std::array<bool, kDofs> torso{};
-  for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
-
-  // Hypotheses: headings x leg configurations (which leg is forward is
-  // ambiguous from a standing start), screened with a short fit; the best
-  // few are refined with the full budget.
-  constexpr int kLegConfigs = 3;
-  constexpr int kKeep = 3;
-  const double leg_swing[kLegConfigs] = {0.0, 0.45, -0.45};
-  const bool full = cfg.mode == FitMode::kFull && ws_->tables_built;
-  int iterations = 0;
-  Pose chosen = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
-  double chosen_cost = 1e300;
-  // Two searches when silhouettes are given, on the voxels alone and with the
-  // rays; each winner gets the robust refinement with everything on, and the
-  // combined objective picks (neither search alone initialises every
-  // measured clip: docs/fitting.md).
-  for (int pass = 0; pass < (rays > 0 ? 2 : 1); ++pass) {
-    ws_->robust_active = false;
-    ws_->sil.active_count = pass == 0 ? 0 : rays;
-    std::array<double, kKeep> keep_cost;
-    std::array<Pose, kKeep> keep_pose;
-    keep_cost.fill(1e300);
-    for (auto& p : keep_pose) p = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
-      const int screen_iterations = std::max(4, cfg.init_iterations / 3);
-    for (int h = 0; h < cfg.init_headings; ++h) {
-      for (int l = 0; l < kLegConfigs; ++l) {
-        Pose q = body::rest_pose(ws_->shape, centroid.x(), centroid.y());
-        q[body::kRootZ] = root_z;
-        q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
-        // Arms slightly away from the body so that they can find their voxels.
-        q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
-        q[body::kHipLFlexion] = leg_swing[l];
-        q[body::kHipRFlexion] = -leg_swing[l];
-        q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
-        iterations += run_lm(*ws_, Stage::kObe, voxels, q, 4, &torso);
-        iterations += run_lm(*ws_, Stage::kObe, voxels, q, screen_iterations, nullptr);
-        const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
-        // Insert into the kept list (sorted, ascending cost).
-        for (int k = 0; k < kKeep; ++k) {
-          if (c < keep_cost[k]) {
-            for (int m = kKeep - 1; m > k; --m) {
-              keep_cost[m] = keep_cost[m - 1];
-              keep_pose[m] = keep_pose[m - 1];
-            }
-            keep_cost[k] = c;
-            keep_pose[k] = q;
-            break;
-          }
+  const auto reset_keep = [&]() {
+    s.keep_cost.fill(1e300);
+    s.keep_frame.fill(s.frames);
+    for (auto& p : s.keep_pose) p = body::rest_pose(ws.shape, s.centroid.x(), s.centroid.y());
+  };
+  if (s.frames == 0) {
+    s.centroid = centroid;
+    // Standing on the lowest voxel (whose centre is about half a voxel up).
+    s.root_z = std::max(0.0, zmin - 0.02) + body::standing_root_height(ws.shape);
+    s.seed[body::kRootX] = centroid.x();
+    s.seed[body::kRootY] = centroid.y();
+    s.chosen = body::rest_pose(ws.shape, centroid.x(), centroid.y());
+    s.chosen_cost = 1e300;
+    reset_keep();
+    if (cfg.init_axis_hypotheses) {
+      // Whole-body orientations from the principal axes of the voxel cloud:
+      // the body's long axis along the largest, its front along the
+      // smallest (the flattest direction of a body), either way round.
+      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+      for (const Eigen::Vector3f& v : voxels) {
+        const Eigen::Vector3d d = v.cast<double>() - centroid;
+        cov += d * d.transpose();
+      }
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+      const Eigen::Matrix3d axes = eig.eigenvectors();  // ascending eigenvalues
+      const Eigen::Vector3d ups[4] = {axes.col(2), -axes.col(2), axes.col(1), -axes.col(1)};
+      const Eigen::Vector3d fronts[2] = {axes.col(0), -axes.col(0)};
+      const double skip_cos = std::cos(cfg.init_axis_skip_rad);
+      for (const Eigen::Vector3d& up : ups) {
+        if (up.z() > skip_cos) continue;  // near upright: the standing hypotheses cover it
+        for (const Eigen::Vector3d& front : fronts) {
+          if (s.axis_hypotheses >= InitSearchState::kMaxAxisHypotheses) break;
+          Eigen::Matrix3d r;
+          r.col(0) = front;
+          r.col(1) = up.cross(front);
+          r.col(2) = up;
+          s.axis_world_R_pelvis[s.axis_hypotheses++] = r;
         }
       }
     }
-    double best_cost = 1e300;
-    Pose best = keep_pose[0];
-    for (int k = 0; k < kKeep; ++k) {
-      if (keep_cost[k] >= 1e300) continue;
-      Pose q = keep_pose[k];
-      iterations += run_lm(*ws_, Stage::kObe, voxels, q, cfg.init_iterations, nullptr);
-      const double c = evaluate_cost(*ws_, Stage::kObe, voxels, q) + prior_cost(*ws_, q);
-      if (c < best_cost) {
-        best_cost = c;
-        best = q;
+  } else {
+    // A newer frame: what the search holds moves with the person.
+    const double dx = centroid.x() - s.centroid.x(), dy = centroid.y() - s.centroid.y();
+    const auto shift = [&](Pose& p) {
+      p[body::kRootX] += dx;
+      p[body::kRootY] += dy;
+    };
+    shift(s.q);
+    shift(s.seed);
+    shift(s.best);
+    shift(s.chosen);
+    for (auto& p : s.keep_pose) shift(p);
+    s.centroid = centroid;
+  }
+  const int frame = ++s.frames;
+  if (s.frames == 1) s.keep_frame.fill(frame);
+
+  std::array<bool, kDofs> torso{};
+  for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
+  const int screen_iterations = std::max(4, cfg.init_iterations / 3);
+  const int standing = cfg.init_headings * kLegConfigs;
+  const int hypotheses = standing + s.axis_hypotheses;
+  const int passes = rays > 0 ? 2 : 1;
+
+  // The objective of each phase: the search lets every voxel (and ray) pull;
+  // the robust phase and the seeds' last run are the tracking objective.
+  const auto set_mode = [&](bool robust, bool with_rays) {
+    ws.robust_active = robust;
+    ws.sil.active_count = with_rays ? rays : 0;
+  };
+  const auto search_mode = [&]() { set_mode(false, s.pass > 0); };
+  // LM runs of the current job: iterations, mask, stage, objective.
+  struct Run {
+    int iterations;
+    const std::array<bool, kDofs>* mask;
+    Stage stage;
+    bool robust;
+    bool rays;
+  };
+  const auto job_runs = [&](std::array<Run, 4>& runs) -> int {
+    switch (s.phase) {
+      case kPhaseSeed:
+        runs[0] = {4, &torso, Stage::kObe, false, true};
+        runs[1] = {screen_iterations, nullptr, Stage::kObe, false, true};
+        runs[2] = {cfg.obe_iterations, nullptr, Stage::kObe, true, true};
+        runs[3] = {cfg.mesh_iterations, nullptr, Stage::kMesh, true, true};
+        return full ? 4 : 3;
+      case kPhaseScreen:
+        runs[0] = {4, &torso, Stage::kObe, false, s.pass > 0};
+        runs[1] = {screen_iterations, nullptr, Stage::kObe, false, s.pass > 0};
+        return 2;
+      case kPhaseRefine:
+        runs[0] = {cfg.init_iterations, nullptr, Stage::kObe, false, s.pass > 0};
+        return 1;
+      case kPhaseRobust:
+        runs[0] = {cfg.obe_iterations, nullptr, Stage::kObe, true, true};
+        runs[1] = {cfg.mesh_iterations * 2, nullptr, Stage::kMesh, true, true};
+        return full ? 2 : 1;
+      default:
+        return 0;
+    }
+  };
+  const auto hypothesis = [&](int i, Pose& q) {
+    q = body::rest_pose(ws.shape, s.centroid.x(), s.centroid.y());
+    if (i < standing) {
+      const int h = i / kLegConfigs, l = i % kLegConfigs;
+      q[body::kRootZ] = s.root_z;
+      q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / cfg.init_headings;
+      // Arms slightly away from the body so that they can find their voxels.
+      q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 0.25;
+      q[body::kHipLFlexion] = kLegSwing[l];
+      q[body::kHipRFlexion] = -kLegSwing[l];
+      q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
+      return;
+    }
+    // A whole-body orientation: the pelvis a little below the centroid
+    // along the body axis, arms and legs spread (a star folds either way).
+    const Eigen::Matrix3d& r = s.axis_world_R_pelvis[i - standing];
+    const Eigen::Vector3d root = s.centroid - 0.1 * r.col(2);
+    q[body::kRootX] = root.x();
+    q[body::kRootY] = root.y();
+    q[body::kRootZ] = root.z();
+    set_root_rotation(r, q);
+    q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 1.6;
+    q[body::kHipLAbduction] = q[body::kHipRAbduction] = 0.35;
+  };
+  const auto seed_start = [&](int i, Pose& q) {
+    q = s.seed;
+    if (i == 1) q[body::kPelvisRotation] += kPi;
+    if (i == 2) {
+      const int left[6] = {body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation,
+                           body::kKneeLFlexion, body::kAnkleLDorsiflexion, body::kAnkleLAbduction};
+      const int right[6] = {body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation,
+                            body::kKneeRFlexion, body::kAnkleRDorsiflexion, body::kAnkleRAbduction};
+      for (int k = 0; k < 6; ++k) std::swap(q[left[k]], q[right[k]]);
+    }
+    body::clamp_to_bounds(q);
+  };
+  const auto loss_test_passes = [&](const Pose& q, double max_cost_per_residual) {
+    set_mode(true, true);
+    FitReport r;
+    evaluate_built(final_stage, voxels, q, r);
+    const double per_residual = r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
+    return !r.lost && (max_cost_per_residual <= 0 || per_residual <= max_cost_per_residual);
+  };
+
+  int used = 0;  // LM iterations + cost evaluations this frame
+  int lm = 0;    // LM iterations this frame
+  std::array<Run, 4> runs{};
+  while (s.phase != kPhaseDone && used < budget) {
+    if (!s.job_started) {
+      // The next job's start pose (or the next phase).
+      if (s.phase == kPhaseSeed) {
+        if (s.index >= s.seeds) {
+          s.phase = kPhaseScreen;
+          s.index = 0;
+          continue;
+        }
+        seed_start(s.index, s.q);
+      } else if (s.phase == kPhaseScreen) {
+        hypothesis(s.index, s.q);
+      } else if (s.phase == kPhaseRefine) {
+        if (s.index >= InitSearchState::kKeep) {
+          s.phase = kPhaseRobust;
+          s.index = 0;
+          continue;
+        }
+        if (s.keep_cost[s.index] >= 1e300) {
+          ++s.index;
+          continue;
+        }
+        s.q = s.keep_pose[s.index];
+      } else {
+        s.q = s.best;
+      }
+      s.job_started = true;
+      s.stage = 0;
+      s.remaining = job_runs(runs) > 0 ? runs[0].iterations : 0;
+    }
+    const int run_count = job_runs(runs);
+    if (s.stage < run_count) {
+      const Run& run = runs[s.stage];
+      set_mode(run.robust, run.rays);
+      const int n = std::min(s.remaining, budget - used);
+      const int it = run_lm(ws, run.stage, voxels, s.q, n, run.mask);
+      s.q_frame = frame;
+      used += it;
+      lm += it;
+      if (it < n || n == s.remaining) {  // this run is over (ran out or converged)
+        ++s.stage;
+        s.remaining = s.stage < run_count ? runs[s.stage].iterations : 0;
+      } else {
+        s.remaining -= it;
+      }
+      continue;
+    }
+    // The job's runs are over: its cost, compared with what the phase
+    // keeps, all on this frame: a pose last fitted on an older frame is
+    // refitted on this one first (cost from the fit, no extra pass). When
+    // that does not fit in what is left of the budget, compare on the next
+    // frame.
+    const int refresh = std::max(0, cfg.init_refresh_iterations);
+    {
+      int stale = s.q_frame != frame ? 1 : 0;
+      if (s.phase == kPhaseScreen)
+        for (int k = 0; k < InitSearchState::kKeep; ++k)
+          stale += s.keep_cost[k] < 1e300 && s.keep_frame[k] != frame ? 1 : 0;
+      if (s.phase == kPhaseRefine) stale += s.have_best && s.best_frame != frame ? 1 : 0;
+      if (s.phase == kPhaseRobust) stale += s.have_chosen && s.chosen_frame != frame ? 1 : 0;
+      if (used > 0 && used + stale * std::max(1, refresh) + 2 > budget) break;
+    }
+    const auto cost_of = [&](Stage stage, const Pose& q) {
+      ++used;
+      return evaluate_cost(ws, stage, voxels, q) + prior_cost(ws, q);
+    };
+    const auto refreshed_cost = [&](Stage stage, Pose& q) {
+      if (refresh == 0) return cost_of(stage, q);
+      const int it = run_lm(ws, stage, voxels, q, refresh, nullptr);
+      used += it;
+      lm += it;
+      return ws.last_data_cost + prior_cost(ws, q);
+    };
+    if (s.q_frame != frame) {
+      if (s.phase == kPhaseRobust || s.phase == kPhaseSeed) set_mode(true, true);
+      else search_mode();
+      refreshed_cost(s.phase == kPhaseRobust || s.phase == kPhaseSeed ? final_stage : Stage::kObe, s.q);
+      s.q_frame = frame;
+    }
+    s.job_started = false;
+    if (s.phase == kPhaseSeed) {
+      ++used;
+      if (loss_test_passes(s.q, s.seed_max_cost_per_residual)) {
+        s.chosen = s.q;
+        s.have_chosen = true;
+        s.phase = kPhaseDone;
+      } else {
+        ++s.index;
+      }
+    } else if (s.phase == kPhaseScreen) {
+      search_mode();
+      const double c = cost_of(Stage::kObe, s.q);
+      bool stale = false;
+      for (int k = 0; k < InitSearchState::kKeep; ++k) {
+        if (s.keep_cost[k] >= 1e300 || s.keep_frame[k] == frame) continue;
+        s.keep_cost[k] = refreshed_cost(Stage::kObe, s.keep_pose[k]);
+        s.keep_frame[k] = frame;
+        stale = true;
+      }
+      if (stale) {  // re-sort (ascending cost) after the re-evaluation
+        for (int a = 1; a < InitSearchState::kKeep; ++a)
+          for (int b = a; b > 0 && s.keep_cost[b] < s.keep_cost[b - 1]; --b) {
+            std::swap(s.keep_cost[b], s.keep_cost[b - 1]);
+            std::swap(s.keep_pose[b], s.keep_pose[b - 1]);
+          }
+      }
+      // Insert into the kept list (sorted, ascending cost).
+      for (int k = 0; k < InitSearchState::kKeep; ++k) {
+        if (c < s.keep_cost[k]) {
+          for (int m = InitSearchState::kKeep - 1; m > k; --m) {
+            s.keep_cost[m] = s.keep_cost[m - 1];
+            s.keep_pose[m] = s.keep_pose[m - 1];
+          }
+          s.keep_cost[k] = c;
+          s.keep_pose[k] = s.q;
+          break;
+        }
+      }
+      if (++s.index >= hypotheses) {
+        s.phase = kPhaseRefine;
+        s.index = 0;
+        s.best_cost = 1e300;
+        s.best = s.keep_pose[0];
+        s.have_best = false;
+      }
+    } else if (s.phase == kPhaseRefine) {
+      search_mode();
+      const double c = cost_of(Stage::kObe, s.q);
+      if (s.have_best && s.best_frame != frame) {
+        s.best_cost = refreshed_cost(Stage::kObe, s.best);
+        s.best_frame = frame;
+      }
+      if (c < s.best_cost) {
+        s.best_cost = c;
+        s.best = s.q;
+        s.best_frame = frame;
+        s.have_best = true;
+      }
+      ++s.index;
+    } else {  // robust
+      set_mode(true, true);
+      const double c = cost_of(final_stage, s.q);
+      if (s.have_chosen && s.chosen_frame != frame) {
+        s.chosen_cost = refreshed_cost(final_stage, s.chosen);
+        s.chosen_frame = frame;
+      }
+      if (c < s.chosen_cost) {
+        s.chosen_cost = c;
+        s.chosen = s.q;
+        s.chosen_frame = frame;
+        s.have_chosen = true;
+      }
+      ++s.pass;
+      const bool accept = s.budgeted && cfg.init_accept_early && s.pass < passes && (++used, loss_test_passes(s.chosen, 0.0));
+      if (s.pass >= passes || accept) {
+        s.phase = kPhaseDone;
+      } else {
+        s.phase = kPhaseScreen;
+        s.index = 0;
+        reset_keep();
       }
     }
-    ws_->robust_active = true;  // then the robust refinement, as in tracking
-    ws_->sil.active_count = rays;
-    iterations += run_lm(*ws_, Stage::kObe, voxels, best, cfg.obe_iterations, nullptr);
-    if (full) iterations += run_lm(*ws_, Stage::kMesh, voxels, best, cfg.mesh_iterations * 2, nullptr);
-    const double c = evaluate_cost(*ws_, full ? Stage::kMesh : Stage::kObe, voxels, best) + prior_cost(*ws_, best);
-    if (c < chosen_cost) {
-      chosen_cost = c;
-      chosen = best;
-    }
   }
-  const Pose& best = chosen;
-  out = best;
-  evaluate_built(full ? Stage::kMesh : Stage::kObe, voxels, out, report);
-  report.iterations = iterations;
-  report.initialized = true;
+  s.iterations += lm;
+  set_mode(true, true);  // the tracking objective again
+  if (s.phase == kPhaseDone) {
+    s.active = false;
+    done = have_out = true;
+    out = s.chosen;
+    evaluate_built(final_stage, voxels, out, report);
+    report.iterations = lm;
+    report.initialized = true;
+    return {};
+  }
+  // Still searching: the best pose so far.
+  if (s.have_chosen) {
+    out = s.chosen;
+    have_out = true;
+  } else if (s.have_best) {
+    out = s.best;
+    have_out = true;
+  } else if (s.phase == kPhaseRefine || (s.phase == kPhaseScreen && s.index > 0 && s.keep_cost[0] < 1e300)) {
+    out = s.keep_pose[0];
+    have_out = true;
+  }
+  if (have_out) evaluate_built(final_stage, voxels, out, report);
+  report.iterations = lm;
+  report.searching = true;
+  report.lost = true;
   return {};
+}
+
+Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
+  if (!ws_) return make_error("fit", "", "initialize before init");
+  InitSearchState state;
+  search_begin(state, nullptr);
+  state.budgeted = false;
+  bool have_out = false, done = false;
+  return search_step(state, voxels, kUnlimited, out, have_out, done, report);
 }
 
 // --------------------------------------------------------- PostureTracker
@@ -215,12 +550,30 @@ Status PostureTracker::init(const body::BodyShape& shape, const FitConfig& confi
 void PostureTracker::reset() {
   have_previous_ = false;
   have_velocity_ = false;
+  have_last_good_ = false;
+  search_.active = false;
 }
 
 void PostureTracker::inject_pose(const Pose& wrong_pose) {
   previous_ = wrong_pose;
   have_previous_ = true;
   have_velocity_ = false;
+  // As if tracking had drifted there: that is also the last pose it trusted.
+  last_good_ = wrong_pose;
+  have_last_good_ = true;
+  search_.active = false;
+}
+
+Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int budget, Pose& out, FitReport& report) {
+  Pose candidate;
+  bool have_out = false, done = false;
+  if (auto st = fitter_.search_step(search_, voxels, budget, candidate, have_out, done, report); !st) return st;
+  if (have_out) {
+    out = candidate;
+  } else {
+    out = have_previous_ ? previous_ : candidate;  // the last tracked pose until the search has one
+  }
+  return {};
 }
 
 Status PostureTracker::track(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
@@ -249,7 +602,16 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
     return {};
   }
   const FitConfig& cfg = fitter_.config();
-  if (!have_previous_) {
+  const int budget = cfg.init_iterations_per_frame;
+  if (search_.active) {
+    // A budgeted (re)initialisation under way: advance it on this frame.
+    if (auto st = search_frame(voxels, budget, out, report); !st) return st;
+    if (report.searching) return {};  // the output holds; the tracking state waits for the result
+  } else if (!have_previous_ && budget > 0) {
+    fitter_.search_begin(search_, nullptr);
+    if (auto st = search_frame(voxels, budget, out, report); !st) return st;
+    if (report.searching) return {};
+  } else if (!have_previous_) {
     if (auto st = fitter_.initialize(voxels, out, report); !st) return st;
   } else {
     Pose start = previous_;
@@ -296,6 +658,23 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
     }
     if (cfg.arm_reseed_iterations > 0 && !report.lost) reseed_arms(voxels, out, report);
     if (cfg.leg_reseed_iterations > 0 && !report.lost) reseed_legs(voxels, out, report);
+    if (report.lost && budget > 0) {
+      // Loss detected: a budgeted search, begun on this frame with what the
+      // warm fit and its continuations left of the budget.
+      const int warm_iterations = report.iterations;
+      fitter_.search_begin(search_, have_last_good_ ? &last_good_ : nullptr);
+      if (previous_cost_per_residual_ > 0)
+        search_.seed_max_cost_per_residual = cfg.init_seed_accept_ratio * previous_cost_per_residual_;
+      if (auto st = search_frame(voxels, std::max(0, budget - warm_iterations), out, report); !st) return st;
+      report.iterations += warm_iterations;
+      report.lost = true;  // a loss was detected on this frame
+      if (report.searching) return {};
+      have_velocity_ = false;
+      before_previous_ = out;
+      previous_ = out;
+      have_previous_ = true;
+      return {};
+    }
     if (report.lost) {
       // Loss detected: re-initialise on this very frame, keep the better fit.
       Pose again;
@@ -322,6 +701,10 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
   previous_ = out;
   have_previous_ = true;
   if (report.initialized) have_velocity_ = false;
+  if (!report.lost) {
+    last_good_ = out;
+    have_last_good_ = true;
+  }
   return {};
 }
 

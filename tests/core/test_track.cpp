@@ -180,3 +180,106 @@ TEST_CASE("a warm fit that fails the loss test after a jump is continued before 
   // continuation and are recovered by it (7.4 / 7.1 mm).
   CHECK(recovered_by_continuation >= 1);
 }
+
+TEST_CASE("a budgeted re-initialisation ends within a bounded number of frames, within its budget, allocating nothing") {
+  // FitConfig::init_iterations_per_frame: the box cannot stall for a whole
+  // search (~700 LM iterations, 200-400 ms), so the search runs at most
+  // `budget` LM iterations per track() call and resumes on the next frames
+  // (the person keeps walking meanwhile) while the output holds.
+  const body::BodyShape shape = body::default_body_shape();
+  const int frames = 40;
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  for (int i = 0; i < frames; ++i) volumes.push_back(fit_test::exact_volume(shape, fit_test::walk_frame(i), 0.045));
+  const int induced_at = 14;
+  body::Pose wrong = fit_test::walk_frame(induced_at);
+  wrong[body::kRootX] += 1.5;
+  wrong[body::kPelvisRotation] += 2.0;
+  body::clamp_to_bounds(wrong);
+  for (bool seeds : {false, true}) {
+    fit::FitConfig cfg;
+    const int budget = 40;
+    cfg.init_iterations_per_frame = budget;
+    cfg.init_seed_last_pose = seeds;  // the cheap first stage from the last good pose
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(shape, cfg));
+    // Catch's assertions allocate: collect inside the measured loop, check after.
+    std::vector<body::Pose> outs(frames);
+    std::vector<fit::FitReport> reports(frames);
+    int failures = 0;
+    alloc::Scope scope;
+    for (int i = 0; i < frames; ++i) {
+      if (i == induced_at) tracker.inject_pose(wrong);
+      failures += tracker.track(volumes[i], outs[i], reports[i]) ? 0 : 1;
+    }
+    const auto allocations = scope.count();
+    INFO("seeds from the last good pose: " << seeds);
+    CHECK(failures == 0);
+    CHECK(alloc::hooks_installed());
+    CHECK(allocations == 0);
+    // Every call within the budget; the frame that detects the loss adds
+    // the warm fit and its continuations before the search (at most one LM
+    // call's worth over the budget is allowed anywhere).
+    int worst_iterations = 0;
+    for (int i = 0; i < frames; ++i) worst_iterations = std::max(worst_iterations, reports[i].iterations);
+    INFO("most LM iterations in one track() call: " << worst_iterations);
+    CHECK(worst_iterations <= budget + cfg.obe_iterations);
+    int searching_frames = 0;
+    for (int i = 0; i < frames; ++i)
+      if (reports[i].searching) {
+        ++searching_frames;
+        CHECK(reports[i].iterations <= budget);
+        CHECK(reports[i].lost);
+        CHECK_FALSE(reports[i].initialized);
+      }
+    // The first initialisation and the re-initialisation each end after a
+    // bounded number of frames (measured: docs/fitting.md), tracking the
+    // walk again to < 3 cm.
+    const auto search_end = [&](int from) {
+      int f = from;
+      while (f < frames && reports[f].searching) ++f;
+      return f;
+    };
+    const int first_end = search_end(0);
+    const int again_end = search_end(induced_at);
+    INFO("first search: frames 0-" << first_end << ", after the induced loss: frames " << induced_at << "-" << again_end);
+    CHECK(first_end > 0);  // a whole search does not fit in 40 iterations
+    CHECK(first_end <= 12);
+    CHECK(reports[first_end].initialized);
+    CHECK(first_end + 2 < induced_at);
+    CHECK(reports[induced_at].lost);
+    CHECK(again_end - induced_at <= 12);
+    if (!seeds) CHECK(again_end - induced_at >= 2);  // the whole search again
+    REQUIRE(again_end + 2 < frames);
+    CHECK(reports[again_end].initialized);
+    for (int i : {first_end, first_end + 1, again_end, again_end + 1, again_end + 2}) {
+      const double e = fit_test::posture_error(shape, fit_test::walk_frame(i), outs[i]);
+      INFO("frame " << i << ": " << e * 1000 << " mm");
+      CHECK(e < 0.03);
+      CHECK_FALSE(reports[i].searching);
+    }
+    CHECK_FALSE(reports[again_end + 1].lost);
+    CHECK_FALSE(tracker.searching());
+    CHECK(searching_frames == first_end + (again_end - induced_at));
+  }
+}
+
+TEST_CASE("with a budget larger than the whole search the budgeted initialisation is the one-frame search") {
+  // The state machine runs the same LM calls in the same order as
+  // initialize(); only the frame boundaries are new.
+  const body::BodyShape shape = body::default_body_shape();
+  const auto volume = fit_test::exact_volume(shape, fit_test::walk_frame(3), 0.045);
+  body::Pose out[2];
+  fit::FitReport report[2];
+  for (int k = 0; k < 2; ++k) {
+    fit::FitConfig cfg;
+    cfg.init_iterations_per_frame = k == 0 ? 0 : 1000000;
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(shape, cfg));
+    REQUIRE(tracker.track(volume, out[k], report[k]));
+    CHECK(report[k].initialized);
+    CHECK_FALSE(report[k].searching);
+  }
+  CHECK(report[0].iterations == report[1].iterations);
+  CHECK(report[0].cost == report[1].cost);
+  CHECK((out[0] - out[1]).cwiseAbs().maxCoeff() == 0.0);
+}

@@ -187,6 +187,12 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
         else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
         else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
+        else if (key == "init_seed_last_pose") fc.init_seed_last_pose = v != 0;
+        else if (key == "init_seed_accept_ratio") fc.init_seed_accept_ratio = v;
+        else if (key == "init_refresh_iterations") fc.init_refresh_iterations = static_cast<int>(v);
+        else if (key == "init_accept_early") fc.init_accept_early = v != 0;
+        else if (key == "init_axis_hypotheses") fc.init_axis_hypotheses = v != 0;
+        else if (key == "init_axis_skip_rad") fc.init_axis_skip_rad = v;
         else if (key == "init_iterations") fc.init_iterations = static_cast<int>(v);
         else if (key == "init_iterations_per_frame") fc.init_iterations_per_frame = static_cast<int>(v);
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);

@@ -128,6 +128,27 @@ struct FitConfig {
   // (report.searching) while the output holds the best pose so far;
   // 0 = the whole search on the one frame (the eval's default).
   int init_iterations_per_frame = 0;
+  // Budgeted search only (init_iterations_per_frame > 0): after a loss
+  // during tracking, first try starts seeded from the last good pose (its
+  // heading, heading + pi, legs swapped), accepted when one passes the loss
+  // test; and end the search after a pass whose result passes the loss
+  // test (the second, silhouette pass is then skipped). docs/fitting.md.
+  bool init_seed_last_pose = true;
+  // ... a seed is accepted when it passes the loss test and its D per
+  // residual is at most this factor times the last good frame's (the loss
+  // test alone accepts a body turned the wrong way round).
+  double init_seed_accept_ratio = 1.25;
+  // Budgeted search: a kept hypothesis fitted on an older frame is refitted
+  // on the current one for this many LM iterations before costs are
+  // compared (the limbs move between frames: a bare re-evaluation favours
+  // whatever was fitted last).
+  int init_refresh_iterations = 2;
+  bool init_accept_early = true;
+  // Whole-body orientations from the volume's principal axes (the body
+  // upside down or on its side), screened beside the standing hypotheses;
+  // those within init_axis_skip_rad of upright are left to the standing ones.
+  bool init_axis_hypotheses = false;
+  double init_axis_skip_rad = 0.5;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -183,6 +204,47 @@ struct FitReport {
 
 struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
 
+// State of a resumable automatic initialisation (PoseFitter::search_begin /
+// search_step): fixed size, no allocation, kept by the caller between
+// frames (PostureTracker does). Its fields are the fitter's business; read
+// `active`, `frames` and `iterations` only.
+struct InitSearchState {
+  static constexpr int kKeep = 3;        // hypotheses refined per pass
+  static constexpr int kMaxAxisHypotheses = 16;
+  bool active = false;                  // begun and not ended
+  bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
+  int frames = 0;                       // frames the search has run on
+  int iterations = 0;                   // LM iterations so far
+  // Where the search is: phase, pass (0 voxels alone, 1 with rays), job
+  // index in the phase, LM run within the job and its iterations left.
+  std::uint8_t phase = 0;
+  std::uint8_t pass = 0;
+  bool job_started = false;
+  int index = 0;
+  int stage = 0;
+  int remaining = 0;
+  int seeds = 0;                        // starts from the last good pose
+  double seed_max_cost_per_residual = 0;  // a seed's acceptance (0: the loss test alone)
+  int axis_hypotheses = 0;
+  double root_z = 0;                    // standing root height above the floor
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the last frame's voxels
+  std::array<Eigen::Matrix3d, kMaxAxisHypotheses> axis_world_R_pelvis{};
+  body::Pose seed = body::Pose::Zero();
+  body::Pose q = body::Pose::Zero();    // the job in progress
+  int q_frame = 0;                      // frame of its last LM iteration
+  std::array<body::Pose, kKeep> keep_pose{};
+  std::array<double, kKeep> keep_cost{};
+  std::array<int, kKeep> keep_frame{};  // frame (of `frames`) the cost was computed on
+  body::Pose best = body::Pose::Zero();
+  double best_cost = 0;
+  int best_frame = 0;
+  bool have_best = false;
+  body::Pose chosen = body::Pose::Zero();
+  double chosen_cost = 0;
+  int chosen_frame = 0;
+  bool have_chosen = false;
+};
+
 // Single-frame fitter: minimises D from a given start pose.
 class PoseFitter {
  public:
@@ -232,6 +294,20 @@ class PoseFitter {
   // Automatic initialisation: no start pose needed. Finds the person in the
   // volume and searches headings from a standing pose. No allocation.
   Status initialize(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  // The same search, resumable over frames (the real-time budget):
+  // search_begin() arms it (no work; `last_good`: a pose to try first, or
+  // null); each search_step() advances it by at most `budget` LM iterations
+  // on this frame's voxels (and rays; each cost evaluation counts as one
+  // iteration against the budget, not in report.iterations). Hypotheses
+  // continue on the newer frames (moved with the voxels' centroid); kept
+  // ones are re-evaluated on the current frame before costs are compared.
+  // `done` true: `out` is the result (report.initialized); else `out` is
+  // the best pose so far when `have_out` (report.searching, report.lost).
+  // initialize() = search_begin + search_step with an unlimited budget.
+  // No allocation.
+  void search_begin(InitSearchState& state, const body::Pose* last_good) const;
+  Status search_step(InitSearchState& state, std::span<const Eigen::Vector3f> voxels, int budget,
+                     body::Pose& out, bool& have_out, bool& done, FitReport& report);
 
   // Silhouette term. set_cameras() precomputes the viewing rays of the
   // sampled pixel grid of every camera (at start-up: allocates). Then per
@@ -272,6 +348,8 @@ class PostureTracker {
   void inject_pose(const body::Pose& wrong_pose);
   PoseFitter& fitter() { return fitter_; }
   bool tracking() const { return have_previous_; }
+  // A budgeted (re)initialisation is under way (FitConfig::init_iterations_per_frame).
+  bool searching() const { return search_.active; }
 
  private:
   void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
@@ -284,6 +362,11 @@ class PostureTracker {
   bool have_velocity_ = false;
   int reseed_turn_ = 0;
   double previous_cost_per_residual_ = 0;
+  // Budgeted (re)initialisation (init_iterations_per_frame > 0).
+  Status search_frame(std::span<const Eigen::Vector3f> voxels, int budget, body::Pose& out, FitReport& report);
+  InitSearchState search_;
+  body::Pose last_good_ = body::Pose::Zero();
+  bool have_last_good_ = false;
 };
 
 // Performer calibration (paper section 5.2): estimate shape parameters
