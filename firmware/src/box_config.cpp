@@ -57,6 +57,7 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   c.ring_depth = extras.ring_depth;
   if (extras.group_max_wait_ms > 0) c.group_max_wait_ms = extras.group_max_wait_ms;
   c.fit_silhouettes = extras.fit_silhouettes;
+  c.fit_init_iterations_per_frame = int(s.get_int("fit.init_iterations_per_frame"));
   return c;
 }
 

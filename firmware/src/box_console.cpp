@@ -34,6 +34,8 @@ std::string summary_line(const PipelineStatus& s) {
     line += fmt("  hip_l %5.1f knee_l %5.1f hip_r %5.1f knee_r %5.1f elbow_r %5.1f deg",
                 deg(s.pose[body::kHipLFlexion]), deg(s.pose[body::kKneeLFlexion]), deg(s.pose[body::kHipRFlexion]),
                 deg(s.pose[body::kKneeRFlexion]), deg(s.pose[body::kElbowRFlexion]));
+  else if ((s.state == BoxState::kTracking || s.state == BoxState::kDegraded) && s.searching)
+    line += "  (searching the person)";
   else if (s.state == BoxState::kTracking || s.state == BoxState::kDegraded)
     line += "  (no pose)";
   if (s.recording) line += "  REC";
@@ -45,6 +47,9 @@ std::string status_text(const PipelineStatus& s, const Pipeline& p) {
   t += fmt("state: %s (CAN tracking state %s)\r\n", box_state_name(s.state),
            std::string(can::tracking_state_name(s.tracking_state)).c_str());
   if (s.fault_reason[0]) t += fmt("fault: %s\r\n", s.fault_reason.data());
+  if (s.searching)
+    t += fmt("searching the person: a budgeted (re)initialisation is under way (%llu sets so far; no pose sent)\r\n",
+             static_cast<unsigned long long>(s.searching_sets));
   t += fmt("uptime: %.0f s\r\n", s.uptime_s);
   t += fmt("frame sets: %llu processed, %llu dropped (overrun), %llu incomplete, %llu late frames\r\n",
            static_cast<unsigned long long>(s.sets_processed), static_cast<unsigned long long>(s.sets_dropped),

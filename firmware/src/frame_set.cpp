@@ -136,6 +136,9 @@ Status FrameGrouper::init(FrameSetRing* ring, int cameras, std::int64_t frame_pe
   expected_mask_ = (cameras >= 32) ? 0xffffffffu : ((1u << cameras) - 1u);
   open_ = false;
   next_index_ = 0;
+  published_any_ = false;
+  last_reference_ns_ = 0;
+  last_present_mask_ = 0;
   stats_ = {};
   return {};
 }
@@ -172,6 +175,9 @@ void FrameGrouper::close_open_set(std::int64_t now_ns) {
   }
   ++stats_.sets;
   open_ = false;
+  published_any_ = true;
+  last_reference_ns_ = s.reference_ns;
+  last_present_mask_ = s.present_mask;
   ring_->publish();
 }
 
@@ -188,6 +194,18 @@ bool FrameGrouper::add(int camera, const hal::CameraFrame& frame, std::int64_t n
       return false;
     } else if (already) {
       ++stats_.duplicate_frames;
+      return false;
+    }
+  }
+  if (!open_ && published_any_ && t <= last_reference_ns_ + tolerance_ns_) {
+    // No set open, and the frame is not newer than the set published last:
+    // it belongs to that set (published, maybe already processed or
+    // skipped) or to an older one. Only a camera that was in that set may
+    // start the next one with a later timestamp (as a second frame of one
+    // camera closes an open set above); anything else is late.
+    const bool was_in_last = (last_present_mask_ >> camera) & 1u;
+    if (!(was_in_last && t > last_reference_ns_)) {
+      ++stats_.late_frames;
       return false;
     }
   }

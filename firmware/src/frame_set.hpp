@@ -21,6 +21,10 @@
 // dropped). A set closes when every expected camera is in, or `max_wait_ns`
 // after it opened (missing frames counted): it never waits forever. Lost
 // cameras are taken out of the expected mask so the others are not delayed.
+// Sets come out in strictly increasing reference time: with no set open, a
+// frame that belongs to the set published last (within its tolerance, from
+// a camera that set lacked) or is older than it is late too, never the
+// start of an older set.
 
 #include <array>
 #include <atomic>
@@ -152,6 +156,10 @@ class FrameGrouper {
   std::int64_t opened_at_ns_ = 0;
   std::int64_t min_ts_ = 0, max_ts_ = 0;
   std::uint64_t next_index_ = 0;
+  // The set published last: its reference time and cameras (ordering).
+  bool published_any_ = false;
+  std::int64_t last_reference_ns_ = 0;
+  std::uint32_t last_present_mask_ = 0;
   GrouperStats stats_;
 };
 

@@ -53,6 +53,9 @@ const char* kHelp =
     "  --sim-speed X         sim: run the virtual cameras X times faster than real time (default 1)\n"
     "  --sim-fault SPEC      sim: unplug a camera for a while: CAM:FROM_S:TO_S (e.g. 2:6:9); repeatable\n"
     "                        by commas (2:6:9,0:12:13)\n"
+    "  --sim-fault-from WHEN what the --sim-fault times count from: start (default: hullcapd running)\n"
+    "                        or tracking (the first time the box tracks: independent of how long\n"
+    "                        start-up and background learning took)\n"
     "  --cameras LIST        camera specs, comma separated, in rig order: v4l2:/dev/video0,/dev/video1,...\n"
     "                        | libcamera:0,... | replay:DIR?camera=0&rate=fast,... | virtual:0,...\n"
     "                        (default: from the settings camera.backend / camera.devices)\n"
@@ -68,6 +71,10 @@ const char* kHelp =
     "                        rt.processing_cpu, rt.capture_cpu, watchdog.device, watchdog.timeout_s,\n"
     "                        pipeline.ring_depth, pipeline.learn_frames, pipeline.group_max_wait_ms,\n"
     "                        fit.silhouettes = 0|1); a bad line is an error\n"
+    "                        fit.init_iterations_per_frame = N (0..10000, default 0; also a console\n"
+    "                        setting, after a restart): the person search after a loss (or at the\n"
+    "                        first set) runs at most N iterations per frame set and goes on over the\n"
+    "                        next sets (CAN state initializing, no pose); 0 = the whole search on one set\n"
     "  --state-dir DIR       configuration store (two slots, console `save`); loaded at boot before\n"
     "                        --config and the options below\n"
     "  --set KEY=VALUE       one setting (repeatable, comma-free values), after --config\n"
@@ -79,6 +86,9 @@ const char* kHelp =
     "\n"
     "Running:\n"
     "  --seconds N           run N seconds, then shut down cleanly (0 or absent: until SIGTERM / Ctrl-C)\n"
+    "  --offline             process recordings (replay cameras, best with rate=fast): no frame set is\n"
+    "                        dropped (the replay waits for the processing), and hullcapd stops cleanly\n"
+    "                        once every camera's recording has ended and its last set is processed\n"
     "  --quiet               no one-line-per-second summary\n"
     "  --log-level L         error|warning|info|debug (default info)\n"
     "  --rt-priority N       SCHED_FIFO priority of the processing thread (capture N+1); 0 = off\n"
@@ -111,7 +121,7 @@ struct Options {
   std::vector<std::string> sets;
   int baud = 0;
   double seconds = 0;
-  bool quiet = false, bench = false;
+  bool quiet = false, bench = false, offline = false, faults_from_tracking = false;
   std::string log_level;
   int rt_priority = -1, cpu = -2, capture_cpu = -2;
   double voxel_mm = 0;
@@ -166,6 +176,13 @@ int parse_args(int argc, char** argv, Options& o) {
     } else if (name == "--sim") o.sim = true;
     else if (name == "--quiet") o.quiet = true;
     else if (name == "--bench") o.bench = true;
+    else if (name == "--offline") o.offline = true;
+    else if (name == "--sim-fault-from") {
+      std::string v;
+      if (!need(v)) return usage("--sim-fault-from needs start or tracking");
+      if (v != "start" && v != "tracking") return usage("--sim-fault-from: '" + v + "' is not start or tracking");
+      o.faults_from_tracking = v == "tracking";
+    }
     else if (name == "--sequence") { if (!need(o.sequence)) return usage("--sequence needs a name"); }
     else if (name == "--sim-frames") { if ((rc = number(2, 100000, d))) return rc; o.sim_frames = int(d); }
     else if (name == "--sim-speed") { if ((rc = number(0.1, 100, d))) return rc; o.sim_speed = d; }
@@ -241,13 +258,13 @@ std::string trace_csv(const std::vector<fw::SetTrace>& trace) {
   std::string out =
       "index,reference_ms,wait_for_frames_ms,close_after_last_ms,acquired_ms,silhouettes_ms,carve_ms,fit_ms,"
       "can_ms,latency_ms,previous_done_ms,wait_started_ms,woke_ms,queued,cameras,voxels,fit_iterations,reinitialized,lost,valid,cpu_ms,"
-      "run_delay_ms,involuntary_switches,voluntary_switches,minor_faults,major_faults,cpu,steal_ticks\n";
+      "run_delay_ms,involuntary_switches,voluntary_switches,minor_faults,major_faults,cpu,steal_ticks,searching\n";
   char line[512];
   for (const auto& t : trace) {
     auto rel = [&](std::int64_t ns) { return ns ? double(ns - t.last_arrival_ns) * 1e-6 : 0.0; };
     auto dur = [&](std::int64_t a, std::int64_t b) { return a && b ? double(b - a) * 1e-6 : 0.0; };
     std::snprintf(line, sizeof line,
-                  "%llu,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%d,%d,%d,%d,%d,%d,%d,%.3f,%.3f,%d,%d,%d,%d,%d,%d\n",
+                  "%llu,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%d,%d,%d,%d,%d,%d,%d,%.3f,%.3f,%d,%d,%d,%d,%d,%d,%d\n",
                   static_cast<unsigned long long>(t.index), double(t.reference_ns) * 1e-6,
                   dur(t.first_arrival_ns, t.last_arrival_ns), rel(t.closed_ns), rel(t.acquired_ns),
                   dur(t.acquired_ns, t.silhouettes_ns), dur(t.silhouettes_ns, t.carve_ns), dur(t.carve_ns, t.fit_ns),
@@ -255,7 +272,8 @@ std::string trace_csv(const std::vector<fw::SetTrace>& trace) {
                   rel(t.wait_started_ns), rel(t.woke_ns),
                   t.queued, __builtin_popcount(t.present_mask), t.voxels, t.fit_iterations, t.reinitialized ? 1 : 0,
                   t.lost ? 1 : 0, t.valid ? 1 : 0, double(t.cpu_ns) * 1e-6, double(t.run_delay_ns) * 1e-6,
-                  t.involuntary_switches, t.voluntary_switches, t.minor_faults, t.major_faults, t.cpu, t.steal_ticks);
+                  t.involuntary_switches, t.voluntary_switches, t.minor_faults, t.major_faults, t.cpu, t.steal_ticks,
+                  t.searching ? 1 : 0);
     out += line;
   }
   return out;
@@ -427,6 +445,7 @@ int main(int argc, char** argv) {
     bus = bus ? hal::open_tee(std::move(bus), std::move(l.value())) : std::move(l.value());
   }
   if (o.bench || !o.json.empty()) cfg.latency_log_capacity = 1 << 20;
+  cfg.lossless = o.offline;
   if (!o.trace.empty()) cfg.trace_capacity = std::max(1000, int((o.seconds > 0 ? o.seconds : 600) * cfg.fps * 1.2) + 100);
 
   hal::Watchdog watchdog;
@@ -460,9 +479,30 @@ int main(int argc, char** argv) {
   };
 
   int exit_code = 0;
-  bool restart = true;
+  bool restart = true, restarted = false;
   while (restart && !g_stop) {
     restart = false;
+    if (restarted) {
+      // Console `restart`: settings marked "takes effect after restart"
+      // (voxel_mm, fit.init_iterations_per_frame, ...) apply now. What the
+      // command line and the sim board decided stays.
+      fw::PipelineConfig fresh = fw::pipeline_config_from(running, extras);
+      fresh.cameras = cfg.cameras;
+      if (!o.sim && o.cameras.empty()) {
+        if (auto specs = fw::camera_specs_from(running); specs.ok()) fresh.cameras = *specs;
+        else HLOG(Config, Warning, "%s (cameras kept)", specs.error().text().c_str());
+      }
+      if (o.sim || !o.calibration.empty()) fresh.calibration_path = cfg.calibration_path;
+      if (o.sim) {
+        fresh.fps = cfg.fps;
+        fresh.learn_frames = cfg.learn_frames;
+      }
+      fresh.latency_log_capacity = cfg.latency_log_capacity;
+      fresh.lossless = cfg.lossless;
+      fresh.trace_capacity = cfg.trace_capacity;
+      cfg = fresh;
+    }
+    restarted = true;
     if (feed && feed->clock_started()) {
       // A restart learns the background again: the sim's performer leaves.
       std::uint64_t frame = std::uint64_t(std::max<std::int64_t>(0, feed->frame_at(hal::monotonic_ns()))) + 2;
@@ -501,13 +541,21 @@ int main(int argc, char** argv) {
     const std::int64_t t0 = hal::monotonic_ns();
     std::int64_t next_summary = t0 + 1'000'000'000;
     fw::BoxState last_state = box.state();
+    std::int64_t tracking_since_ns = 0;  // --sim-fault-from tracking
     while (!g_stop) {
       std::int64_t now = hal::monotonic_ns();
       double elapsed = double(now - t0) * 1e-9;
       if (o.seconds > 0 && elapsed >= o.seconds) break;
-      if (feed)
+      if (o.offline && box.input_finished()) {
+        HLOG(System, Info, "offline: every recording has ended and is processed; stopping");
+        break;
+      }
+      if (tracking_since_ns == 0 && box.state() == fw::BoxState::kTracking) tracking_since_ns = now;
+      const double fault_clock =
+          !o.faults_from_tracking ? elapsed : tracking_since_ns ? double(now - tracking_since_ns) * 1e-9 : -1.0;
+      if (feed && fault_clock >= 0)
         for (const auto& f : o.faults) {
-          bool unplug = elapsed >= f.from_s && elapsed < f.to_s;
+          bool unplug = fault_clock >= f.from_s && fault_clock < f.to_s;
           if (unplug != feed->unplugged(f.camera)) {
             HLOG(System, Info, "sim: camera %d %s", f.camera, unplug ? "unplugged" : "plugged back");
             feed->set_unplugged(f.camera, unplug);

@@ -132,8 +132,11 @@ can::TrackingState Pipeline::tracking_state_for(BoxState s) const {
     case BoxState::kLearnBackground: return can::TrackingState::kLearningBackground;
     case BoxState::kTracking: return tracking_lost_ ? can::TrackingState::kLost : can::TrackingState::kTracking;
     case BoxState::kDegraded: return can::TrackingState::kDegraded;
-    case BoxState::kFault:
-    case BoxState::kStopped: return can::TrackingState::kFault;
+    case BoxState::kFault: return can::TrackingState::kFault;
+    // A clean stop is not a fault: no "stopped" value exists in the DBC's
+    // tracking states, so BOOT (the pipeline not running); the last
+    // heartbeat's node state STOPPED (CANopen 0x04) tells it from a boot.
+    case BoxState::kStopped: return can::TrackingState::kBoot;
   }
   return can::TrackingState::kFault;
 }
@@ -148,6 +151,12 @@ void Pipeline::send_event(can::EventCode code, std::uint8_t arg, std::uint32_t d
   can::CanFrame f;
   can::encode_event(config_.can, ev, f);
   bus_->send(f);
+}
+
+void Pipeline::send_pending_events() {
+  if (record_started_pending_.exchange(false)) send_event(can::EventCode::kRecordingStarted, 0, 0);
+  if (record_stopped_pending_.exchange(false))
+    send_event(can::EventCode::kRecordingStopped, 0, record_stopped_count_.load());
 }
 
 void Pipeline::transition(BoxState to, const char* why) {
@@ -228,6 +237,9 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   fc.mode = config.fit_mode;
   fc.obe_iterations = config.obe_iterations;
   fc.max_voxels = int(std::min<std::size_t>(carver_.recommended_capacity(), 65536));
+  fc.init_iterations_per_frame = config.fit_init_iterations_per_frame;
+  if (config.fit_init_iterations_per_frame < 0)
+    return fail(make_error("configuration", "fit.init_iterations_per_frame", "expected >= 0"));
   if (auto st = tracker_.init(body::default_body_shape(), fc); !st.ok()) return fail(st.error());
   if (config.fit_silhouettes) {
     if (auto st = tracker_.set_cameras(rig_.cameras); !st.ok()) return fail(st.error());
@@ -240,7 +252,11 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
     masks_[std::size_t(k)].reset(w, h, 0);
     mask_views_[std::size_t(k)] = ConstMaskView{masks_[std::size_t(k)].data(), w, h, w};
   }
-  if (auto st = ring_.init(config.ring_depth, camera_count_, sizes); !st.ok()) return fail(st.error());
+  // Lossless: the capture thread keeps two sets of room (a pass may close
+  // two sets), so the ring needs a few.
+  const int ring_depth = config.lossless ? std::max(config.ring_depth, 4) : config.ring_depth;
+  if (auto st = ring_.init(ring_depth, camera_count_, sizes); !st.ok()) return fail(st.error());
+  inputs_ended_ = input_finished_ = false;
   if (auto st = record_ring_.init(4, camera_count_, sizes); !st.ok()) return fail(st.error());
   latency_log_.clear();
   if (config.latency_log_capacity > 0) latency_log_.reserve(std::size_t(config.latency_log_capacity));
@@ -351,6 +367,10 @@ Status Pipeline::start() {
 }
 
 void Pipeline::stop() {
+  if (!running_.load()) return;
+  // A recording in progress is finished first (every queued set written,
+  // the exact count in the RecordingStopped event), while the threads run.
+  if (recording_.load()) (void)record_stop();
   if (!running_.exchange(false)) return;
   stop_ = true;
   signal_sets_ready();
@@ -359,6 +379,7 @@ void Pipeline::stop() {
   if (processing_thread_.joinable()) processing_thread_.join();
   if (recorder_thread_.joinable()) recorder_thread_.join();
   for (auto& cam : cameras_) cam->stop();
+  send_pending_events();  // the processing thread has ended: this thread owns the bus now
   if (state_ != BoxState::kFault) transition(BoxState::kStopped, "shutdown");
   if (bus_) {
     can::Heartbeat hb;
@@ -377,6 +398,8 @@ void Pipeline::request_background() { background_requested_ = true; }
 Status Pipeline::record_start(const std::string& dir) {
   if (!calibration_ok_) return make_error("record", "", "the box has no working configuration");
   if (recording_) return make_error("record", "", "already recording to " + std::string(record_dir_.data()));
+  if (recorded_sets_.load() + record_dropped_.load() < record_pushed_.load())
+    return make_error("record", "", "still writing the previous recording; try again");
   for (int k = 0; k < camera_count_; ++k)
     if (auto st = hal::make_directories(dir + "/cam" + std::to_string(k)); !st.ok()) return st;
   char info[128];
@@ -385,17 +408,41 @@ Status Pipeline::record_start(const std::string& dir) {
   if (auto st = hal::write_file_atomic(dir + "/recording.txt", info); !st.ok()) return st;
   copy_text(record_dir_, dir.c_str());
   record_frame_ = 0;
+  recorded_at_start_ = recorded_sets_.load();
   recording_ = true;
   HLOG(Pipeline, Info, "recording started: %s", dir.c_str());
-  send_event(can::EventCode::kRecordingStarted, 0, 0);
+  if (running_.load()) record_started_pending_ = true;  // sent by the processing thread
+  else send_event(can::EventCode::kRecordingStarted, 0, 0);
   return {};
 }
 
 Status Pipeline::record_stop() {
   if (!recording_.exchange(false)) return make_error("record", "", "not recording");
-  HLOG(Pipeline, Info, "recording stopped: %llu frame sets in %s", static_cast<unsigned long long>(recorded_sets_.load()),
-       record_dir_.data());
-  send_event(can::EventCode::kRecordingStopped, 0, std::uint32_t(recorded_sets_.load()));
+  // The processing thread may be handing a set over right now (it saw
+  // recording_ still on): wait until it is out (seq_cst flags, Dekker
+  // style: either it sees recording_ off or we see it inside). A copy of
+  // one set: well under a millisecond, bounded anyway.
+  std::int64_t deadline = hal::monotonic_ns() + 2'000'000'000;
+  while (record_pushing_.load() && hal::monotonic_ns() < deadline) hal::sleep_for_ns(100'000);
+  // Then the recorder writes what it was given; each set is written or
+  // was dropped (its ring full). The count is final when both add up.
+  const std::uint64_t pushed = record_pushed_.load();
+  deadline = hal::monotonic_ns() + 10'000'000'000;
+  bool drained = false;
+  while (!(drained = recorded_sets_.load() + record_dropped_.load() >= pushed) && hal::monotonic_ns() < deadline &&
+         recorder_thread_.joinable())
+    hal::sleep_for_ns(2'000'000);
+  const std::uint64_t written = recorded_sets_.load() - recorded_at_start_;
+  last_recording_sets_ = written;
+  if (drained)
+    HLOG(Pipeline, Info, "recording stopped: %llu frame sets in %s", static_cast<unsigned long long>(written),
+         record_dir_.data());
+  else
+    HLOG(Pipeline, Warning, "recording stopped: %llu frame sets in %s so far, the recorder is still writing",
+         static_cast<unsigned long long>(written), record_dir_.data());
+  record_stopped_count_ = std::uint32_t(std::min<std::uint64_t>(written, 0xffffffffu));
+  if (running_.load()) record_stopped_pending_ = true;  // sent by the processing thread (or stop())
+  else send_event(can::EventCode::kRecordingStopped, 0, record_stopped_count_.load());
   return {};
 }
 
@@ -435,8 +482,17 @@ void Pipeline::capture_loop() {
   const std::int64_t stall_ns = std::int64_t(config_.camera_stall_ms) * 1'000'000;
   while (!stop_.load(std::memory_order_relaxed)) {
     std::int64_t now = hal::monotonic_ns();
+    if (config_.lossless && ring_.queued() > ring_.depth() - 2) {
+      // Offline: wait for the processing instead of dropping a set. The
+      // cameras are not read meanwhile, which is not a stall; no set is
+      // closed by its wait either (its frames are there, just not read).
+      last_frame_ns.fill(now);
+      signal_sets_ready();
+      hal::sleep_for_ns(200'000);
+      continue;
+    }
     bool any = false;
-    int pollable = 0, streaming = 0;
+    int pollable = 0, streaming = 0, ended = 0;
     for (int k = 0; k < camera_count_; ++k) {
       auto& cam = *cameras_[std::size_t(k)];
       const std::size_t ki = std::size_t(k);
@@ -494,6 +550,7 @@ void Pipeline::capture_loop() {
         }
       }
       hal::CameraState now_state = cam.state();
+      if (now_state == hal::CameraState::kEnded) ++ended;
       if (now_state != camera_state_[ki].load()) {
         camera_state_[ki] = now_state;
         camera_event_pending_[ki] = true;
@@ -507,6 +564,14 @@ void Pipeline::capture_loop() {
     now = hal::monotonic_ns();
     grouper_.poll(now);
     std::uint64_t published = ring_.published();
+    if (ended == camera_count_ && !inputs_ended_.load()) {
+      grouper_.flush();  // nothing will join the open set any more
+      inputs_ended_ = true;  // after the last publish: the processing thread checks the ring after this
+      HLOG(Pipeline, Info, "every camera's input has ended (%llu frame sets grouped)",
+           static_cast<unsigned long long>(ring_.published()));
+      published = ring_.published();
+      notified = ~published;
+    }
     if (published != notified) {
       signal_sets_ready();
       notified = published;
@@ -632,6 +697,7 @@ void Pipeline::processing_loop() {
       (void)n;
     }
     std::int64_t now = hal::monotonic_ns();
+    send_pending_events();
     // Camera state changes seen by the capture thread -> events, state.
     for (int k = 0; k < camera_count_; ++k) {
       if (!camera_event_pending_[std::size_t(k)].exchange(false)) continue;
@@ -649,9 +715,15 @@ void Pipeline::processing_loop() {
       transition(BoxState::kLearnBackground, "background learning requested");
     }
     if (calibration_ok_) {
-      const FrameSet* set = config_.skip_stale_sets ? ring_.acquire_newest() : ring_.acquire();
+      const bool ended = inputs_ended_.load();
+      const FrameSet* set = config_.skip_stale_sets && !config_.lossless ? ring_.acquire_newest() : ring_.acquire();
       if (set) process_set(*set);
       ring_.release();
+      if (ended && ring_.queued() == 0 && !input_finished_.load()) {
+        input_finished_ = true;
+        HLOG(Pipeline, Info, "the last frame set of the input is processed (%llu in all)",
+             static_cast<unsigned long long>(sets_processed_.load()));
+      }
     }
     now = hal::monotonic_ns();
     if (now - last_heartbeat_ns_ >= 1'000'000'000) send_heartbeat(now);
@@ -686,6 +758,10 @@ void Pipeline::process_set(const FrameSet& set) {
     }
     if (stalled) streaming &= ~(1u << k);
   }
+  // A finite recording that has ended still delivered the frames of the
+  // sets queued before its end: those frames count (offline replay).
+  for (int k = 0; k < camera_count_; ++k)
+    if (set.has(k) && camera_state_[std::size_t(k)].load() == hal::CameraState::kEnded) streaming |= 1u << k;
   BoxState s = state_.load();
 
   if (s == BoxState::kFault) {
@@ -739,7 +815,7 @@ void Pipeline::process_set(const FrameSet& set) {
   if (want != s) transition(want, want == BoxState::kDegraded ? "a camera is missing" : "all cameras back");
 
   fit::FitReport report;
-  bool valid = false;
+  bool valid = false, searching = false;
   if (popcount(usable) >= std::max(2, config_.min_cameras)) {
     sets_without_cameras_ = 0;
     CarveStats cs;
@@ -754,10 +830,14 @@ void Pipeline::process_set(const FrameSet& set) {
         input.cameras = usable;
       }
       Status tracked = tracker_.track(input, pose_, report);
-      valid = tracked.ok() && !report.lost;
+      searching = tracked.ok() && report.searching;
+      valid = tracked.ok() && !report.lost && !report.searching;
     }
     t_fit = hal::monotonic_ns();
-    if (!valid && !tracking_lost_) {
+    if (searching) {
+      // A budgeted search for the person is under way: neither lost nor
+      // found yet; the sets go out as INITIALIZING without a pose.
+    } else if (!valid && !tracking_lost_) {
       tracking_lost_ = true;
       HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f, silhouette rays missed %.3f of %d)",
            voxels_.size(), report.rms_m * 1000, report.coverage, report.silhouette_missed, report.silhouette_rays);
@@ -777,7 +857,8 @@ void Pipeline::process_set(const FrameSet& set) {
   can::PoseSample sample;
   sample.frame_counter = frame_counter_;
   sample.timestamp_us = std::uint64_t(set.reference_ns / 1000);
-  sample.state = report.initialized && valid ? can::TrackingState::kInitializing : tracking_state_for(state_.load());
+  sample.state = searching || (report.initialized && valid) ? can::TrackingState::kInitializing
+                                                            : tracking_state_for(state_.load());
   sample.fit_quality = valid ? std::clamp(report.coverage, 0.0, 1.0) : 0.0;
   sample.cameras_ok = std::uint8_t(usable & 0xff);
   sample.pose = pose_;
@@ -809,7 +890,10 @@ void Pipeline::process_set(const FrameSet& set) {
   window_count_ = std::min(window_count_ + 1, kWindow);
   sets_processed_.fetch_add(1, std::memory_order_relaxed);
 
-  if (recording_.load(std::memory_order_relaxed)) {
+  // Hand-over to the recorder; record_pushing_ lets record_stop() know
+  // when no hand-over is in flight (both flags seq_cst).
+  record_pushing_.store(true);
+  if (recording_.load()) {
     FrameSet& r = record_ring_.producer_set();
     r.index = set.index;
     r.reference_ns = set.reference_ns;
@@ -819,8 +903,10 @@ void Pipeline::process_set(const FrameSet& set) {
     std::uint64_t before = record_ring_.dropped();
     record_ring_.publish();
     if (record_ring_.dropped() != before) record_dropped_.fetch_add(1);
+    record_pushed_.fetch_add(1);
     record_ready_.release();
   }
+  record_pushing_.store(false);
   if (on_processed_) on_processed_(on_processed_user_, set, pose_, valid);
 
   SetTrace tr;
@@ -855,6 +941,7 @@ void Pipeline::process_set(const FrameSet& set) {
     tr.reinitialized = report.initialized;
     tr.lost = report.lost;
     tr.valid = valid;
+    tr.searching = searching;
   }
   std::lock_guard<std::mutex> lock(status_mutex_);
   if (int(latency_log_.size()) < config_.latency_log_capacity) latency_log_.push_back(latency_ms);
@@ -864,6 +951,8 @@ void Pipeline::process_set(const FrameSet& set) {
   status_.fit_rms_mm = report.rms_m * 1000.0;
   status_.fit_coverage = report.coverage;
   status_.pose_valid = valid;
+  status_.searching = searching;
+  if (searching) ++status_.searching_sets;
   status_.pose = pose_;
   status_.pose_timestamp_ns = set.reference_ns;
   status_.cameras_ok = usable;

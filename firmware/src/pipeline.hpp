@@ -19,6 +19,12 @@
 //   kLearnBackground when cameras come back (not after a calibration error).
 //   kDegraded: a camera is lost; carving runs with the others and the status
 //   frame's cameras-OK mask shows which.
+//   kStopped: a clean stop (SIGTERM, --seconds, console `restart`). The CAN
+//   tracking state has no "stopped" value (the DBC's VAL_ table is the
+//   contract), so a clean stop is sent as tracking state BOOT (0: the
+//   pipeline is not running, as before it started) followed by a last
+//   heartbeat with the CANopen node state STOPPED (0x04); FAULT is kept for
+//   real faults.
 //
 // Threads: capture (dequeues every camera, groups frames into sets, copies
 // them into the fixed FrameSetRing, requeues the driver buffers at once)
@@ -77,6 +83,11 @@ struct PipelineConfig {
   // of foreground pixels must hit the model: docs/fitting.md); false = the
   // voxels alone (the paper's distance function).
   bool fit_silhouettes = true;
+  // Budgeted (re)initialisation (fit::FitConfig::init_iterations_per_frame):
+  // at most this many LM iterations of the person search per frame set, the
+  // search going on over the next sets (CAN state INITIALIZING, no pose);
+  // 0 = the whole search on one set (setting fit.init_iterations_per_frame).
+  int fit_init_iterations_per_frame = 0;
   int learn_frames = 50;                  // empty frame sets for the background
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
@@ -85,6 +96,12 @@ struct PipelineConfig {
   // newest and skip the older ones (counted as dropped), for latency; false
   // = every queued set in order (tests that must not depend on keeping up).
   bool skip_stale_sets = true;
+  // Offline processing of recordings (replay cameras at rate=fast): never
+  // drop a frame set; the capture thread waits for room in the ring instead
+  // (so the replay runs exactly as fast as the processing), and every set
+  // is processed in order. Never for live cameras (they would overflow
+  // their driver pools). hullcapd --offline.
+  bool lossless = false;
   double group_tolerance_ms = 0;          // 0 = half a frame period
   double group_max_wait_ms = 0;           // 0 = one frame period
   int min_cameras = 2;                    // fewer usable cameras: no carving (fault after a while)
@@ -150,7 +167,7 @@ struct SetTrace {
   // Hypervisor steal on that CPU (/proc/stat, 10 ms ticks) from the wait's
   // start (or the acquire) to the CAN write: time the VM's CPU was not running.
   std::int32_t steal_ticks = 0;
-  bool reinitialized = false, lost = false, valid = false;
+  bool reinitialized = false, lost = false, valid = false, searching = false;
 };
 
 struct PipelineStatus {
@@ -176,6 +193,10 @@ struct PipelineStatus {
   std::uint64_t can_cycles = 0;
   std::uint64_t can_dropped = 0;
   bool pose_valid = false;
+  // A budgeted (re)initialisation is under way (fit::FitReport::searching):
+  // the box is looking for the person over several sets; no pose is sent.
+  bool searching = false;
+  std::uint64_t searching_sets = 0;         // sets processed while searching, since boot
   body::Pose pose = body::Pose::Zero();
   std::int64_t pose_timestamp_ns = 0;
   int background_learned_sets = 0;
@@ -205,7 +226,12 @@ class Pipeline {
   // Console / operator actions (thread-safe).
   void request_background();                  // learn again (the scene must be empty)
   Status record_start(const std::string& dir);
+  // Stops the recording and returns once the recorder has written (or
+  // dropped) every set handed to it (bounded wait); the RecordingStopped
+  // event then carries the exact number of sets written.
   Status record_stop();
+  // Sets written by the last finished recording (record_stop()).
+  std::uint64_t last_recording_sets() const { return last_recording_sets_.load(); }
 
   BoxState state() const { return state_.load(); }
   void snapshot(PipelineStatus& out) const;
@@ -219,6 +245,10 @@ class Pipeline {
   double processing_cpu_seconds() const { return processing_cpu_s_.load(); }
   double capture_cpu_seconds() const { return capture_cpu_s_.load(); }
   std::uint64_t sets_processed() const { return sets_processed_.load(); }
+  // Every camera's input has ended (finite replays) and every set grouped
+  // from it has been processed: nothing more will come (hullcapd --offline
+  // stops then).
+  bool input_finished() const { return input_finished_.load(); }
   // Frame sets the capture thread grouped and queued (processed or dropped).
   std::uint64_t sets_captured() const { return ring_.published(); }
   // Test hook: called by the processing thread after each processed set
@@ -242,6 +272,9 @@ class Pipeline {
   void transition(BoxState to, const char* why);
   void fault(const char* why);
   void send_event(can::EventCode code, std::uint8_t arg, std::uint32_t detail);
+  // Events asked for by other threads (console), sent by the processing
+  // thread (the only one writing to the bus while it runs) or by stop().
+  void send_pending_events();
   void send_heartbeat(std::int64_t now_ns);
   void update_second_stats(std::int64_t now_ns);
   void apply_thread_policy(int cpu, int priority, const char* name);
@@ -292,6 +325,7 @@ class Pipeline {
   std::atomic<bool> running_{false};
   std::atomic<bool> stop_{false};
   std::atomic<bool> background_requested_{false};
+  std::atomic<bool> inputs_ended_{false}, input_finished_{false};
   std::atomic<BoxState> state_{BoxState::kBoot};
   std::int64_t boot_ns_ = 0;
 
@@ -300,6 +334,14 @@ class Pipeline {
   std::counting_semaphore<1 << 20> record_ready_{0};
   std::atomic<bool> recording_{false};
   std::atomic<std::uint64_t> recorded_sets_{0}, record_dropped_{0};
+  // Sets handed to the recorder (written + dropped = pushed when drained),
+  // and the processing thread inside its hand-over (record_stop() waits it out).
+  std::atomic<std::uint64_t> record_pushed_{0};
+  std::atomic<bool> record_pushing_{false};
+  std::uint64_t recorded_at_start_ = 0;
+  std::atomic<std::uint64_t> last_recording_sets_{0};
+  std::atomic<bool> record_started_pending_{false}, record_stopped_pending_{false};
+  std::atomic<std::uint32_t> record_stopped_count_{0};
   std::array<char, 160> record_dir_{};
   std::uint64_t record_frame_ = 0;
 

@@ -58,3 +58,30 @@ TEST_CASE("config file: a bad line is named, and nothing is changed") {
   CHECK(st2.error().text().find("line 2") != std::string::npos);
   CHECK(settings == settings_before);
 }
+
+TEST_CASE("fit.init_iterations_per_frame: default 0, from a config file and the console's set, validated") {
+  fw::Settings settings;
+  fw::BoxExtras extras;
+  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 0);
+  const fw::SettingSpec* spec = fw::find_setting("fit.init_iterations_per_frame");
+  REQUIRE(spec);
+  CHECK(spec->restart);  // the tracker is sized at init: takes effect after restart
+  CHECK(fw::describe_range(*spec) == "int 0..10000");
+  REQUIRE(fw::apply_config_text("fit.init_iterations_per_frame = 40\n", "box.conf", settings, extras).ok());
+  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 40);
+  // What the console's `set` calls.
+  REQUIRE(settings.set("fit.init_iterations_per_frame", "25").ok());
+  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 25);
+  for (const char* bad : {"-1", "10001", "many", "2.5"}) {
+    const fw::Settings before = settings;
+    auto st = settings.set("fit.init_iterations_per_frame", bad);
+    CHECK_FALSE(st.ok());
+    CHECK(st.error().text().find("fit.init_iterations_per_frame") != std::string::npos);
+    CHECK(settings == before);
+  }
+  auto st = fw::apply_config_text("fit.init_iterations_per_frame = 20000\n", "box.conf", settings, extras);
+  REQUIRE_FALSE(st.ok());
+  CHECK(st.error().text().find("box.conf") != std::string::npos);
+  CHECK(st.error().text().find("line 1") != std::string::npos);
+  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 25);
+}

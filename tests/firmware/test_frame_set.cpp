@@ -1,8 +1,11 @@
 // Frame-set ring (drop oldest, never block) and timestamp grouping.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <atomic>
+#include <cstdio>
 #include <cstring>
+#include <random>
 #include <thread>
 #include <vector>
 
@@ -249,6 +252,115 @@ TEST_CASE("grouper: a lost camera taken out of the expected mask does not delay 
   CHECK(g.stats().sets == 1);  // complete without camera 1
   CHECK(g.stats().complete_sets == 1);
   CHECK(g.stats().missing[1] == 0);
+}
+
+TEST_CASE("grouper: sets come out in increasing time, a late frame of a published set is counted and never makes a set") {
+  FrameSetRing ring;
+  REQUIRE(ring.init(8, 3, sizes(3)).ok());
+  FrameGrouper g;
+  REQUIRE(g.init(&ring, 3, kPeriod).ok());
+  FakeFrame f[3];
+  std::vector<std::int64_t> references;
+  auto drain = [&] {
+    while (const FrameSet* s = ring.acquire()) references.push_back(s->reference_ns);
+    ring.release();
+  };
+  const std::int64_t t = 20'000'000'000;
+  // Camera 2 is away: a set of cameras 0 and 1 at t is complete and published.
+  g.set_expected(0b011);
+  REQUIRE(g.add(0, f[0].frame(t, 1), t));
+  REQUIRE(g.add(1, f[1].frame(t, 1), t + 1'000'000));
+  drain();
+  REQUIRE(references.size() == 1);
+  // Camera 2 comes back and first hands over its backlog: a frame one period
+  // older than the published set, then one of the published set's time.
+  g.set_expected(0b111);
+  CHECK_FALSE(g.add(2, f[2].frame(t - kPeriod, 2), t + 2'000'000));
+  CHECK_FALSE(g.add(2, f[2].frame(t + 3'000'000, 2), t + 3'000'000));  // within the published set's tolerance
+  CHECK(g.stats().late_frames == 2);
+  CHECK_FALSE(g.open());
+  g.poll(t + 10 * kPeriod);
+  drain();
+  CHECK(references.size() == 1);  // no set older than (or as old as) the published one
+  // A set closed by its wait; the missing camera's frame arrives afterwards.
+  const std::int64_t t2 = t + kPeriod;
+  REQUIRE(g.add(0, f[0].frame(t2, 1), t2));
+  REQUIRE(g.add(1, f[1].frame(t2, 1), t2));
+  g.poll(t2 + kPeriod + 1);
+  drain();
+  REQUIRE(references.size() == 2);
+  CHECK_FALSE(g.add(2, f[2].frame(t2, 2), t2 + kPeriod + 2));
+  CHECK(g.stats().late_frames == 3);
+  // A camera that was in the last set may open the next one slightly later
+  // (as a second frame of one camera closes an open set).
+  REQUIRE(g.add(0, f[0].frame(t2 + 15'000'000, 1), t2 + kPeriod + 3));
+  CHECK(g.open());
+  // Then normal sets again, in order.
+  const std::int64_t t3 = t2 + 2 * kPeriod;
+  for (int k = 0; k < 3; ++k) REQUIRE(g.add(k, f[k].frame(t3, 3), t3 + 1000 * k));
+  drain();
+  REQUIRE(references.size() == 4);
+  for (std::size_t i = 1; i < references.size(); ++i) CHECK(references[i] > references[i - 1]);
+}
+
+TEST_CASE("grouper under random arrival delays: strictly increasing sets, every frame in a set or counted") {
+  // Three cameras, each delivering its frames in order but with random
+  // delays up to 2.5 periods (a loaded capture thread, a camera with a
+  // backlog after a reconnect): the sets that come out never go back in
+  // time, and no frame is lost without being counted.
+  FrameSetRing ring;
+  REQUIRE(ring.init(8, 3, sizes(3)).ok());
+  FrameGrouper g;
+  REQUIRE(g.init(&ring, 3, kPeriod).ok());
+  FakeFrame f[3];
+  std::mt19937 rng(12345);
+  std::uniform_int_distribution<std::int64_t> delay(0, 5 * kPeriod / 2);
+  std::uniform_int_distribution<int> jitter(-3'000'000, 3'000'000);
+  struct Arrival {
+    std::int64_t at, t;
+    int camera;
+  };
+  std::vector<Arrival> arrivals;
+  const std::int64_t t0 = 30'000'000'000;
+  const int frames = 3000;
+  for (int k = 0; k < 3; ++k) {
+    std::int64_t previous = 0;
+    for (int n = 0; n < frames; ++n) {
+      const std::int64_t t = t0 + n * kPeriod + jitter(rng);
+      const std::int64_t at = std::max(previous, t + (n % 97 < 90 ? delay(rng) / 8 : delay(rng)));
+      arrivals.push_back({at, t, k});
+      previous = at;
+    }
+  }
+  std::stable_sort(arrivals.begin(), arrivals.end(), [](const Arrival& a, const Arrival& b) { return a.at < b.at; });
+  std::int64_t last_reference = 0;
+  std::uint64_t sets = 0, framed = 0, out_of_order = 0;
+  auto drain = [&] {
+    while (const FrameSet* s = ring.acquire()) {
+      if (sets > 0 && s->reference_ns <= last_reference) ++out_of_order;
+      last_reference = s->reference_ns;
+      ++sets;
+      framed += std::uint64_t(__builtin_popcount(s->present_mask));
+    }
+    ring.release();
+  };
+  for (const auto& a : arrivals) {
+    g.add(a.camera, f[a.camera].frame(a.t, 1), a.at);
+    g.poll(a.at);
+    drain();
+  }
+  g.flush();
+  drain();
+  const auto& st = g.stats();
+  std::printf("random delays: %llu sets (%llu complete), %llu frames in sets, %llu late, %llu duplicate of %d\n",
+              static_cast<unsigned long long>(sets), static_cast<unsigned long long>(st.complete_sets),
+              static_cast<unsigned long long>(framed), static_cast<unsigned long long>(st.late_frames),
+              static_cast<unsigned long long>(st.duplicate_frames), 3 * frames);
+  CHECK(out_of_order == 0);
+  CHECK(sets == st.sets);
+  CHECK(framed + st.late_frames + st.duplicate_frames == std::uint64_t(3 * frames));
+  CHECK(st.late_frames > 0);         // the delays did make frames late
+  CHECK(sets > std::uint64_t(frames / 2));  // and most periods still made a set
 }
 
 TEST_CASE("ring and grouper reject bad sizes at configuration time") {

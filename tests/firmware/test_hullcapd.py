@@ -129,6 +129,15 @@ check(len(beats) >= 1 and beats[-1].data[0] == 0x04, "SIGTERM: the last heartbea
 state_events = [m for m in msgs if m.arbitration_id == EVENT and m.data[0] == 9]
 check(len(state_events) >= 4 and state_events[-1].data[4] == 3,
       "SIGTERM: the last state-change event leaves tracking (detail 3)")
+# A clean stop is not a fault: tracking state BOOT (0) in the last state
+# change and the last heartbeat (the DBC has no "stopped" tracking state;
+# node state STOPPED says it), FAULT (6) nowhere.
+check(len(state_events) >= 1 and state_events[-1].data[1] == 0,
+      "SIGTERM: the last state-change event says tracking state boot (0), not fault (got %r)"
+      % (state_events[-1].data[1] if state_events else None))
+check(len(beats) >= 1 and beats[-1].data[1] == 0,
+      "SIGTERM: the last heartbeat's tracking state is boot (0), not fault (got %r)" % (beats[-1].data[1] if beats else None))
+check(not any(m.data[1] == 6 for m in state_events), "SIGTERM: no state change to fault")
 
 if failures:
     print("%d check(s) failed" % len(failures))

@@ -8,6 +8,10 @@
 
 #include <catch2/catch.hpp>
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -17,6 +21,7 @@
 #include <cstring>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "hullcap/core/body_model.hpp"
@@ -102,6 +107,7 @@ struct PostureError {
 struct DecodedRun {
   std::vector<can::DecodedGroup> groups;
   std::vector<can::Event> events;
+  std::vector<can::Heartbeat> heartbeat_frames;
   long events_camera_fault = 0, events_camera_restored = 0, events_state = 0, heartbeats = 0;
   std::vector<can::TrackingState> states;
 };
@@ -121,7 +127,12 @@ DecodedRun decode_log(const std::string& path) {
       if (ev->code == can::EventCode::kCameraRestored) ++r.events_camera_restored;
       if (ev->code == can::EventCode::kStateChange) ++r.events_state;
     }
-    if (can::classify(pc, f) == can::MessageKind::kHeartbeat) ++r.heartbeats;
+    if (can::classify(pc, f) == can::MessageKind::kHeartbeat) {
+      ++r.heartbeats;
+      auto hb = can::decode_heartbeat(f);
+      REQUIRE(hb.ok());
+      r.heartbeat_frames.push_back(*hb);
+    }
     if (dec.feed(f)) {
       r.groups.push_back(dec.group());
       r.states.push_back(dec.group().status.state);
@@ -287,7 +298,7 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
     CHECK(changes[1] ==
           std::make_pair(int(can::TrackingState::kLearningBackground), std::uint32_t(fw::BoxState::kLoadConfiguration)));
     CHECK(changes[2] == std::make_pair(int(can::TrackingState::kTracking), std::uint32_t(fw::BoxState::kLearnBackground)));
-    CHECK(changes[3].second == std::uint32_t(fw::BoxState::kTracking));  // -> stopped
+    CHECK(changes[3] == std::make_pair(int(can::TrackingState::kBoot), std::uint32_t(fw::BoxState::kTracking)));  // -> stopped
   }
   // 1. The CAN log carries exactly what the pipeline computed (within the
   //    bus quantization: 0.01 deg, 1 mm), matched by the status timestamp.
@@ -403,6 +414,45 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   // fit's silhouette term).
   CHECK(root <= 150.0);
   CHECK(mean <= 20.0);
+}
+
+TEST_CASE("a clean stop is a clean shutdown on CAN (tracking state boot, node stopped), never a fault") {
+  auto feed = shared_feed(1.0);
+  const std::string log = tmp("fw_clean_stop.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.ring_depth = 2;
+  cfg.skip_stale_sets = true;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  // Until it tracks and has sent a few poses (progress, not the clock).
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(60e9);
+  while (hal::monotonic_ns() < until && box.state() != fw::BoxState::kTracking) hal::sleep_for_ns(10'000'000);
+  REQUIRE(box.state() == fw::BoxState::kTracking);
+  const std::uint64_t at = box.sets_processed();
+  while (hal::monotonic_ns() < until && box.sets_processed() < at + 3) hal::sleep_for_ns(10'000'000);
+  box.stop();  // what SIGTERM, --seconds and the console's restart do
+  CHECK(box.state() == fw::BoxState::kStopped);
+  fw::PipelineStatus s;
+  box.snapshot(s);
+  CHECK(s.tracking_state == can::TrackingState::kBoot);
+
+  DecodedRun run = decode_log(log);
+  std::vector<can::Event> changes;
+  for (const auto& ev : run.events)
+    if (ev.code == can::EventCode::kStateChange) changes.push_back(ev);
+  REQUIRE(!changes.empty());
+  for (const auto& ev : changes) CHECK(ev.arg != std::uint8_t(can::TrackingState::kFault));
+  CHECK(changes.back().arg == std::uint8_t(can::TrackingState::kBoot));
+  CHECK(changes.back().detail == std::uint32_t(fw::BoxState::kTracking));
+  REQUIRE(!run.heartbeat_frames.empty());
+  CHECK(run.heartbeat_frames.back().node_state == can::NodeState::kStopped);
+  CHECK(run.heartbeat_frames.back().tracking_state == can::TrackingState::kBoot);
+  // Only the last heartbeat says stopped.
+  for (std::size_t i = 0; i + 1 < run.heartbeat_frames.size(); ++i)
+    CHECK(run.heartbeat_frames[i].node_state != can::NodeState::kStopped);
 }
 
 TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on, then tracking again") {
@@ -720,22 +770,23 @@ TEST_CASE("privacy: nothing is stored until record start, and the recording hold
   CHECK_FALSE(hal::read_file(dir + "/recording.txt").ok());
   REQUIRE(box.record_start(dir).ok());
   CHECK_FALSE(box.record_start(dir).ok());  // already recording
-  std::uint64_t at = box.sets_processed();
-  wait_sets(at + 10);
-  box.snapshot(s);
+  // Wait on the recorder's progress, not the clock: on a loaded machine the
+  // recorder may get little CPU (its ring then drops sets, counted).
+  {
+    const std::int64_t until = hal::monotonic_ns() + std::int64_t(60e9);
+    do {
+      hal::sleep_for_ns(10'000'000);
+      box.snapshot(s);
+    } while (hal::monotonic_ns() < until && s.recorded_sets < 6);
+  }
   CHECK(s.recording);
   CHECK(std::string(s.recording_dir.data()) == dir);
-  REQUIRE(box.record_stop().ok());
+  REQUIRE(box.record_stop().ok());  // returns when the recorder has written what it was given
   CHECK_FALSE(box.record_stop().ok());
-  // The recorder thread writes what was queued, then nothing more.
-  for (std::uint64_t last = ~0ull; ;) {
-    hal::sleep_for_ns(500'000'000);
-    box.snapshot(s);
-    if (s.recorded_sets == last) break;
-    last = s.recorded_sets;
-  }
   const int files = count_files(dir);
-  at = box.sets_processed();
+  box.snapshot(s);
+  CHECK(s.recorded_sets == box.last_recording_sets());
+  std::uint64_t at = box.sets_processed();
   wait_sets(at + 10);  // tracking goes on; nothing more is stored
   box.snapshot(s);
   box.stop();
@@ -774,13 +825,84 @@ TEST_CASE("privacy: nothing is stored until record start, and the recording hold
     if (ev.code == can::EventCode::kRecordingStarted) ++started;
     if (ev.code == can::EventCode::kRecordingStopped) {
       ++stopped;
-      // The event counts the sets written when the stop was asked for; the
-      // recorder may still finish the one set it was writing then.
-      CHECK(ev.detail + 1 >= std::uint32_t(files / 5));
-      CHECK(ev.detail <= std::uint32_t(files / 5));
+      // Sent once the recorder has finished: exactly the sets on disk.
+      CHECK(ev.detail == std::uint32_t(files / 5));
     }
   }
   CHECK(started == 1);
+  CHECK(stopped == 1);
+}
+
+TEST_CASE("recording stopped while the recorder is behind: the event waits for it and counts every set written") {
+  // The recorder is held up deterministically: camera 0's file of set 3 is
+  // a named pipe, so the recorder blocks there until the test reads it.
+  // The stop is asked for meanwhile; the RecordingStopped event (and
+  // record_stop() itself) must wait for the recorder and count exactly the
+  // sets that ended up on disk.
+  auto feed = shared_feed(1.0);
+  const std::string dir = tmp("fw_recording_behind");
+  (void)std::system(("rm -rf '" + dir + "'").c_str());
+  REQUIRE(hal::make_directories(dir + "/cam0").ok());
+  const std::string fifo = dir + "/cam0/000003.yuyv";
+  REQUIRE(::mkfifo(fifo.c_str(), 0600) == 0);
+  const std::string log = tmp("fw_record_behind.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.ring_depth = 2;
+  cfg.skip_stale_sets = true;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(60e9);
+  while (hal::monotonic_ns() < until && box.state() != fw::BoxState::kTracking) hal::sleep_for_ns(10'000'000);
+  REQUIRE(box.state() == fw::BoxState::kTracking);
+  REQUIRE(box.record_start(dir).ok());
+  // Until the recorder is stuck at set 3 with more sets handed to it.
+  fw::PipelineStatus s;
+  const std::uint64_t at = box.sets_processed();
+  do {
+    hal::sleep_for_ns(10'000'000);
+    box.snapshot(s);
+  } while (hal::monotonic_ns() < until && (s.recorded_sets < 3 || box.sets_processed() < at + 8));
+  REQUIRE(s.recorded_sets == 3);
+  // Half a second after the stop is asked for, the pipe is read (and then
+  // replaced by a regular file with what was written into it).
+  std::atomic<std::size_t> piped{0};
+  std::thread reader([&] {
+    hal::sleep_for_ns(500'000'000);
+    std::vector<char> data;
+    int fd = ::open(fifo.c_str(), O_RDONLY);
+    if (fd < 0) return;
+    char buf[65536];
+    for (ssize_t n; (n = ::read(fd, buf, sizeof buf)) > 0;) data.insert(data.end(), buf, buf + n);
+    ::close(fd);
+    piped = data.size();
+    (void)hal::write_file_atomic(fifo + ".tmp", std::string(data.begin(), data.end()));
+    (void)std::rename((fifo + ".tmp").c_str(), fifo.c_str());
+  });
+  const std::int64_t asked = hal::monotonic_ns();
+  REQUIRE(box.record_stop().ok());
+  const double stop_took_s = double(hal::monotonic_ns() - asked) * 1e-9;
+  reader.join();
+  const int files = count_files(dir);
+  box.snapshot(s);
+  box.stop();
+  std::printf("recorder behind: record_stop() took %.2f s, %d files (%llu sets written, %llu dropped by its ring)\n",
+              stop_took_s, files, static_cast<unsigned long long>(s.recorded_sets),
+              static_cast<unsigned long long>(s.recorder_dropped));
+  CHECK(piped.load() == std::size_t(feed->width(0)) * std::size_t(feed->height(0)) * 2);
+  CHECK(files % 5 == 0);
+  CHECK(files / 5 > 3);  // the sets queued behind the blocked one were written after the stop was asked for
+  CHECK(box.last_recording_sets() == std::uint64_t(files / 5));
+  CHECK(s.recorded_sets == std::uint64_t(files / 5));
+  DecodedRun run = decode_log(log);
+  int stopped = 0;
+  for (const auto& ev : run.events)
+    if (ev.code == can::EventCode::kRecordingStopped) {
+      ++stopped;
+      CHECK(ev.detail == std::uint32_t(files / 5));
+    }
   CHECK(stopped == 1);
 }
 

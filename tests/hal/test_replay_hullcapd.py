@@ -1,10 +1,13 @@
 #!/usr/bin/env python3
 """The box tracking from video files: a studio render of the linear walk
 (five cameras, 30 empty-scene frames first) -> `hullcap y4m` -> .y4m videos
--> hullcapd with five `replay:DIR?camera=K` cameras at their native 25 fps
--> CAN log -> `hullcap decode` -> root position against the studio's ground
-truth. Checks the states the box goes through (background learned,
-tracking, each recording ended) and that the decoded root trajectory
+-> hullcapd --offline with five `replay:DIR?camera=K&rate=fast` cameras (as
+fast as the box processes, no frame set dropped, hullcapd stops by itself
+when the videos have ended and the last set is processed: nothing here
+depends on how fast the machine is) -> CAN log -> `hullcap decode` -> root
+position against the studio's ground truth. Checks the states the box goes
+through (background learned, tracking, each recording ended), that every
+motion frame became a pose group, and that the decoded root trajectory
 matches the truth (median horizontal error, frames aligned by the CAN
 timestamps). docs/recording-and-replay.md."""
 import csv
@@ -48,28 +51,29 @@ def main():
     rc, out = run([HULLCAP, "y4m", "--studio", studio, "--empty", str(EMPTY), "--out", videos])
     if rc != 0 or "%d empty + %d frames per camera" % (EMPTY, FRAMES) not in out:
         fail("hullcap y4m exit %d" % rc, out)
-    specs = ",".join("replay:%s?camera=%d" % (videos, k) for k in range(CAMERAS))
-    # This test is about the replay path; the fit on voxels alone starts
-    # tracking in about half the time of the silhouette term's double search,
-    # which on a loaded machine left too few of the 40 native-rate frames.
-    conf = os.path.join(TMP, "replay_hullcapd.conf")
-    with open(conf, "w") as f:
-        f.write("fit.silhouettes = 0\n")
+    specs = ",".join("replay:%s?camera=%d&rate=fast" % (videos, k) for k in range(CAMERAS))
+    # --offline: lossless and it ends with the input; --seconds only bounds a
+    # hang (it is never reached: the run takes a few seconds).
     rc, out = run([HULLCAPD, "--cameras", specs, "--calibration", os.path.join(studio, "rig.rig"), "--learn-frames",
-                   str(EMPTY), "--seconds", "7", "--can-log", log, "--config", conf], timeout=120)
+                   str(EMPTY), "--offline", "--seconds", "300", "--can-log", log], timeout=400)
     if rc != 0:
         fail("hullcapd exit %d" % rc, out)
-    for needle in ["background learned from %d frame sets" % EMPTY, "learn-background -> tracking"] + [
-            "replay:%s?camera=%d: recording ended" % (videos, k) for k in range(CAMERAS)]:
+    for needle in ["background learned from %d frame sets" % EMPTY, "learn-background -> tracking",
+                   "offline: every recording has ended and is processed"] + [
+            "replay:%s?camera=%d&rate=fast: recording ended" % (videos, k) for k in range(CAMERAS)]:
         if needle not in out:
             fail("hullcapd output lacks %r" % needle, out)
     rc, out = run([HULLCAP, "decode", log, "--csv", poses, "--quiet"])
     if rc != 0:
         fail("hullcap decode exit %d" % rc, out)
-    rows = [r for r in csv.DictReader(open(poses)) if r["tracking_state"] in ("tracking", "initializing")
+    groups = list(csv.DictReader(open(poses)))
+    rows = [r for r in groups if r["tracking_state"] in ("tracking", "initializing")
             and r["root_x_mm"] and int(r["cameras_ok"]) == (1 << CAMERAS) - 1]
     truth = list(csv.DictReader(open(os.path.join(studio, "ground_truth.csv"))))
-    if len(rows) < 5:
+    # Lossless: one pose group per motion frame, none dropped.
+    if len(groups) != FRAMES:
+        fail("%d pose groups on CAN for %d motion frames (a set dropped or invented)" % (len(groups), FRAMES), out)
+    if len(rows) < FRAMES - 2:
         fail("only %d poses with all cameras while tracking (of %d motion frames)" % (len(rows), FRAMES), out)
     # Replay stamps frame i of a video at start + i * 40 ms, so the CAN
     # timestamps give each pose's frame relative to the first pose; the

@@ -31,13 +31,15 @@ def main():
         print("SKIPPED: %s not built" % HULLCAPD)
         return 77
     raw = io.BytesIO()
-    # Camera 1 away from 4 s to 7 s after start: "lost", then "streaming
-    # again" (3 s, so that a capture thread slowed by a loaded machine still
-    # sees it).
+    # Camera 1 away from 2 s to 5 s after the box first tracks (not after
+    # start: a loaded machine may take longer than that to learn the
+    # background): "lost", then "streaming again". Every step below waits for
+    # what the box does (log lines, the prompt), never for the clock;
+    # --seconds only bounds a hang.
     child = pexpect.spawn(HULLCAPD, ["--sim", "--sim-frames", "10", "--learn-frames", "15", "--console", "-",
-                                     "--seconds", "90", "--sim-fault", "1:4:7",
+                                     "--seconds", "300", "--sim-fault", "1:2:5", "--sim-fault-from", "tracking",
                                      "--can-log", os.path.join(TMP, "console_log_hullcapd.log")],
-                          timeout=120, dimensions=(40, 200))
+                          timeout=240, dimensions=(40, 200))
     child.logfile_read = raw
     try:
         child.expect_exact(PROMPT.encode())
@@ -45,6 +47,8 @@ def main():
         child.send(b"show sta")
         child.expect(rb"Camera W: virtual:1: lost[^\r\n]*\r\n")
         child.expect(rb"Camera I: virtual:1: streaming again[^\r\n]*\r\n")
+        # Back to tracking once a set with camera 1 is processed.
+        child.expect(rb"Pipeline I: state degraded -> tracking[^\r\n]*\r\n")
         child.expect_exact((PROMPT + "show sta").encode())
         child.send(b"tus\r")
         child.expect(rb"camera 1 virtual:1: [^\r\n]*reconnected [1-9][^\r\n]*\r\n")  # more than once when a loaded machine also stalls it
