@@ -50,6 +50,7 @@ enum SearchPhase : std::uint8_t { kPhaseSeed, kPhaseScreen, kPhaseRefine, kPhase
 constexpr int kLegConfigs = 3;
 constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
 constexpr int kSeedStarts = 3;
+constexpr int kAxisLimbConfigs = 2;
 constexpr int kUnlimited = std::numeric_limits<int>::max();
 
 // Pelvis rotation (yaw, pitch, roll) of a world_R_pelvis (the root's
@@ -129,6 +130,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     s.chosen = body::rest_pose(ws.shape, centroid.x(), centroid.y());
     s.chosen_cost = 1e300;
     reset_keep();
+    s.axis_centroid = centroid;
     if (cfg.init_axis_hypotheses) {
       // Whole-body orientations from the principal axes of the voxel cloud:
       // the body's long axis along the largest, its front along the
@@ -143,15 +145,32 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       const Eigen::Vector3d ups[4] = {axes.col(2), -axes.col(2), axes.col(1), -axes.col(1)};
       const Eigen::Vector3d fronts[2] = {axes.col(0), -axes.col(0)};
       const double skip_cos = std::cos(cfg.init_axis_skip_rad);
+      // A volume much lower than the performer: crouched, bent, on hands
+      // and knees; then upright axes too, and a tucked body on every axis.
+      double zmax = -1e300;
+      for (const Eigen::Vector3f& v : voxels) zmax = std::max(zmax, static_cast<double>(v.z()));
+      const bool low = zmax - zmin < cfg.init_low_volume_share * ws.shape.height;
+      const int limb_configs = low ? kAxisLimbConfigs + 1 : kAxisLimbConfigs;
       for (const Eigen::Vector3d& up : ups) {
-        if (up.z() > skip_cos) continue;  // near upright: the standing hypotheses cover it
+        if (up.z() > skip_cos && !low) continue;  // near upright: the standing hypotheses cover it
+        // The pelvis a standing root height above the volume's end on the
+        // feet's side (the other end may hold raised arms).
+        double feet = 1e300;
+        for (const Eigen::Vector3f& v : voxels) feet = std::min(feet, up.dot(v.cast<double>()));
+        const Eigen::Vector3d root =
+            centroid + (feet + body::standing_root_height(ws.shape) - up.dot(centroid)) * up;
         for (const Eigen::Vector3d& front : fronts) {
-          if (s.axis_hypotheses >= InitSearchState::kMaxAxisHypotheses) break;
-          Eigen::Matrix3d r;
-          r.col(0) = front;
-          r.col(1) = up.cross(front);
-          r.col(2) = up;
-          s.axis_world_R_pelvis[s.axis_hypotheses++] = r;
+          for (int limbs = 0; limbs < limb_configs; ++limbs) {
+            if (s.axis_hypotheses >= InitSearchState::kMaxAxisHypotheses) break;
+            Eigen::Matrix3d r;
+            r.col(0) = front;
+            r.col(1) = up.cross(front);
+            r.col(2) = up;
+            s.axis_world_R_pelvis[s.axis_hypotheses] = r;
+            s.axis_root[s.axis_hypotheses] = limbs == kAxisLimbConfigs ? centroid : root;
+            s.axis_limbs[s.axis_hypotheses] = static_cast<std::uint8_t>(limbs);
+            ++s.axis_hypotheses;
+          }
         }
       }
     }
@@ -230,16 +249,29 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
       return;
     }
-    // A whole-body orientation: the pelvis a little below the centroid
-    // along the body axis, arms and legs spread (a star folds either way).
-    const Eigen::Matrix3d& r = s.axis_world_R_pelvis[i - standing];
-    const Eigen::Vector3d root = s.centroid - 0.1 * r.col(2);
+    // A whole-body orientation (moved with the centroid since), limbs
+    // either spread (a star folds either way) or arms above the head and
+    // knees bent (a handstand, a tuck).
+    const int a = i - standing;
+    const Eigen::Matrix3d& r = s.axis_world_R_pelvis[a];
+    const Eigen::Vector3d root = s.axis_root[a] + (s.centroid - s.axis_centroid);
     q[body::kRootX] = root.x();
     q[body::kRootY] = root.y();
     q[body::kRootZ] = root.z();
     set_root_rotation(r, q);
-    q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 1.6;
-    q[body::kHipLAbduction] = q[body::kHipRAbduction] = 0.35;
+    if (s.axis_limbs[a] == 0) {
+      q[body::kShoulderLAbduction] = q[body::kShoulderRAbduction] = 1.6;
+      q[body::kHipLAbduction] = q[body::kHipRAbduction] = 0.35;
+    } else if (s.axis_limbs[a] == 1) {
+      q[body::kShoulderLFlexion] = q[body::kShoulderRFlexion] = 2.6;
+      q[body::kHipLFlexion] = q[body::kHipRFlexion] = 0.3;
+      q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = 1.2;
+    } else {  // tucked: hips and knees folded, trunk forward, arms forward
+      q[body::kLumbarFlexion] = 0.5;
+      q[body::kShoulderLFlexion] = q[body::kShoulderRFlexion] = 0.8;
+      q[body::kHipLFlexion] = q[body::kHipRFlexion] = 1.9;
+      q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = 2.2;
+    }
   };
   const auto seed_start = [&](int i, Pose& q) {
     q = s.seed;

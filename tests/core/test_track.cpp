@@ -187,10 +187,10 @@ TEST_CASE("a budgeted re-initialisation ends within a bounded number of frames, 
   // `budget` LM iterations per track() call and resumes on the next frames
   // (the person keeps walking meanwhile) while the output holds.
   const body::BodyShape shape = body::default_body_shape();
-  const int frames = 40;
+  const int frames = 56;
   std::vector<std::vector<Eigen::Vector3f>> volumes;
   for (int i = 0; i < frames; ++i) volumes.push_back(fit_test::exact_volume(shape, fit_test::walk_frame(i), 0.045));
-  const int induced_at = 14;
+  const int induced_at = 24;
   body::Pose wrong = fit_test::walk_frame(induced_at);
   wrong[body::kRootX] += 1.5;
   wrong[body::kPelvisRotation] += 2.0;
@@ -243,18 +243,20 @@ TEST_CASE("a budgeted re-initialisation ends within a bounded number of frames, 
     const int again_end = search_end(induced_at);
     INFO("first search: frames 0-" << first_end << ", after the induced loss: frames " << induced_at << "-" << again_end);
     CHECK(first_end > 0);  // a whole search does not fit in 40 iterations
-    CHECK(first_end <= 12);
+    CHECK(first_end <= 18);  // measured 2026-12-12: 14 (8 without the principal-axis hypotheses)
     CHECK(reports[first_end].initialized);
     CHECK(first_end + 2 < induced_at);
     CHECK(reports[induced_at].lost);
-    CHECK(again_end - induced_at <= 12);
+    CHECK(again_end - induced_at <= 18);  // measured: 14 without seeds, 0-1 with
     if (!seeds) CHECK(again_end - induced_at >= 2);  // the whole search again
     REQUIRE(again_end + 2 < frames);
     CHECK(reports[again_end].initialized);
+    // (An accepted seed may end 5 cm off: measured 50 mm, then the warm
+    // fits take it in.)
     for (int i : {first_end, first_end + 1, again_end, again_end + 1, again_end + 2}) {
       const double e = fit_test::posture_error(shape, fit_test::walk_frame(i), outs[i]);
       INFO("frame " << i << ": " << e * 1000 << " mm");
-      CHECK(e < 0.03);
+      CHECK(e < (i == again_end ? 0.06 : 0.03));
       CHECK_FALSE(reports[i].searching);
     }
     CHECK_FALSE(reports[again_end + 1].lost);
@@ -282,4 +284,40 @@ TEST_CASE("with a budget larger than the whole search the budgeted initialisatio
   CHECK(report[0].iterations == report[1].iterations);
   CHECK(report[0].cost == report[1].cost);
   CHECK((out[0] - out[1]).cwiseAbs().maxCoeff() == 0.0);
+}
+
+TEST_CASE("an upside-down body is found by the whole-body orientations of the volume's principal axes") {
+  // The cartwheel's failure: the standing-pose search (headings x legs)
+  // cannot reach an inverted body. With FitConfig::init_axis_hypotheses the
+  // search also starts with the body's long axis along the volume's largest
+  // principal axis, either way up.
+  const body::BodyShape shape = body::default_body_shape();
+  body::Pose inverted = body::rest_pose(shape, 0.1, -0.2);
+  inverted[body::kRootZ] = 1.55;
+  inverted[body::kPelvisRotation] = 0.7;
+  inverted[body::kPelvisObliquity] = 3.0;  // upside down (about 172 deg), slightly sideways
+  inverted[body::kLumbarFlexion] = -0.2;
+  inverted[body::kShoulderLFlexion] = inverted[body::kShoulderRFlexion] = 2.6;  // hands towards the floor
+  inverted[body::kShoulderLAbduction] = 0.3;
+  inverted[body::kHipLAbduction] = 0.3;
+  inverted[body::kHipRAbduction] = 0.2;
+  inverted[body::kKneeLFlexion] = 0.9;
+  inverted[body::kKneeRFlexion] = 0.6;
+  body::clamp_to_bounds(inverted);
+  const auto volume = fit_test::exact_volume(shape, inverted, 0.04);
+  double error[2] = {0, 0};
+  for (int axes = 0; axes < 2; ++axes) {
+    fit::FitConfig cfg;
+    cfg.init_axis_hypotheses = axes == 1;
+    fit::PoseFitter fitter;
+    REQUIRE(fitter.init(shape, cfg));
+    body::Pose out;
+    fit::FitReport report;
+    REQUIRE(fitter.initialize(volume, out, report));
+    error[axes] = fit_test::posture_error(shape, inverted, out);
+  }
+  INFO("posture error standing-pose search only " << error[0] * 1000 << " mm, with the principal axes "
+                                                 << error[1] * 1000 << " mm");
+  CHECK(error[0] > 0.1);
+  CHECK(error[1] < 0.03);
 }

@@ -193,6 +193,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "init_accept_early") fc.init_accept_early = v != 0;
         else if (key == "init_axis_hypotheses") fc.init_axis_hypotheses = v != 0;
         else if (key == "init_axis_skip_rad") fc.init_axis_skip_rad = v;
+        else if (key == "init_low_volume_share") fc.init_low_volume_share = v;
         else if (key == "init_iterations") fc.init_iterations = static_cast<int>(v);
         else if (key == "init_iterations_per_frame") fc.init_iterations_per_frame = static_cast<int>(v);
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);

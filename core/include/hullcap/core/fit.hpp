@@ -143,12 +143,17 @@ struct FitConfig {
   // compared (the limbs move between frames: a bare re-evaluation favours
   // whatever was fitted last).
   int init_refresh_iterations = 2;
-  bool init_accept_early = true;
+  bool init_accept_early = false;        // off: the voxel-only pass alone can pass the test 0.5 m off (docs/fitting.md)
   // Whole-body orientations from the volume's principal axes (the body
   // upside down or on its side), screened beside the standing hypotheses;
   // those within init_axis_skip_rad of upright are left to the standing ones.
-  bool init_axis_hypotheses = false;
+  bool init_axis_hypotheses = true;
   double init_axis_skip_rad = 0.5;
+  // ... and when the volume is lower than this share of the performer's
+  // height (crouched, bent over, on hands and knees): upright axes too, and
+  // a tucked body on every axis. 0: off (measured worse on the cartwheel:
+  // docs/fitting.md).
+  double init_low_volume_share = 0.0;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -210,7 +215,7 @@ struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
 // `active`, `frames` and `iterations` only.
 struct InitSearchState {
   static constexpr int kKeep = 3;        // hypotheses refined per pass
-  static constexpr int kMaxAxisHypotheses = 16;
+  static constexpr int kMaxAxisHypotheses = 24;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
   int frames = 0;                       // frames the search has run on
@@ -229,6 +234,9 @@ struct InitSearchState {
   double root_z = 0;                    // standing root height above the floor
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the last frame's voxels
   std::array<Eigen::Matrix3d, kMaxAxisHypotheses> axis_world_R_pelvis{};
+  std::array<Eigen::Vector3d, kMaxAxisHypotheses> axis_root{};  // on the first frame
+  std::array<std::uint8_t, kMaxAxisHypotheses> axis_limbs{};
+  Eigen::Vector3d axis_centroid = Eigen::Vector3d::Zero();      // the first frame's centroid
   body::Pose seed = body::Pose::Zero();
   body::Pose q = body::Pose::Zero();    // the job in progress
   int q_frame = 0;                      // frame of its last LM iteration
