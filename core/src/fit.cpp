@@ -61,6 +61,19 @@ void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
     ws.cull_cx[s] = static_cast<float>(ws.obe_centre_world[s].x());
     ws.cull_cy[s] = static_cast<float>(ws.obe_centre_world[s].y());
     ws.cull_cz[s] = static_cast<float>(ws.obe_centre_world[s].z());
+    // The kernel's p = R c + o in the OBE's centred frame.
+    kernels::VoxelSegment& k = ws.voxel_kernel[s];
+    const Matrix3d& r = ws.segment_R_world[s];
+    const Vector3d o = -(r * ws.segment_t[s]) - ws.obe[s].center_local;
+    for (int row = 0; row < 3; ++row) {
+      for (int col = 0; col < 3; ++col) k.r[row * 3 + col] = static_cast<float>(r(row, col));
+      k.o[row] = static_cast<float>(o[row]);
+      k.inv_a[row] = static_cast<float>(ws.obe_inv_axes[s][row]);
+    }
+    k.min_axis = static_cast<float>(ws.obe_min_axis[s]);
+    k.sqrt_w = static_cast<float>(ws.sqrt_weight[s]);
+    for (int j = 0; j < 3; ++j) k.centre[j] = static_cast<float>(ws.obe_centre_world[s][j]);
+    k.reach = static_cast<float>(ws.cull_radius[s]);
   }
   if (ws.config.model_weight > 0 && ws.hull.valid) body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
   if (ws.sil.active_count > 0 && ws.config.silhouette_weight > 0) silhouette_prepare(ws);
@@ -139,17 +152,6 @@ inline int assign_voxel(const FitWorkspace& ws, Stage stage, const Vector3d& c, 
   return ws.partial ? closest_segment_partial(ws, stage, c, i, d) : closest_segment(ws, stage, c, ws.assignment[i], d);
 }
 
-inline int assign_ray(const FitWorkspace& ws, int i, double& score) {
-  if (!ws.partial) return closest_segment_ray(ws, i, ws.sil.assignment[i], score);
-  const SilhouetteRays& sil = ws.sil;
-  if (sil.fixed_score[i] <= 0) {  // a frozen segment hits it: no cost, whatever moves
-    score = sil.fixed_score[i];
-    return sil.fixed_segment[i];
-  }
-  return closest_segment_ray_among(ws, i, ws.moving_list.data(), ws.moving_count, sil.fixed_segment[i],
-                                   sil.fixed_score[i], score);
-}
-
 inline double residual_scale(const FitWorkspace& ws, int s, double d) {
   return ws.sqrt_weight[s] * (d < 0 ? ws.config.inside_weight : 1.0);
 }
@@ -208,7 +210,10 @@ double estimate_spacing(std::span<const Eigen::Vector3f> voxels, double fallback
   return fallback;
 }
 
+// Every entry into the fitter with a frame's voxels starts here (so it also
+// marks the kernels' float copy of the voxels stale).
 void build_hull(FitWorkspace& ws, std::span<const Eigen::Vector3f> voxels) {
+  ws.voxels_loaded = false;
   FitWorkspace::HullGrid& g = ws.hull;
   g.valid = false;
   if (ws.config.model_weight <= 0 || voxels.empty()) return;
@@ -336,19 +341,107 @@ inline Vector3d voxel_at(std::span<const Eigen::Vector3f> voxels, int i, int use
   return voxels[idx].cast<double>();
 }
 
+// The used voxels as float arrays for the kernels, once per call into the
+// fitter (entries clear `voxels_loaded`: the caller's buffer may hold
+// another frame by the next call).
+void load_voxels(FitWorkspace& ws, std::span<const Eigen::Vector3f> voxels) {
+  if (ws.voxels_loaded && ws.voxels_source == voxels.data() && ws.voxels_source_size == voxels.size()) return;
+  const int n = used_count(ws, voxels);
+  const std::size_t total = voxels.size();
+  for (int i = 0; i < n; ++i) {
+    const std::size_t idx = n == static_cast<int>(total) ? static_cast<std::size_t>(i)
+                                                        : static_cast<std::size_t>(i) * total / static_cast<std::size_t>(n);
+    ws.vx[i] = voxels[idx].x();
+    ws.vy[i] = voxels[idx].y();
+    ws.vz[i] = voxels[idx].z();
+  }
+  for (int i = n; i < n + kernels::kPad; ++i) ws.vx[i] = ws.vy[i] = ws.vz[i] = 0.0f;
+  ws.voxels_used = n;
+  ws.voxels_source = voxels.data();
+  ws.voxels_source_size = voxels.size();
+  ws.voxels_loaded = true;
+}
+
+float inverse_or_zero(double sigma) { return sigma > 0 ? static_cast<float>(1.0 / sigma) : 0.0f; }
+
+// The voxel term of D in the OBE stage (vectorised): every voxel assigned
+// to the segment with the smallest distance; in a partial fit only the
+// moving segments are tested against the best frozen one.
+double voxel_cost_obe(FitWorkspace& ws) {
+  kernels::VoxelCost p;
+  p.seg = ws.voxel_kernel.data();
+  p.inside_weight = static_cast<float>(ws.config.inside_weight);
+  p.inv_sigma = ws.robust_active ? inverse_or_zero(ws.config.robust_scale_m) : 0.0f;
+  if (ws.partial) {
+    p.list = ws.moving_list.data();
+    p.count = ws.moving_count;
+    return ws.kern->assign_voxels(p, ws.vx.data(), ws.vy.data(), ws.vz.data(), ws.voxels_used, nullptr,
+                                  ws.fixed_distance_f.data(), ws.fixed_segment.data(), ws.distance.data(),
+                                  ws.assignment.data());
+  }
+  p.list = ws.all_segments.data();
+  p.count = kSegments;
+  return ws.kern->assign_voxels(p, ws.vx.data(), ws.vy.data(), ws.vz.data(), ws.voxels_used, ws.assignment.data(),
+                                nullptr, nullptr, ws.distance.data(), ws.assignment.data());
+}
+
+// The silhouette term of D (vectorised, both stages: the rays always test
+// the OBEs), camera by camera; in a partial fit against the best frozen
+// segment. `list` / `count`: the segments tested; init: the start scores.
+double ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const float* init_score,
+                const std::uint8_t* init_segment, float* out_score, std::uint8_t* out_segment) {
+  SilhouetteRays& sil = ws.sil;
+  kernels::RayCost p;
+  p.list = list;
+  p.count = count;
+  p.sqrt_weight = static_cast<float>(std::sqrt(ws.config.silhouette_weight));
+  p.inv_sigma = ws.robust_active ? inverse_or_zero(ws.config.silhouette_robust_m) : 0.0f;
+  // In camera order: a camera's last block writes into the next camera's
+  // first slots (padding), which that camera then overwrites.
+  for (int c = 0; c < sil.cameras; ++c) {
+    const int b = sil.camera_begin[c], n = sil.camera_begin[c + 1] - b;
+    if (n <= 0) continue;
+    p.seg = sil.kernel[c].data();
+    ws.kern->assign_rays(p, sil.ray_x.data() + b, sil.ray_y.data() + b, n, init_score ? init_score + b : nullptr,
+                         init_segment ? init_segment + b : nullptr, out_score + b, out_segment + b);
+  }
+  // The rays that miss (a few hundred) are scored again in double: their
+  // float scores (1e-6 m) made D noisy enough (1e-5, against the stopping
+  // rule's 1e-4 D) to change the optimiser's decisions. The hits cost 0.
+  double cost = 0;
+  for (int i = 0; i < sil.active_count; ++i) {
+    if (out_score[i] <= 0) continue;
+    // ray_score's m in the camera frame: the line u0 + t N d, m = |u0 x e| / |e|.
+    const int ray = sil.active[i], c = sil.camera[ray], s = out_segment[i];
+    const Vector3d e = sil.camera_to_normalised[c][s] * Vector3d(sil.normalized[ray].x(), sil.normalized[ray].y(), 1.0);
+    const double m = std::sqrt(sil.centre_local[c][s].cross(e).squaredNorm() / e.squaredNorm());
+    const double score = sil.scale[s] * (m - 1.0);
+    out_score[i] = static_cast<float>(score);
+    double unused;
+    const double r = ray_residual(ws, score, unused);
+    cost += r * r;
+  }
+  return cost;
+}
+
 // D at a pose, re-assigning every voxel; fills ws.assignment / ws.distance.
 double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose) {
   prepare(ws, pose, false);
+  load_voxels(ws, voxels);
   const int n = used_count(ws, voxels);
   double cost = 0;
-  for (int i = 0; i < n; ++i) {
-    double d;
-    const int s = assign_voxel(ws, stage, voxel_at(voxels, i, n), i, d);
-    ws.assignment[i] = static_cast<std::uint8_t>(s);
-    ws.distance[i] = static_cast<float>(d);
-    double unused;
-    const double r = robust_residual(ws, s, d, unused);
-    cost += r * r;
+  if (stage == Stage::kObe) {
+    cost = voxel_cost_obe(ws);
+  } else {
+    for (int i = 0; i < n; ++i) {
+      double d;
+      const int s = assign_voxel(ws, stage, voxel_at(voxels, i, n), i, d);
+      ws.assignment[i] = static_cast<std::uint8_t>(s);
+      ws.distance[i] = static_cast<float>(d);
+      double unused;
+      const double r = robust_residual(ws, s, d, unused);
+      cost += r * r;
+    }
   }
   if (model_term_on(ws)) {
     double sum = 0;
@@ -360,36 +453,30 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
   }
   if (silhouette_on(ws)) {
     SilhouetteRays& sil = ws.sil;
-    for (int i = 0; i < sil.active_count; ++i) {
-      double score;
-      const int s = assign_ray(ws, i, score);
-      sil.assignment[i] = static_cast<std::uint8_t>(s);
-      sil.score[i] = static_cast<float>(score);
-      double unused;
-      const double r = ray_residual(ws, score, unused);
-      cost += r * r;
+    if (ws.partial) {
+      cost += ray_cost(ws, ws.moving_list.data(), ws.moving_count, sil.fixed_score.data(), sil.fixed_segment.data(),
+                       sil.score.data(), sil.assignment.data());
+    } else {
+      cost += ray_cost(ws, ws.all_segments.data(), kSegments, nullptr, nullptr, sil.score.data(),
+                       sil.assignment.data());
     }
   }
   return cost;
 }
 
-// Normal equations at a pose. Each residual's Jacobian row factors as
-// phi_i^T S_k with phi_i = -scale [grad; c x grad] (6) and S_k = [v_k; w_k]
-// the twist of DOF k, so per segment only the 6x6 sum of phi phi^T (and the
-// 6-vector sum of phi r) is accumulated, then mapped onto the segment's DOF
-// chain. `reuse` keeps the assignment of the last evaluate_cost() at `pose`.
-double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose, Hessian& h,
-                Eigen::Matrix<double, kDofs, 1>& g, bool reuse) {
-  // `reuse`: the last evaluate_cost() ran at this very pose, so the segment
-  // frames and the silhouette conics are current; only the twists are new.
-  if (reuse) {
-    if (ws.numeric_twists) {
-      numeric_twists(ws.shape, pose, ws.twist_v, ws.twist_w);
-    } else {
-      analytic_twists(ws.shape, pose, ws.skeleton, ws.twist_v, ws.twist_w);
-    }
+// Normal equations at the pose of the last evaluate_cost(), whose
+// assignment, distances and ray scores they use (the segment frames and
+// the silhouette parameters are current; only the twists are new). Each
+// residual's Jacobian row factors as phi_i^T S_k with
+// phi_i = -scale [grad; c x grad] (6) and S_k = [v_k; w_k] the twist of
+// DOF k, so per segment only the 6x6 sum of phi phi^T (and the 6-vector
+// sum of phi r) is accumulated, then mapped onto the segment's DOF chain.
+void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose, Hessian& h,
+              Eigen::Matrix<double, kDofs, 1>& g) {
+  if (ws.numeric_twists) {
+    numeric_twists(ws.shape, pose, ws.twist_v, ws.twist_w);
   } else {
-    prepare(ws, pose, true);
+    analytic_twists(ws.shape, pose, ws.skeleton, ws.twist_v, ws.twist_w);
   }
   using Mat6 = Eigen::Matrix<double, 6, 6>;
   using Vec6 = Eigen::Matrix<double, 6, 1>;
@@ -400,37 +487,49 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
     b[s].setZero();
   }
   const int n = used_count(ws, voxels);
-  double cost = 0;
-  for (int i = 0; i < n; ++i) {
-    const Vector3d c = voxel_at(voxels, i, n);
-    int s;
-    if (reuse) {
-      s = ws.assignment[i];
-    } else {
-      double dmin;
-      s = assign_voxel(ws, stage, c, i, dmin);
-      ws.assignment[i] = static_cast<std::uint8_t>(s);
+  if (stage == Stage::kObe) {
+    // Voxels sorted by segment (counting sort), then per moving segment one
+    // vectorised pass of gradients and 6x6 sums.
+    std::array<int, kSegments + 1> begin{};
+    for (int i = 0; i < n; ++i) ++begin[ws.assignment[i] + 1];
+    for (int s = 0; s < kSegments; ++s) begin[s + 1] += begin[s];
+    std::array<int, kSegments> next;
+    for (int s = 0; s < kSegments; ++s) next[s] = begin[s];
+    for (int i = 0; i < n; ++i) {
+      const int at = next[ws.assignment[i]]++;
+      ws.sorted_x[at] = ws.vx[i];
+      ws.sorted_y[at] = ws.vy[i];
+      ws.sorted_z[at] = ws.vz[i];
     }
-    if (ws.partial && !ws.moving[s]) {
-      // A frozen segment: constant distance, no gradient on a free DOF.
-      const double d = ws.fixed_distance[i];
-      ws.distance[i] = static_cast<float>(d);
-      double unused;
-      const double r = robust_residual(ws, s, d, unused);
-      cost += r * r;
-      continue;
+    for (int i = n; i < n + kernels::kPad; ++i) ws.sorted_x[i] = ws.sorted_y[i] = ws.sorted_z[i] = 0.0f;
+    const float inside = static_cast<float>(ws.config.inside_weight);
+    const float inv_sigma = ws.robust_active ? inverse_or_zero(ws.config.robust_scale_m) : 0.0f;
+    for (int s = 0; s < kSegments; ++s) {
+      const int count = begin[s + 1] - begin[s];
+      if (count == 0 || (ws.partial && !ws.moving[s])) continue;  // frozen: no gradient on a free DOF
+      double sums[27] = {};
+      ws.kern->accumulate_voxels(ws.voxel_kernel[s], inside, inv_sigma, ws.sorted_x.data() + begin[s],
+                                 ws.sorted_y.data() + begin[s], ws.sorted_z.data() + begin[s], count, sums);
+      int at = 0;
+      for (int col = 0; col < 6; ++col)
+        for (int row = col; row < 6; ++row) a[s](row, col) = sums[at++];
+      for (int j = 0; j < 6; ++j) b[s][j] = sums[21 + j];
     }
-    Vector3d grad;
-    const double d = segment_distance(ws, stage, s, c, &grad);
-    ws.distance[i] = static_cast<float>(d);
-    double scale;
-    const double r = robust_residual(ws, s, d, scale);
-    cost += r * r;
-    Vec6 phi;
-    phi.head<3>() = -scale * grad;
-    phi.tail<3>() = -scale * c.cross(grad);
-    rank_update_lower(a[s], phi);
-    b[s] += phi * r;
+  } else {
+    for (int i = 0; i < n; ++i) {
+      const int s = ws.assignment[i];
+      if (ws.partial && !ws.moving[s]) continue;  // a frozen segment: no gradient on a free DOF
+      const Vector3d c = voxel_at(voxels, i, n);
+      Vector3d grad;
+      const double d = segment_distance(ws, stage, s, c, &grad);
+      double scale;
+      const double r = robust_residual(ws, s, d, scale);
+      Vec6 phi;
+      phi.head<3>() = -scale * grad;
+      phi.tail<3>() = -scale * c.cross(grad);
+      rank_update_lower(a[s], phi);
+      b[s] += phi * r;
+    }
   }
   if (model_term_on(ws)) {
     // Mesh vertices move with their segment: d p / d q_k = v_k + w_k x p.
@@ -438,11 +537,10 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
     for (int v = 0; v < ws.mesh->vertex_count; ++v) {
       const Vector3d& p = ws.vertices[v];
       Vector3d grad;
-      const double h = hull_distance(ws, p, &grad);
-      if (h <= 0) continue;
+      const double hd = hull_distance(ws, p, &grad);
+      if (hd <= 0) continue;
       const int s = ws.mesh->vertex_segment[v];
-      const double r = sw * h;
-      cost += r * r;
+      const double r = sw * hd;
       Vec6 phi;
       phi.head<3>() = sw * grad;
       phi.tail<3>() = sw * p.cross(grad);
@@ -451,38 +549,17 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
     }
   }
   if (silhouette_on(ws)) {
+    // Only the rays that miss (score > 0) have a residual; in double.
     SilhouetteRays& sil = ws.sil;
     for (int i = 0; i < sil.active_count; ++i) {
-      int s;
-      if (reuse) {
-        // Scored at this very pose by the last evaluate_cost(): a hit has
-        // no residual and no gradient.
-        if (sil.score[i] <= 0) continue;
-        s = sil.assignment[i];
-      } else {
-        double score;
-        s = assign_ray(ws, i, score);
-        sil.assignment[i] = static_cast<std::uint8_t>(s);
-        if (ws.partial && score <= 0) {
-          sil.score[i] = static_cast<float>(score);
-          continue;  // hits a segment: no residual
-        }
-      }
-      if (ws.partial && !ws.moving[s]) {
-        const double score = ray_score(ws, i, s, nullptr, nullptr);
-        sil.score[i] = static_cast<float>(score);
-        double unused;
-        const double r = ray_residual(ws, score, unused);
-        cost += r * r;
-        continue;
-      }
+      if (sil.score[i] <= 0) continue;
+      const int s = sil.assignment[i];
+      if (ws.partial && !ws.moving[s]) continue;
       Vector3d grad, x;
       const double score = ray_score(ws, i, s, &grad, &x);
-      sil.score[i] = static_cast<float>(score);
       double scale;
       const double r = ray_residual(ws, score, scale);
       if (r <= 0) continue;
-      cost += r * r;
       Vec6 phi;
       phi.head<3>() = -scale * grad;
       phi.tail<3>() = -scale * x.cross(grad);
@@ -512,7 +589,6 @@ double assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> 
       }
     }
   }
-  return cost;
 }
 
 void clamp_pose(Pose& q) { body::clamp_to_bounds(q); }
@@ -570,8 +646,17 @@ class PartialFit {
     }
     if (ws.fixed_count == 0 || ws.moving_count == 0) return;
     prepare(ws, q, false);
+    load_voxels(ws, voxels);
     const int n = used_count(ws, voxels);
-    for (int i = 0; i < n; ++i) {
+    if (stage == Stage::kObe) {
+      kernels::VoxelCost p;
+      p.seg = ws.voxel_kernel.data();
+      p.list = ws.fixed_list.data();
+      p.count = ws.fixed_count;
+      ws.kern->assign_voxels(p, ws.vx.data(), ws.vy.data(), ws.vz.data(), ws.voxels_used, ws.assignment.data(), nullptr,
+                             nullptr, ws.fixed_distance_f.data(), ws.fixed_segment.data());
+    }
+    for (int i = 0; i < n && stage != Stage::kObe; ++i) {
       const Vector3d c = voxel_at(voxels, i, n);
       int best = ws.moving[ws.assignment[i]] ? ws.fixed_list[0] : ws.assignment[i];
       double best_d = segment_distance(ws, stage, best, c, nullptr);
@@ -589,16 +674,9 @@ class PartialFit {
       ws.fixed_segment[i] = static_cast<std::uint8_t>(best);
       ws.fixed_distance[i] = best_d;
     }
-    if (silhouette_on(ws)) {
-      SilhouetteRays& sil = ws.sil;
-      for (int i = 0; i < sil.active_count; ++i) {
-        double score;
-        const int s = closest_segment_ray_among(ws, i, ws.fixed_list.data(), ws.fixed_count, ws.fixed_list[0], 1e300,
-                                                score);
-        sil.fixed_segment[i] = static_cast<std::uint8_t>(s);
-        sil.fixed_score[i] = score;
-      }
-    }
+    if (silhouette_on(ws))
+      ray_cost(ws, ws.fixed_list.data(), ws.fixed_count, nullptr, nullptr, ws.sil.fixed_score.data(),
+               ws.sil.fixed_segment.data());
     ws.partial = true;
   }
   ~PartialFit() { ws_.partial = false; }
@@ -618,8 +696,12 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
   int it = 0;
   clamp_pose(q);
   const PartialFit partial(ws, stage, voxels, q, mask);
+  // D at q; then after every accepted step D at the new q (the last
+  // evaluate_cost ran there, which assemble() relies on).
+  double data_cost_at_q = iterations > 0 ? evaluate_cost(ws, stage, voxels, q) : 0.0;
   for (; it < iterations; ++it) {
-    ws.last_data_cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    assemble(ws, stage, voxels, q, h, g);
+    ws.last_data_cost = data_cost_at_q;
     const double cost = ws.last_data_cost + prior_cost(ws, q);
     prior_add(ws, q, h, g);
     if (cost <= 0) break;
@@ -662,7 +744,7 @@ int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxel
       const double data_cost = evaluate_cost(ws, stage, voxels, trial);
       new_cost = data_cost + prior_cost(ws, trial);
       if (std::isfinite(new_cost) && new_cost < cost) {
-        ws.last_data_cost = data_cost;
+        ws.last_data_cost = data_cost_at_q = data_cost;
         q = trial;
         accepted = true;
         lambda = std::max(1e-7, lambda / 3);
@@ -692,8 +774,10 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
   int it = 0;
   clamp_pose(q);
   const PartialFit partial(ws, stage, voxels, q, mask);
+  double data_cost_at_q = iterations > 0 ? evaluate_cost(ws, stage, voxels, q) : 0.0;
   for (; it < iterations; ++it) {
-    ws.last_data_cost = assemble(ws, stage, voxels, q, h, g, it > 0);
+    assemble(ws, stage, voxels, q, h, g);
+    ws.last_data_cost = data_cost_at_q;
     const double cost = ws.last_data_cost + prior_cost(ws, q);
     prior_add(ws, q, h, g);
     if (cost <= 0) break;
@@ -710,7 +794,7 @@ int run_gradient(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f>
       const double data_cost = evaluate_cost(ws, stage, voxels, trial);
       new_cost = data_cost + prior_cost(ws, trial);
       if (new_cost < cost) {
-        ws.last_data_cost = data_cost;
+        ws.last_data_cost = data_cost_at_q = data_cost;
         q = trial;
         accepted = true;
         step = std::min(1.0, step * 1.5);
@@ -735,11 +819,14 @@ bool wraps(int k) { return fit::wraps(k); }
 void build_hull(FitWorkspace& ws, std::span<const Eigen::Vector3f> voxels) { fit::build_hull(ws, voxels); }
 void set_priors(FitWorkspace& ws, const Pose* temporal_target) { fit::set_priors(ws, temporal_target); }
 double prior_cost(const FitWorkspace& ws, const Pose& q) { return fit::prior_cost(ws, q); }
+// Calls from outside this file may bring another frame in the same buffer.
 double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose) {
+  ws.voxels_loaded = false;
   return fit::evaluate_cost(ws, stage, voxels, pose);
 }
 int run_lm(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, Pose& q, int iterations,
            const std::array<bool, kDofs>* mask) {
+  ws.voxels_loaded = false;
   return fit::run_lm(ws, stage, voxels, q, iterations, mask);
 }
 }  // namespace stages
@@ -769,10 +856,16 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   auto ws = std::make_unique<FitWorkspace>();
   ws->config = config;
   ws->mesh = std::make_unique<body::BodyMesh>();
-  ws->assignment.assign(static_cast<std::size_t>(config.max_voxels), 0);
-  ws->distance.assign(static_cast<std::size_t>(config.max_voxels), 0.0f);
-  ws->fixed_distance.assign(static_cast<std::size_t>(config.max_voxels), 0.0);
-  ws->fixed_segment.assign(static_cast<std::size_t>(config.max_voxels), 0);
+  const std::size_t padded = static_cast<std::size_t>(config.max_voxels) + kernels::kPad;
+  ws->assignment.assign(padded, 0);
+  ws->distance.assign(padded, 0.0f);
+  ws->fixed_distance.assign(padded, 0.0);
+  ws->fixed_distance_f.assign(padded, 0.0f);
+  ws->fixed_segment.assign(padded, 0);
+  for (std::vector<float>* v : {&ws->vx, &ws->vy, &ws->vz, &ws->sorted_x, &ws->sorted_y, &ws->sorted_z})
+    v->assign(padded, 0.0f);
+  ws->kern = &kernels::best_kernels();
+  for (int s = 0; s < kSegments; ++s) ws->all_segments[s] = static_cast<std::int8_t>(s);
   ws->vertices.assign(body::kMaxMeshVertices, Vector3d::Zero());
   if (config.model_weight > 0) {
     if (config.max_grid_cells < 1000) return make_error("fit", "max_grid_cells", "must be at least 1000");
@@ -1059,10 +1152,14 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   }
   r.active.assign(r.normalized.size(), 0);
   const std::size_t slots = std::min(r.normalized.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
-  r.assignment.assign(slots, 1);  // the trunk: a central first guess
-  r.score.assign(slots, 0.0f);
-  r.fixed_score.assign(slots, 0.0);
-  r.fixed_segment.assign(slots, 0);
+  const std::size_t padded = slots + kernels::kPad;  // the kernels' last block
+  r.assignment.assign(padded, 1);
+  r.score.assign(padded, 0.0f);
+  r.fixed_score.assign(padded, 0.0f);
+  r.fixed_segment.assign(padded, 0);
+  r.ray_x.assign(padded, 0.0f);
+  r.ray_y.assign(padded, 0.0f);
+  r.camera_begin.fill(0);
   return {};
 }
 
@@ -1111,12 +1208,24 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     }
   }
   // Over capacity: a uniform subset (in place: i * n / cap >= i).
-  const int cap = static_cast<int>(r.assignment.size());
+  const int cap = static_cast<int>(r.assignment.size()) - kernels::kPad;
   if (n > cap) {
     for (int i = 0; i < cap; ++i) r.active[i] = r.active[static_cast<std::size_t>(i) * n / cap];
     n = cap;
   }
   r.active_count = n;
+  // The kernels' copy: directions in slot order, slots grouped by camera
+  // (the scan above is camera by camera and the subset keeps the order).
+  r.camera_begin.fill(n);
+  int camera = -1;
+  for (int i = 0; i < n; ++i) {
+    const int ray = r.active[i];
+    r.ray_x[i] = r.normalized[ray].x();
+    r.ray_y[i] = r.normalized[ray].y();
+    for (const int c = r.camera[ray]; camera < c;) r.camera_begin[++camera] = i;
+  }
+  for (int c = camera + 1; c <= kMaxFitCameras; ++c) r.camera_begin[c] = n;
+  for (int i = n; i < n + kernels::kPad; ++i) r.ray_x[i] = r.ray_y[i] = 0.0f;
   return n;
 }
 

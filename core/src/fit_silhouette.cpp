@@ -50,13 +50,14 @@ void silhouette_prepare(FitWorkspace& ws) {
       const Vector3d p = ws.segment_R_world[s] * (r.centre[c] - ws.segment_t[s]) - ws.obe[s].center_local;
       r.centre_local[c][s] = p.cwiseProduct(inv_a);
       r.to_obe_centre[c][s] = ws.obe_centre_world[s] - r.centre[c];
-      // The line u0 + t N d: m^2 = |u0|^2 - (u0 . N d)^2 / |N d|^2.
+      // The kernel's line: u0 + t N d with d = (x, y, 1) in the camera frame.
       const Matrix3d n = r.normalise[s] * r.world_R_camera[c];
-      const Vector3d& u0 = r.centre_local[c][s];
-      const Matrix3d m = n.transpose() * n;
-      const Vector3d b = n.transpose() * u0;
-      r.conic_norm[c][s] = m;
-      r.conic_miss[c][s] = (u0.squaredNorm() - 1.0) * m - b * b.transpose();
+      r.camera_to_normalised[c][s] = n;
+      kernels::RaySegment& k = r.kernel[c][s];
+      for (int row = 0; row < 3; ++row)
+        for (int col = 0; col < 3; ++col) k.n[row * 3 + col] = static_cast<float>(n(row, col));
+      for (int j = 0; j < 3; ++j) k.u0[j] = static_cast<float>(r.centre_local[c][s][j]);
+      k.scale = static_cast<float>(r.scale[s]);
     }
   }
 }
@@ -82,64 +83,6 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector
   }
   if (point) *point = r.centre[c] + t * dir;
   return k * (m - 1.0);
-}
-
-int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best) {
-  // On the camera-frame direction d = (x, y, 1): one 3x3 quadratic form per
-  // segment (cheaper than the line in each ellipsoid's frame).
-  const SilhouetteRays& r = ws.sil;
-  const int ray = r.active[slot];
-  const int c = r.camera[ray];
-  const Vector3d d(r.normalized[ray].x(), r.normalized[ray].y(), 1.0);
-  const auto& miss = r.conic_miss[c];
-  const auto& norm = r.conic_norm[c];
-  // A ray that hits its guess (or any segment) costs nothing whichever
-  // segment is closest (the residual is 0 for every score <= 0).
-  if (d.dot(miss[guess] * d) <= 0) {
-    best = -1e-3;
-    return guess;
-  }
-  int best_s = guess;
-  best = 1e300;
-  for (int s = 0; s < body::kSegments; ++s) {
-    const double p = d.dot(miss[s] * d);
-    if (p <= 0) {
-      best = -1e-3;
-      return s;
-    }
-    const double v = r.scale[s] * (std::sqrt(1.0 + p / d.dot(norm[s] * d)) - 1.0);
-    if (v < best) {
-      best = v;
-      best_s = s;
-    }
-  }
-  return best_s;
-}
-
-int closest_segment_ray_among(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
-                              double start_best, double& best) {
-  const SilhouetteRays& r = ws.sil;
-  const int ray = r.active[slot];
-  const int c = r.camera[ray];
-  const Vector3d d(r.normalized[ray].x(), r.normalized[ray].y(), 1.0);
-  const auto& miss = r.conic_miss[c];
-  const auto& norm = r.conic_norm[c];
-  int best_s = start_segment;
-  best = start_best;
-  for (int i = 0; i < count; ++i) {
-    const int s = list[i];
-    const double p = d.dot(miss[s] * d);
-    if (p <= 0) {
-      best = -1e-3;
-      return s;
-    }
-    const double v = r.scale[s] * (std::sqrt(1.0 + p / d.dot(norm[s] * d)) - 1.0);
-    if (v < best) {
-      best = v;
-      best_s = s;
-    }
-  }
-  return best_s;
 }
 
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best) {

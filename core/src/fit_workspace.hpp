@@ -10,6 +10,7 @@
 #include <memory>
 #include <vector>
 
+#include "fit_kernels.hpp"
 #include "hullcap/core/body_model.hpp"
 #include "hullcap/core/fit.hpp"
 
@@ -74,17 +75,24 @@ struct SilhouetteRays {
   int active_count = 0;
   std::vector<std::uint8_t> assignment;                   // per active ray: its segment
   std::vector<float> score;                               // per active ray: k_s (m - 1)
+  // Per frame, per active ray (padded to kernels::kPad): its camera-frame
+  // direction (x, y, 1), for the vectorised kernel; the active rays of
+  // camera c are the slots [camera_begin[c], camera_begin[c + 1]).
+  std::vector<float> ray_x, ray_y;
+  std::array<int, kMaxFitCameras + 1> camera_begin{};
   // Partial fits (some segments frozen): per active ray, the best of the
   // frozen segments (score <= 0: one of them hits, the ray costs nothing).
-  std::vector<double> fixed_score;
+  std::vector<float> fixed_score;
   std::vector<std::uint8_t> fixed_segment;
   // Per pose: A^-1 (R (o_c - t_s) - c_s) and diag(1/a) R per segment.
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> centre_local{};
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> to_obe_centre{};
   std::array<Eigen::Matrix3d, body::kSegments> normalise{};
-  // Per pose, per camera and segment, on camera-frame directions d = (x, y, 1):
-  // m^2 - 1 = d^T miss d / d^T norm d (the ray hits when d^T miss d <= 0).
-  std::array<std::array<Eigen::Matrix3d, body::kSegments>, kMaxFitCameras> conic_miss{}, conic_norm{};
+  // Per pose, per camera and segment: the kernel's float parameters, and
+  // N = diag(1/a) segment_R_world world_R_camera in double (a camera-frame
+  // direction d into the OBE's normalised frame: the double re-score).
+  std::array<std::array<kernels::RaySegment, kernels::kSlots>, kMaxFitCameras> kernel{};
+  std::array<std::array<Eigen::Matrix3d, body::kSegments>, kMaxFitCameras> camera_to_normalised{};
   // Per shape: metric scale k_s of the normalised miss and the largest semi-axis.
   std::array<double, body::kSegments> scale{}, max_axis{};
   std::array<Eigen::Vector3d, body::kSegments> inv_axes{};  // 1 / (OBE semi-axes x silhouette_axis_scale)
@@ -138,9 +146,23 @@ struct FitWorkspace {
 
   SilhouetteRays sil;
 
-  // Per voxel (capacity max_voxels).
+  // Per voxel (capacity max_voxels + kernels::kPad).
   std::vector<std::uint8_t> assignment;
   std::vector<float> distance;
+
+  // The vectorised OBE stage (fit_kernels.hpp): the kernels the CPU runs,
+  // the per-pose segment parameters, the used voxels as float arrays
+  // (loaded once per call into the fitter: `voxels_loaded` is cleared at
+  // every entry) and the same sorted by segment for the normal equations.
+  const kernels::Kernels* kern = nullptr;
+  std::array<kernels::VoxelSegment, kernels::kSlots> voxel_kernel{};
+  std::array<std::int8_t, body::kSegments> all_segments{};
+  bool voxels_loaded = false;
+  const Eigen::Vector3f* voxels_source = nullptr;
+  std::size_t voxels_source_size = 0;
+  int voxels_used = 0;
+  std::vector<float> vx, vy, vz;
+  std::vector<float> sorted_x, sorted_y, sorted_z;
 
   // Partial fit (a DOF mask that freezes whole segments, e.g. the arm
   // re-seeding): the frozen segments do not move, so every voxel's best
@@ -151,7 +173,8 @@ struct FitWorkspace {
   std::array<bool, body::kSegments> moving{};
   std::array<std::int8_t, body::kSegments> moving_list{}, fixed_list{};
   int moving_count = 0, fixed_count = 0;
-  std::vector<double> fixed_distance;        // per voxel
+  std::vector<double> fixed_distance;        // per voxel (mesh stage)
+  std::vector<float> fixed_distance_f;       // per voxel (OBE stage, the kernel's start)
   std::vector<std::uint8_t> fixed_segment;   // per voxel
 };
 
@@ -164,15 +187,9 @@ void silhouette_prepare(FitWorkspace& ws);
 // respect to a motion of the segment, evaluated at the ray's closest point
 // `point` (d score / d q_k = -grad . (v_k + w_k x point)).
 double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point);
-// The segment with the lowest score (bounding-sphere culling, `guess` first;
-// the guess itself when it hits: every hit costs 0).
-int closest_segment_ray(const FitWorkspace& ws, int slot, int guess, double& best);
-// The lowest score over the segments `list[0..count)`, starting from
-// (start_segment, start_best); returns at the first segment that the ray hits
-// (best = -1e-3). For partial fits.
-int closest_segment_ray_among(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
-                              double start_best, double& best);
-// The same in each ellipsoid's frame (bounding-sphere culling): the reference for tests.
+// The segment with the lowest score in double, in each ellipsoid's frame
+// (bounding-sphere culling, `guess` first, which is returned when it hits):
+// the reference for the float kernel (fit_kernels.hpp), for tests.
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.
 void silhouette_shape(FitWorkspace& ws);

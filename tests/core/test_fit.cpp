@@ -2,8 +2,10 @@
 // derivatives, Jacobians against numeric differentiation, bounds, and a known
 // pose recovered from its own exact volume.
 
+#include <array>
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <vector>
 
 #include "../../core/src/fit_workspace.hpp"
 #include "fit_test_volume.hpp"
@@ -260,4 +262,208 @@ TEST_CASE("bad configurations are refused with a reason") {
   body::BodyShape bad = body::default_body_shape();
   bad.segment[body::kHead].length = 0;
   CHECK_FALSE(fitter.init(bad, fit::FitConfig{}));
+}
+
+namespace {
+
+// A deterministic pseudo-random value in [-1, 1).
+double wobble(int i, int k) { return std::sin(12.9898 * i + 78.233 * k + 0.5) * 0.999; }
+
+struct KernelScene {
+  static constexpr int kSegs = 15;
+  std::array<Eigen::Matrix3d, kSegs> world_to_seg;  // rotation world -> OBE frame
+  std::array<Vector3d, kSegs> centre, axes;
+  std::array<fit::kernels::VoxelSegment, fit::kernels::kSlots> voxel_params{};
+  KernelScene() {
+    for (int s = 0; s < kSegs; ++s) {
+      const Eigen::Quaterniond q(1.0, wobble(s, 1), wobble(s, 2), wobble(s, 3));
+      world_to_seg[s] = q.normalized().toRotationMatrix();
+      centre[s] = Vector3d(0.4 * wobble(s, 4), 0.4 * wobble(s, 5), 1.0 + 0.8 * wobble(s, 6));
+      axes[s] = Vector3d(0.14 + 0.11 * wobble(s, 7), 0.14 + 0.11 * wobble(s, 8), 0.14 + 0.11 * wobble(s, 9));
+      fit::kernels::VoxelSegment& k = voxel_params[s];
+      const Vector3d o = -(world_to_seg[s] * centre[s]);
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) k.r[r * 3 + c] = static_cast<float>(world_to_seg[s](r, c));
+        k.o[r] = static_cast<float>(o[r]);
+        k.inv_a[r] = static_cast<float>(1.0 / axes[s][r]);
+      }
+      k.min_axis = static_cast<float>(axes[s].minCoeff());
+      k.sqrt_w = static_cast<float>(std::sqrt(1.0 + s % 4));
+      for (int j = 0; j < 3; ++j) k.centre[j] = static_cast<float>(centre[s][j]);
+      k.reach = static_cast<float>(axes[s].norm() + 1e-3);
+    }
+  }
+  // The lower bound of the distance from the sphere around the OBE.
+  double bound(int s, const Vector3d& c) const { return (c - centre[s]).norm() - (axes[s].norm() + 1e-3); }
+  double distance(int s, const Vector3d& c, Vector3d* grad_world) const {
+    Vector3d g;
+    const double d = fit::ellipsoid_distance_inv(world_to_seg[s] * (c - centre[s]), axes[s].cwiseInverse(),
+                                                 axes[s].minCoeff(), grad_world ? &g : nullptr);
+    if (grad_world) *grad_world = world_to_seg[s].transpose() * g;
+    return d;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("vectorised OBE kernels agree with the double-precision distances, gradients and ray scores") {
+  const KernelScene scene;
+  constexpr int n = 1003;  // not a multiple of the lane count: the tail is masked
+  std::vector<float> x(n + fit::kernels::kPad, 0.f), y = x, z = x, out_d = x;
+  std::vector<std::uint8_t> out_s(n + fit::kernels::kPad, 0);
+  std::vector<Vector3d> points(n);
+  for (int i = 0; i < n; ++i) {
+    // Around the segments' centres, inside and outside.
+    const Vector3d& c = scene.centre[i % KernelScene::kSegs];
+    points[i] = c + Vector3d(0.35 * wobble(i, 11), 0.35 * wobble(i, 12), 0.35 * wobble(i, 13));
+    x[i] = static_cast<float>(points[i].x());
+    y[i] = static_cast<float>(points[i].y());
+    z[i] = static_cast<float>(points[i].z());
+  }
+  std::array<std::int8_t, KernelScene::kSegs> all;
+  for (int s = 0; s < KernelScene::kSegs; ++s) all[s] = static_cast<std::int8_t>(s);
+  const double inside = 0.5, sigma = 0.05;
+  fit::kernels::VoxelCost p;
+  p.seg = scene.voxel_params.data();
+  p.list = all.data();
+  p.count = KernelScene::kSegs;
+  p.inside_weight = static_cast<float>(inside);
+  p.inv_sigma = static_cast<float>(1.0 / sigma);
+  const auto robust = [&](int s, double d, double* dr_dd) {
+    const double k = std::sqrt(1.0 + s % 4) * (d < 0 ? inside : 1.0);
+    const double f = 1.0 / std::sqrt(1.0 + (d / sigma) * (d / sigma));
+    if (dr_dd) *dr_dd = k * f * f * f;
+    return k * d * f;
+  };
+  int levels = 0;
+  for (int level = 0; level <= 2; ++level) {
+    const fit::kernels::Kernels* kern = fit::kernels::kernels_at(level);
+    if (!kern) continue;
+    ++levels;
+    INFO("kernels " << kern->name);
+    // Assignment and cost.
+    const double cost = kern->assign_voxels(p, x.data(), y.data(), z.data(), n, nullptr, nullptr, nullptr,
+                                            out_d.data(), out_s.data());
+    // The scalar search's rule, in double: from segment 0, a segment takes
+    // the voxel when closer and its sphere bound is not above the best.
+    double ref_cost = 0, worst = 0;
+    int wrong_segment = 0, kept_by_bound = 0;
+    for (int i = 0; i < n; ++i) {
+      double best = scene.distance(0, points[i], nullptr), margin = 1e300;
+      int best_s = 0;
+      for (int s = 1; s < KernelScene::kSegs; ++s) {
+        const double d = scene.distance(s, points[i], nullptr), b = scene.bound(s, points[i]);
+        margin = std::min({margin, std::abs(d - best), std::abs(b - best)});
+        if (d < best && b > best) ++kept_by_bound;
+        if (d < best && b <= best) {
+          best = d;
+          best_s = s;
+        }
+      }
+      worst = std::max(worst, std::abs(out_d[i] - best));
+      if (out_s[i] != best_s && margin > 1e-5) ++wrong_segment;
+      const double r = robust(out_s[i], out_d[i], nullptr);  // near-ties may go either way
+      ref_cost += r * r;
+    }
+    INFO(kept_by_bound << " closer segments refused by the sphere bound");
+    CHECK(kept_by_bound > 0);
+    CHECK(worst < 2e-6);
+    CHECK(wrong_segment == 0);
+    CHECK(cost == Approx(ref_cost).epsilon(1e-5));
+    // A start (partial fits): segments 0..6 as the "frozen" best, 7..14 tested.
+    std::vector<float> frozen_d(n + fit::kernels::kPad, 0.f), part_d = frozen_d;
+    std::vector<std::uint8_t> frozen_s(n + fit::kernels::kPad, 0), part_s = frozen_s;
+    fit::kernels::VoxelCost frozen = p, moving = p;
+    frozen.count = 7;
+    moving.list = all.data() + 7;
+    moving.count = KernelScene::kSegs - 7;
+    kern->assign_voxels(frozen, x.data(), y.data(), z.data(), n, nullptr, nullptr, nullptr, frozen_d.data(),
+                        frozen_s.data());
+    const double cost_split = kern->assign_voxels(moving, x.data(), y.data(), z.data(), n, nullptr, frozen_d.data(),
+                                                  frozen_s.data(), part_d.data(), part_s.data());
+    CHECK(cost_split == Approx(cost).epsilon(1e-6));
+    int differ = 0;
+    for (int i = 0; i < n; ++i) differ += part_s[i] != out_s[i] || part_d[i] != out_d[i] ? 1 : 0;
+    CHECK(differ == 0);
+    // Normal-equation sums of segment 3 over every point (as if all were assigned to it).
+    double sums[27] = {};
+    kern->accumulate_voxels(scene.voxel_params[3], p.inside_weight, p.inv_sigma, x.data(), y.data(), z.data(), n, sums);
+    Eigen::Matrix<double, 6, 6> a = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    for (int i = 0; i < n; ++i) {
+      Vector3d g;
+      const double d = scene.distance(3, points[i], &g);
+      double scale;
+      const double r = robust(3, d, &scale);
+      Eigen::Matrix<double, 6, 1> phi;
+      phi << -scale * g, -scale * points[i].cross(g);
+      a += phi * phi.transpose();
+      b += phi * r;
+    }
+    int at = 0;
+    double err_a = 0, err_b = 0;
+    for (int col = 0; col < 6; ++col)
+      for (int row = col; row < 6; ++row) err_a = std::max(err_a, std::abs(sums[at++] - a(row, col)));
+    for (int j = 0; j < 6; ++j) err_b = std::max(err_b, std::abs(sums[21 + j] - b[j]));
+    INFO("normal equations: worst error " << err_a << " of " << a.cwiseAbs().maxCoeff() << ", " << err_b << " of "
+                                          << b.cwiseAbs().maxCoeff());
+    CHECK(err_a < 1e-5 * a.cwiseAbs().maxCoeff());
+    CHECK(err_b < 1e-5 * b.cwiseAbs().maxCoeff());
+
+    // Rays from a camera 3.5 m away: closest approach to each OBE.
+    const Vector3d camera(3.2, -1.4, 1.6);
+    const Eigen::Matrix3d world_R_camera =
+        Eigen::AngleAxisd(0.3, Vector3d::UnitZ()).toRotationMatrix() * Eigen::AngleAxisd(-1.7, Vector3d::UnitX()).toRotationMatrix();
+    std::array<fit::kernels::RaySegment, fit::kernels::kSlots> ray_params{};
+    for (int s = 0; s < KernelScene::kSegs; ++s) {
+      const Eigen::Matrix3d nrm = scene.axes[s].cwiseInverse().asDiagonal() * scene.world_to_seg[s] * world_R_camera;
+      const Vector3d u0 = (scene.world_to_seg[s] * (camera - scene.centre[s])).cwiseQuotient(scene.axes[s]);
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) ray_params[s].n[r * 3 + c] = static_cast<float>(nrm(r, c));
+        ray_params[s].u0[r] = static_cast<float>(u0[r]);
+      }
+      ray_params[s].scale = static_cast<float>(scene.axes[s][1]);
+    }
+    std::vector<float> rx(n + fit::kernels::kPad, 0.f), ry = rx, score = rx;
+    std::vector<std::uint8_t> ray_s(n + fit::kernels::kPad, 0);
+    std::vector<Vector3d> dirs(n);
+    for (int i = 0; i < n; ++i) {
+      // Towards the i-th point, a little off.
+      const Vector3d in_camera = world_R_camera.transpose() * (points[i] + Vector3d(0.0, 0.0, 0.05 * wobble(i, 14)) - camera);
+      rx[i] = static_cast<float>(in_camera.x() / in_camera.z());
+      ry[i] = static_cast<float>(in_camera.y() / in_camera.z());
+      dirs[i] = world_R_camera * Vector3d(rx[i], ry[i], 1.0);
+    }
+    fit::kernels::RayCost rp;
+    rp.seg = ray_params.data();
+    rp.list = all.data();
+    rp.count = KernelScene::kSegs;
+    rp.sqrt_weight = static_cast<float>(std::sqrt(32.0));
+    rp.inv_sigma = static_cast<float>(1.0 / 0.05);
+    const double ray_cost = kern->assign_rays(rp, rx.data(), ry.data(), n, nullptr, nullptr, score.data(), ray_s.data());
+    double ref_ray_cost = 0, worst_score = 0;
+    int hits = 0;
+    for (int i = 0; i < n; ++i) {
+      double best = 1e300;
+      for (int s = 0; s < KernelScene::kSegs; ++s) {
+        const Vector3d u0 = (scene.world_to_seg[s] * (camera - scene.centre[s])).cwiseQuotient(scene.axes[s]);
+        const Vector3d e = (scene.world_to_seg[s] * dirs[i]).cwiseQuotient(scene.axes[s]);
+        const double m = (u0 - (u0.dot(e) / e.squaredNorm()) * e).norm();
+        best = std::min(best, scene.axes[s][1] * (m - 1.0));
+      }
+      worst_score = std::max(worst_score, std::abs(score[i] - best));
+      hits += best <= 0 ? 1 : 0;
+      if (best > 0) {
+        const double u = best / 0.05;
+        const double r = std::sqrt(32.0) * best / std::sqrt(1.0 + u * u);
+        ref_ray_cost += r * r;
+      }
+    }
+    INFO(hits << " of " << n << " rays hit");
+    CHECK(hits > n / 10);
+    CHECK(hits < n - n / 10);
+    CHECK(worst_score < 5e-6);
+    CHECK(ray_cost == Approx(ref_ray_cost).epsilon(1e-4));
+  }
+  CHECK(levels >= 1);
 }

@@ -6,6 +6,8 @@
 // on voxels only. Also counts allocations in the loop.
 
 #include <cstdio>
+#include <cstdlib>
+#include <string>
 #include <vector>
 
 #include "bench.hpp"
@@ -65,7 +67,16 @@ int bench_fit(bench::Context& ctx) {
       {"fit full, voxels only (LM, 40 mm, warm)", "fit_full_voxels_only_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, false},
       {"fit obe (paper gradient, 40 mm, voxels only)", "fit_obe_gradient_ms", fit::FitMode::kObe, fit::Optimizer::kGradient, false},
   };
+  // Developer aid: HULLCAP_BENCH_FIT_VARIANTS=fit_obe_ms,fit_full_ms runs only
+  // those variants (by JSON key), for quick side-by-side runs of two binaries.
+  const char* only = std::getenv("HULLCAP_BENCH_FIT_VARIANTS");
+  const auto selected = [&](const char* key) {
+    if (!only || !*only) return true;
+    const std::string list = std::string(",") + only + ",";
+    return list.find(std::string(",") + key + ",") != std::string::npos;
+  };
   for (const Variant& v : variants) {
+    if (!selected(v.key)) continue;
     fit::FitConfig cfg;
     cfg.mode = v.mode;
     cfg.optimizer = v.optimizer;
