@@ -393,7 +393,11 @@ int main(int argc, char** argv) {
     vo.rig_path = o.calibration;
     vo.max_motion_frames = o.sim_frames;
     vo.speed = o.sim_speed;
-    vo.empty_frames = 30;
+    // The empty room the background is learned from: as many distinct
+    // frames as are learned (30 by default; a real box learns
+    // background.frames = 200, and fewer frames give noisier thresholds,
+    // more specks and slower silhouettes: docs/firmware.md).
+    vo.empty_frames = std::max(30, extras.learn_frames);
     feed = std::make_shared<sim::VirtualFeed>();
     std::fprintf(stderr, "hullcapd: rendering the virtual studio (%s, once, into memory)...\n", o.sequence.c_str());
     if (auto st = feed->init(vo); !st.ok()) {

@@ -789,6 +789,7 @@ void Pipeline::process_set(const FrameSet& set) {
       send_event(can::EventCode::kBackgroundLearned, std::uint8_t(ready), std::uint32_t(learned_sets_));
       tracker_.reset();
       tracking_lost_ = false;
+      have_tracked_ = false;
       transition((ready & streaming) == all ? BoxState::kTracking : BoxState::kDegraded, "background learned");
     }
     std::lock_guard<std::mutex> lock(status_mutex_);
@@ -834,10 +835,12 @@ void Pipeline::process_set(const FrameSet& set) {
       valid = tracked.ok() && !report.lost && !report.searching;
     }
     t_fit = hal::monotonic_ns();
-    if (searching) {
-      // A budgeted search for the person is under way: neither lost nor
-      // found yet; the sets go out as INITIALIZING without a pose.
-    } else if (!valid && !tracking_lost_) {
+    // A budgeted search for the person (report.searching) sends its sets
+    // as INITIALIZING without a pose. It is a loss only when the box had
+    // been tracking (the search after a loss); the first search after the
+    // background was learned is not.
+    if (valid) have_tracked_ = true;
+    if (!valid && !tracking_lost_ && (!searching || have_tracked_)) {
       tracking_lost_ = true;
       HLOG(Pipeline, Warning, "tracking lost (voxels %zu, rms %.1f mm, coverage %.2f, silhouette rays missed %.3f of %d)",
            voxels_.size(), report.rms_m * 1000, report.coverage, report.silhouette_missed, report.silhouette_rays);

@@ -308,6 +308,7 @@ class Pipeline {
   std::uint8_t frame_counter_ = 0;
   int learned_sets_ = 0;
   bool tracking_lost_ = false;
+  bool have_tracked_ = false;  // a valid pose since the tracker was last reset
   int sets_without_cameras_ = 0;
 
   // Camera health, shared between threads.

@@ -455,6 +455,61 @@ TEST_CASE("a clean stop is a clean shutdown on CAN (tracking state boot, node st
     CHECK(run.heartbeat_frames[i].node_state != can::NodeState::kStopped);
 }
 
+TEST_CASE("budgeted person search (fit.init_iterations_per_frame): INITIALIZING without a pose over several sets, then tracking") {
+  auto feed = shared_feed(1.0);
+  const std::string log = tmp("fw_budgeted_init.log");
+  auto bus = hal::open_candump_log(log, "can0", true);
+  REQUIRE(bus.ok());
+  fw::PipelineConfig cfg = sim_config(*feed);  // deep ring, every set in order
+  cfg.fit_init_iterations_per_frame = 100;     // the whole search takes ~1000 iterations here (about 11 sets)
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  bool saw_searching = false;
+  fw::PipelineStatus s;
+  std::string text;
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(90e9);
+  while (hal::monotonic_ns() < until && box.sets_processed() < 60) {
+    box.snapshot(s);
+    if (s.searching && !saw_searching) {
+      saw_searching = true;
+      text = fw::status_text(s, box) + fw::summary_line(s);
+    }
+    hal::sleep_for_ns(2'000'000);
+  }
+  box.snapshot(s);
+  box.stop();
+  DecodedRun run = decode_log(log);
+  // Before the first pose: the search under way, state INITIALIZING, no
+  // pose (after the empty-room sets the test feed shows first: LOST).
+  std::size_t searching_groups = 0, first_pose = 0;
+  while (first_pose < run.groups.size() && !std::isfinite(run.groups[first_pose].pose[0])) {
+    if (run.groups[first_pose].status.state == can::TrackingState::kInitializing) ++searching_groups;
+    ++first_pose;
+  }
+  std::size_t with_pose = 0, tracking = 0;
+  for (const auto& g : run.groups) {
+    if (std::isfinite(g.pose[0])) ++with_pose;
+    if (g.status.state == can::TrackingState::kTracking) ++tracking;
+  }
+  // TrackingLost with voxels in the volume (detail = voxels; the empty
+  // room's sets are reported with 0) before the person was first found.
+  int lost_events = 0;
+  for (const auto& ev : run.events)
+    if (ev.code == can::EventCode::kTrackingLost && ev.detail > 0 && ev.frame_counter < first_pose) ++lost_events;
+  std::printf("budgeted search: %zu groups while searching first (%llu searching sets in all), then %zu with a pose, "
+              "%zu tracking; %d TrackingLost events\n",
+              searching_groups, static_cast<unsigned long long>(s.searching_sets), with_pose, tracking, lost_events);
+  CHECK(searching_groups >= 2);  // spread over several sets
+  CHECK(s.searching_sets >= searching_groups);
+  CHECK(saw_searching);
+  CHECK(text.find("searching the person") != std::string::npos);
+  CHECK(with_pose >= 30);        // and then the person is found and tracked
+  CHECK(tracking >= 30);
+  CHECK(lost_events == 0);       // the first search is not a loss
+  CHECK(first_pose < run.groups.size());
+}
+
 TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on, then tracking again") {
   auto feed = shared_feed(1.0);
   const std::string log = tmp("fw_lost.log");
