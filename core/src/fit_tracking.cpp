@@ -37,7 +37,8 @@ constexpr double kPi = std::numbers::pi;
 //   screen  every hypothesis (headings x leg configurations from a standing
 //           pose, and the whole-body orientations of the volume's principal
 //           axes): root and trunk first, then everything, a short fit;
-//   refine  the kKeep best of the screen: the full init budget;
+//   refine  the kKeep best standing and kKeepAxis best whole-body
+//           hypotheses of the screen: the full init budget;
 //   robust  the best of those: the tracking objective (robust, rays);
 // run once on the voxels alone and, with silhouettes, once more with the
 // rays; the lower combined D of the two passes wins. With an unlimited
@@ -309,7 +310,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       } else if (s.phase == kPhaseScreen) {
         hypothesis(s.index, s.q);
       } else if (s.phase == kPhaseRefine) {
-        if (s.index >= InitSearchState::kKeep) {
+        if (s.index >= InitSearchState::kKeepAll) {
           s.phase = kPhaseRobust;
           s.index = 0;
           continue;
@@ -352,7 +353,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     {
       int stale = s.q_frame != frame ? 1 : 0;
       if (s.phase == kPhaseScreen)
-        for (int k = 0; k < InitSearchState::kKeep; ++k)
+        for (int k = 0; k < InitSearchState::kKeepAll; ++k)
           stale += s.keep_cost[k] < 1e300 && s.keep_frame[k] != frame ? 1 : 0;
       if (s.phase == kPhaseRefine) stale += s.have_best && s.best_frame != frame ? 1 : 0;
       if (s.phase == kPhaseRobust) stale += s.have_chosen && s.chosen_frame != frame ? 1 : 0;
@@ -389,23 +390,33 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       search_mode();
       const double c = cost_of(Stage::kObe, s.q);
       bool stale = false;
-      for (int k = 0; k < InitSearchState::kKeep; ++k) {
+      for (int k = 0; k < InitSearchState::kKeepAll; ++k) {
         if (s.keep_cost[k] >= 1e300 || s.keep_frame[k] == frame) continue;
         s.keep_cost[k] = refreshed_cost(Stage::kObe, s.keep_pose[k]);
         s.keep_frame[k] = frame;
         stale = true;
       }
-      if (stale) {  // re-sort (ascending cost) after the re-evaluation
-        for (int a = 1; a < InitSearchState::kKeep; ++a)
-          for (int b = a; b > 0 && s.keep_cost[b] < s.keep_cost[b - 1]; --b) {
+      // Two kept lists, each sorted by ascending cost: the standing
+      // hypotheses' and the whole-body orientations' (which must not push
+      // the standing ones out on a short fit: on a bent-over clip they won
+      // the screen and lost after the refinement, 1 m off).
+      const auto sort_range = [&](int lo, int hi) {
+        for (int a = lo + 1; a < hi; ++a)
+          for (int b = a; b > lo && s.keep_cost[b] < s.keep_cost[b - 1]; --b) {
             std::swap(s.keep_cost[b], s.keep_cost[b - 1]);
             std::swap(s.keep_pose[b], s.keep_pose[b - 1]);
           }
+      };
+      if (stale) {  // re-sort after the re-evaluation
+        sort_range(0, InitSearchState::kKeep);
+        sort_range(InitSearchState::kKeep, InitSearchState::kKeepAll);
       }
-      // Insert into the kept list (sorted, ascending cost).
-      for (int k = 0; k < InitSearchState::kKeep; ++k) {
+      // Insert into its kept list.
+      const int lo = s.index < standing ? 0 : InitSearchState::kKeep;
+      const int hi = s.index < standing ? InitSearchState::kKeep : InitSearchState::kKeepAll;
+      for (int k = lo; k < hi; ++k) {
         if (c < s.keep_cost[k]) {
-          for (int m = InitSearchState::kKeep - 1; m > k; --m) {
+          for (int m = hi - 1; m > k; --m) {
             s.keep_cost[m] = s.keep_cost[m - 1];
             s.keep_pose[m] = s.keep_pose[m - 1];
           }

@@ -12,6 +12,13 @@
 //   tracker.track(voxel_centres, pose, report);   // std::span<const Eigen::Vector3f>
 //   if (report.lost) ...                         // re-initialises on the next frame
 //
+// Real time (the box): config.init_iterations_per_frame = N > 0 spreads a
+// (re)initialisation over frames, at most N LM iterations per track() call;
+// meanwhile report.searching and report.lost are set and the output is the
+// best pose found so far (or the last tracked one). N = 0: the whole search
+// on one frame (the eval's default). docs/fitting.md, "Initialisation,
+// third session".
+//
 // With the silhouettes (recommended: a term phantom volumes cannot fake):
 //   tracker.set_cameras(rig.cameras);            // once, after init() (allocates; init() forgets them)
 //   fit::FitInput in;
@@ -214,7 +221,9 @@ struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
 // frames (PostureTracker does). Its fields are the fitter's business; read
 // `active`, `frames` and `iterations` only.
 struct InitSearchState {
-  static constexpr int kKeep = 3;        // hypotheses refined per pass
+  static constexpr int kKeep = 3;        // standing hypotheses refined per pass
+  static constexpr int kKeepAxis = 2;    // whole-body orientation hypotheses refined per pass
+  static constexpr int kKeepAll = kKeep + kKeepAxis;
   static constexpr int kMaxAxisHypotheses = 24;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
@@ -240,9 +249,9 @@ struct InitSearchState {
   body::Pose seed = body::Pose::Zero();
   body::Pose q = body::Pose::Zero();    // the job in progress
   int q_frame = 0;                      // frame of its last LM iteration
-  std::array<body::Pose, kKeep> keep_pose{};
-  std::array<double, kKeep> keep_cost{};
-  std::array<int, kKeep> keep_frame{};  // frame (of `frames`) the cost was computed on
+  std::array<body::Pose, kKeepAll> keep_pose{};
+  std::array<double, kKeepAll> keep_cost{};
+  std::array<int, kKeepAll> keep_frame{};  // frame (of `frames`) the cost was computed on
   body::Pose best = body::Pose::Zero();
   double best_cost = 0;
   int best_frame = 0;
