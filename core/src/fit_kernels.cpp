@@ -53,7 +53,8 @@ struct Sum {
 
 const Kernels kScalar = {"scalar", scalar::assign_voxels, scalar::assign_rays, scalar::accumulate_voxels};
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(HULLCAP_FIT_NO_WIDE)
+// GCC's `#pragma GCC target` regions (clang does not have them: scalar there).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(HULLCAP_FIT_NO_WIDE)
 #define HULLCAP_FIT_WIDE 1
 }  // namespace hullcap::fit::kernels
 // GCC 12's AVX-512 headers trip its own uninitialised-value warnings
