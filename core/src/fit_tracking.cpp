@@ -405,6 +405,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           for (int b = a; b > lo && s.keep_cost[b] < s.keep_cost[b - 1]; --b) {
             std::swap(s.keep_cost[b], s.keep_cost[b - 1]);
             std::swap(s.keep_pose[b], s.keep_pose[b - 1]);
+            std::swap(s.keep_frame[b], s.keep_frame[b - 1]);
           }
       };
       if (stale) {  // re-sort after the re-evaluation
@@ -419,9 +420,11 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           for (int m = hi - 1; m > k; --m) {
             s.keep_cost[m] = s.keep_cost[m - 1];
             s.keep_pose[m] = s.keep_pose[m - 1];
+            s.keep_frame[m] = s.keep_frame[m - 1];
           }
           s.keep_cost[k] = c;
           s.keep_pose[k] = s.q;
+          s.keep_frame[k] = frame;
           break;
         }
       }

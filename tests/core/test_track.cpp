@@ -243,11 +243,11 @@ TEST_CASE("a budgeted re-initialisation ends within a bounded number of frames, 
     const int again_end = search_end(induced_at);
     INFO("first search: frames 0-" << first_end << ", after the induced loss: frames " << induced_at << "-" << again_end);
     CHECK(first_end > 0);  // a whole search does not fit in 40 iterations
-    CHECK(first_end <= 18);  // measured 2026-12-12: 14 (8 without the principal-axis hypotheses)
+    CHECK(first_end <= 18);  // measured 2026-12-12: 15 (8 without the principal-axis hypotheses)
     CHECK(reports[first_end].initialized);
     CHECK(first_end + 2 < induced_at);
     CHECK(reports[induced_at].lost);
-    CHECK(again_end - induced_at <= 18);  // measured: 14 without seeds, 0-1 with
+    CHECK(again_end - induced_at <= 18);  // measured: 16 without seeds, 1 with
     if (!seeds) CHECK(again_end - induced_at >= 2);  // the whole search again
     REQUIRE(again_end + 2 < frames);
     CHECK(reports[again_end].initialized);
