@@ -71,8 +71,26 @@ def main():
     cmd(child, "get can.output_divider", r"can\.output_divider = 2\r\nOK", "saved value after reboot")
     cmd(child, "get voxel_mm", r"voxel_mm = 40\r\nOK", "the torn save is not half-applied")
     cmd(child, "show status", r"WARNING: fell back", "show status says so")
+    # The budgeted re-initialisation's setting: validated, and with voxel_mm
+    # (both "takes effect after restart") applied by the console's restart.
+    cmd(child, "set fit.init_iterations_per_frame 20000",
+        r"ERR 4 [^\r\n]*fit\.init_iterations_per_frame[^\r\n]*nothing changed", "budget out of range")
+    cmd(child, "set fit.init_iterations_per_frame 40",
+        r"fit\.init_iterations_per_frame = 40 \(takes effect after restart\) \(not saved yet\)\r\nOK", "budget set")
+    cmd(child, "set voxel_mm 50", r"voxel_mm = 50.*\r\nOK", "voxels set")
+    cmd(child, "save", r"saved \(generation [0-9]+\)\r\nOK", "save 3")
+    child.send("restart\r")
+    try:
+        child.expect(r"restarting\r\nOK", timeout=30)
+        child.expect(r"Pipeline I: boot: 5 camera\(s\), 50 mm voxels", timeout=120)
+        child.expect_exact(PROMPT, timeout=60)
+    except (pexpect.TIMEOUT, pexpect.EOF):
+        print("FAIL: restart: the new settings not applied; got %r" % child.before[-800:])
+        return 1
+    cmd(child, "get fit.init_iterations_per_frame", r"fit\.init_iterations_per_frame = 40\r\nOK", "budget after restart")
     child.terminate(force=True)
-    print("hullcapd console: boot, set/save x2, torn newest slot, reboot falls back to the previous save: OK")
+    print("hullcapd console: boot, set/save x2, torn newest slot, reboot falls back to the previous save, "
+          "restart applies the restart settings: OK")
     return 0
 
 
