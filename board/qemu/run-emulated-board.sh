@@ -66,7 +66,12 @@ if [[ -z "$accel_name" ]]; then
   accel_name=tcg
   if [[ -r /dev/kvm && -w /dev/kvm ]] && grep -qwE 'vmx|svm' /proc/cpuinfo; then accel_name=kvm; fi
 fi
-if [[ $accel_name == kvm ]]; then accel=(-accel kvm -cpu host); else accel=(-accel tcg,thread=multi -cpu max); fi
+# Under TCG the guest CPU has no AVX2: qemu emulates AVX2 instructions one
+# helper call at a time, which made the fit's AVX2 kernels 6x slower than its
+# scalar ones (qemu-x86_64 -cpu max: 1852 vs 317 ms per warm obe frame), and
+# a first person search took 260 s. Without AVX2 the project's run-time
+# dispatch picks the scalar fit and SSE2 silhouette kernels.
+if [[ $accel_name == kvm ]]; then accel=(-accel kvm -cpu host); else accel=(-accel tcg,thread=multi -cpu max,avx2=off); fi
 # HULLCAP_BOARD_APPEND: more guest settings (hullcap_repeat=N
 # hullcap_motion_seconds=S ..., see guest/tests.sh).
 cmdline="console=ttyS0 panic=-1 quiet loglevel=4 hullcap_tests=${tests// /,} hullcap_seconds=$seconds hullcap_accel=$accel_name ${HULLCAP_BOARD_APPEND:-}"
