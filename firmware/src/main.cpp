@@ -399,7 +399,12 @@ int main(int argc, char** argv) {
     // frames as are learned (30 by default; a real box learns
     // background.frames = 200, and fewer frames give noisier thresholds,
     // more specks and slower silhouettes: docs/firmware.md).
-    vo.empty_frames = std::max(30, extras.learn_frames);
+    // Plus a margin: sets dropped while the box learns (start-up load) make
+    // it learn from later frames, and a walk frame learned as background
+    // hides the performer wherever the walk passes that pose again (seen
+    // with 200 frames: an empty volume once per pass).
+    const int learn = std::max(30, extras.learn_frames);
+    vo.empty_frames = learn + std::max(10, learn / 8);
     feed = std::make_shared<sim::VirtualFeed>();
     std::fprintf(stderr, "hullcapd: rendering the virtual studio (%s, once, into memory)...\n", o.sequence.c_str());
     if (auto st = feed->init(vo); !st.ok()) {
