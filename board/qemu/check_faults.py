@@ -106,7 +106,10 @@ def main():
         back = [s for s in rows if (s[2] >> cam) & 1]
         report(name, len(back) > 0, f"{len(back)} of {len(rows)} status frames {what} with camera {cam} back")
 
-    degraded_check("stream-degraded", window(ev["video1 stream stopped"] + 0.5, ev["video1 stream resumed"]), 1,
+    # From 1.5 s after the stop: hullcapd counts a silent camera lost after
+    # camera_stall_ms (1 s); before that a set without camera 1 is only an
+    # incomplete set (state tracking, or lost when the fit fails on four).
+    degraded_check("stream-degraded", window(ev["video1 stream stopped"] + 1.5, ev["video1 stream resumed"]), 1,
                    "during the stop")
     # Camera 1 back in any status frame from 1 s after the resume to the end
     # (camera 2's removal later does not touch camera 1; under emulation the
