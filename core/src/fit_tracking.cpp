@@ -370,6 +370,20 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       lm += it;
       return ws.last_data_cost + prior_cost(ws, q);
     };
+    // The job's pose s.q (cost c, this frame) replaces a kept pose when lower;
+    // a kept cost from an earlier frame is first refitted on this one.
+    const auto keep_if_lower = [&](Stage stage, double c, Pose& kept, double& kept_cost, int& kept_frame, bool& have) {
+      if (have && kept_frame != frame) {
+        kept_cost = refreshed_cost(stage, kept);
+        kept_frame = frame;
+      }
+      if (c < kept_cost) {
+        kept_cost = c;
+        kept = s.q;
+        kept_frame = frame;
+        have = true;
+      }
+    };
     if (s.q_frame != frame) {
       if (s.phase == kPhaseRobust || s.phase == kPhaseSeed) set_mode(true, true);
       else search_mode();
@@ -437,31 +451,11 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       }
     } else if (s.phase == kPhaseRefine) {
       search_mode();
-      const double c = cost_of(Stage::kObe, s.q);
-      if (s.have_best && s.best_frame != frame) {
-        s.best_cost = refreshed_cost(Stage::kObe, s.best);
-        s.best_frame = frame;
-      }
-      if (c < s.best_cost) {
-        s.best_cost = c;
-        s.best = s.q;
-        s.best_frame = frame;
-        s.have_best = true;
-      }
+      keep_if_lower(Stage::kObe, cost_of(Stage::kObe, s.q), s.best, s.best_cost, s.best_frame, s.have_best);
       ++s.index;
     } else {  // robust
       set_mode(true, true);
-      const double c = cost_of(final_stage, s.q);
-      if (s.have_chosen && s.chosen_frame != frame) {
-        s.chosen_cost = refreshed_cost(final_stage, s.chosen);
-        s.chosen_frame = frame;
-      }
-      if (c < s.chosen_cost) {
-        s.chosen_cost = c;
-        s.chosen = s.q;
-        s.chosen_frame = frame;
-        s.have_chosen = true;
-      }
+      keep_if_lower(final_stage, cost_of(final_stage, s.q), s.chosen, s.chosen_cost, s.chosen_frame, s.have_chosen);
       ++s.pass;
       const bool accept = s.budgeted && cfg.init_accept_early && s.pass < passes && (++used, loss_test_passes(s.chosen, 0.0));
       if (s.pass >= passes || accept) {
