@@ -53,6 +53,8 @@ constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
 constexpr int kSeedStarts = 3;
 constexpr int kAxisLimbConfigs = 2;
 constexpr int kUnlimited = std::numeric_limits<int>::max();
+constexpr double kMaxPredictedFrames = 3.0;
+constexpr double kMinOvershootStep = 0.01;  // m: below, a "turn" is fit noise
 
 // Pelvis rotation (yaw, pitch, roll) of a world_R_pelvis (the root's
 // Rz(rotation) Ry(tilt) Rx(obliquity)).
@@ -69,6 +71,8 @@ void PoseFitter::search_begin(InitSearchState& s, const Pose* last_good) const {
   s.active = true;
   s.budgeted = true;
   s.frames = 0;
+  s.stamp = 0;
+  s.same_frame = false;
   s.iterations = 0;
   s.pass = 0;
   s.index = 0;
@@ -119,7 +123,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
   const Eigen::Vector3d centroid = sum / static_cast<double>(voxels.size());
   const auto reset_keep = [&]() {
     s.keep_cost.fill(1e300);
-    s.keep_frame.fill(s.frames);
+    s.keep_frame.fill(s.stamp);
     for (auto& p : s.keep_pose) p = body::rest_pose(ws.shape, s.centroid.x(), s.centroid.y());
   };
   if (s.frames == 0) {
@@ -131,6 +135,9 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     s.chosen = body::rest_pose(ws.shape, centroid.x(), centroid.y());
     s.chosen_cost = 1e300;
     reset_keep();
+    // Budgeted: the pass with the rays alone (the tracking objective's
+    // data), half the frames of both passes.
+    if (s.budgeted && cfg.init_budget_one_pass && rays > 0) s.pass = 1;
     s.axis_centroid = centroid;
     if (cfg.init_axis_hypotheses) {
       // Whole-body orientations from the principal axes of the voxel cloud:
@@ -189,8 +196,13 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     for (auto& p : s.keep_pose) shift(p);
     s.centroid = centroid;
   }
-  const int frame = ++s.frames;
-  if (s.frames == 1) s.keep_frame.fill(frame);
+  // The frame's stamp: a frozen frame given again is the same frame (its
+  // kept costs are current, nothing to refit).
+  const bool first = s.frames == 0;
+  ++s.frames;
+  if (first || !s.same_frame) ++s.stamp;
+  const int frame = s.stamp;
+  if (first) s.keep_frame.fill(frame);
 
   std::array<bool, kDofs> torso{};
   for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
@@ -283,6 +295,10 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       const int right[6] = {body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation,
                             body::kKneeRFlexion, body::kAnkleRDorsiflexion, body::kAnkleRAbduction};
       for (int k = 0; k < 6; ++k) std::swap(q[left[k]], q[right[k]]);
+      // Half a stride later the arms have swapped too.
+      const int arm_l[4] = {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion};
+      const int arm_r[4] = {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion};
+      for (int k = 0; k < 4; ++k) std::swap(q[arm_l[k]], q[arm_r[k]]);
     }
     body::clamp_to_bounds(q);
   };
@@ -584,7 +600,38 @@ void PostureTracker::reseed_legs(std::span<const Eigen::Vector3f> voxels, Pose& 
 
 Status PostureTracker::init(const body::BodyShape& shape, const FitConfig& config) {
   reset();
+  frozen_masks_.clear();
+  frozen_views_.clear();
+  frozen_voxels_.assign(std::size_t(std::max(1, config.max_voxels)), Eigen::Vector3f::Zero());
   return fitter_.init(shape, config);
+}
+
+Status PostureTracker::set_cameras(std::span<const Camera> cameras) {
+  if (auto st = fitter_.set_cameras(cameras); !st) return st;
+  frozen_masks_.assign(cameras.size(), Image<std::uint8_t>());
+  frozen_views_.assign(cameras.size(), ConstMaskView{});
+  for (std::size_t k = 0; k < cameras.size(); ++k) {
+    frozen_masks_[k].reset(std::max(0, cameras[k].intrinsics.width), std::max(0, cameras[k].intrinsics.height), 0);
+    frozen_views_[k] = static_cast<const Image<std::uint8_t>&>(frozen_masks_[k]).view();
+  }
+  return {};
+}
+
+void PostureTracker::freeze_frame(std::span<const Eigen::Vector3f> voxels) {
+  frozen_count_ = int(std::min(voxels.size(), frozen_voxels_.size()));
+  std::copy_n(voxels.begin(), frozen_count_, frozen_voxels_.begin());
+  frozen_cameras_ = 0;
+  frozen_has_masks_ = !live_masks_.empty() && fitter_.camera_count() > 0;
+  if (frozen_has_masks_) {
+    for (std::size_t k = 0; k < live_masks_.size() && k < frozen_masks_.size(); ++k) {
+      const ConstMaskView& m = live_masks_[k];
+      Image<std::uint8_t>& f = frozen_masks_[k];
+      if (!((live_cameras_ >> k) & 1u) || m.empty() || m.width != f.width() || m.height != f.height()) continue;
+      for (int y = 0; y < m.height; ++y) std::copy_n(m.row(y), m.width, f.data() + std::ptrdiff_t(y) * f.width());
+      frozen_cameras_ |= 1u << k;
+    }
+  }
+  frozen_ = true;
 }
 
 void PostureTracker::reset() {
@@ -592,6 +639,16 @@ void PostureTracker::reset() {
   have_velocity_ = false;
   have_last_good_ = false;
   search_.active = false;
+  frozen_ = false;
+  good_count_ = good_next_ = 0;
+}
+
+double PostureTracker::reference_cost_per_residual() const {
+  if (good_count_ < 4) return previous_cost_per_residual_;
+  std::array<double, kGoodHistory> v = good_cost_per_residual_;
+  auto mid = v.begin() + good_count_ / 2;
+  std::nth_element(v.begin(), mid, v.begin() + good_count_);
+  return *mid;
 }
 
 void PostureTracker::inject_pose(const Pose& wrong_pose) {
@@ -602,12 +659,50 @@ void PostureTracker::inject_pose(const Pose& wrong_pose) {
   last_good_ = wrong_pose;
   have_last_good_ = true;
   search_.active = false;
+  frozen_ = false;
 }
 
 Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int budget, Pose& out, FitReport& report) {
   Pose candidate;
   bool have_out = false, done = false;
-  if (auto st = fitter_.search_step(search_, voxels, budget, candidate, have_out, done, report); !st) return st;
+  // The screen and the refinement run on the frame frozen when the screen
+  // began (the seeds, from a recent pose, on the live frames).
+  const bool use_frozen = frozen_ && search_.active;
+  search_.same_frame = use_frozen;
+  if (use_frozen) {
+    if (frozen_has_masks_)
+      fitter_.set_silhouettes(std::span<const ConstMaskView>(frozen_views_.data(), frozen_views_.size()), frozen_cameras_);
+    else
+      fitter_.clear_silhouettes();
+  }
+  const std::span<const Eigen::Vector3f> data =
+      use_frozen ? std::span<const Eigen::Vector3f>(frozen_voxels_.data(), std::size_t(frozen_count_)) : voxels;
+  if (auto st = fitter_.search_step(search_, data, budget, candidate, have_out, done, report); !st) return st;
+  if (!use_frozen && search_.active && search_.phase >= kPhaseScreen) freeze_frame(voxels);
+  if (done && use_frozen) {
+    // The result is the frozen frame's: carry it to the live one. Seeded
+    // starts from it (as found, heading + pi, legs swapped) on the live
+    // frames, the first accepted at a D per residual near the result's own
+    // on its frame; if none is, the search begins again on a new frozen
+    // frame.
+    frozen_ = false;
+    if (!live_masks_.empty() && fitter_.camera_count() > 0)
+      fitter_.set_silhouettes(live_masks_, live_cameras_);
+    else
+      fitter_.clear_silhouettes();
+    const double result_cost = report.cost / std::max(1, report.voxels_used + report.silhouette_rays);
+    const int spent = report.iterations;
+    fitter_.search_begin(search_, nullptr);
+    search_.seed = candidate;
+    search_.seeds = kSeedStarts;
+    search_.phase = kPhaseSeed;
+    search_.seed_max_cost_per_residual = fitter_.config().init_seed_accept_ratio * result_cost;
+    search_.same_frame = false;
+    if (auto st = fitter_.search_step(search_, voxels, std::max(0, budget - spent), candidate, have_out, done, report); !st)
+      return st;
+    report.iterations += spent;
+    if (!done) have_out = false;  // nothing on the live frame yet
+  }
   if (have_out) {
     out = candidate;
   } else {
@@ -619,17 +714,30 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
 Status PostureTracker::track(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
   if (!fitter_.initialized()) return make_error("fit", "", "track before init");
   fitter_.clear_silhouettes();
-  return track_frame(voxels, out, report);
+  live_masks_ = {};
+  live_cameras_ = 0;
+  const Status st = track_frame(voxels, out, report);
+  previous_step_ = pending_step_;
+  pending_step_ = 1.0;
+  return st;
 }
 
 Status PostureTracker::track(const FitInput& input, Pose& out, FitReport& report) {
   if (!fitter_.initialized()) return make_error("fit", "", "track before init");
   if (input.masks.empty() || fitter_.camera_count() == 0) {
     fitter_.clear_silhouettes();
+    live_masks_ = {};
+    live_cameras_ = 0;
   } else {
     fitter_.set_silhouettes(input.masks, input.cameras);
+    live_masks_ = input.masks;
+    live_cameras_ = input.cameras;
   }
-  return track_frame(input.voxels, out, report);
+  const Status st = track_frame(input.voxels, out, report);
+  live_masks_ = {};
+  previous_step_ = pending_step_;
+  pending_step_ = 1.0;
+  return st;
 }
 
 Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
@@ -659,7 +767,10 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       Pose velocity = previous_ - before_previous_;
       for (int k = 0; k < kDofs; ++k)
         if (wraps(k)) velocity[k] = std::remainder(velocity[k], 2 * kPi);
-      start += cfg.prediction_gain * velocity;
+      // By elapsed frames: the last motion was over previous_step_ frame
+      // periods, this one is over pending_step_ (skipped sets), at most
+      // kMaxPredictedFrames ahead (a constant velocity does not last).
+      start += cfg.prediction_gain * (std::min(pending_step_, kMaxPredictedFrames) / previous_step_) * velocity;
     }
     if (auto st = fitter_.fit(voxels, start, out, report); !st) return st;
     const auto cost_per_residual = [](const FitReport& r) {
@@ -667,7 +778,16 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
     };
     const bool cost_jumped = cfg.retry_cost_ratio > 0 && previous_cost_per_residual_ > 0 &&
                              cost_per_residual(report) > cfg.retry_cost_ratio * previous_cost_per_residual_;
-    if ((cfg.track_hypotheses >= 2 || cost_jumped) && cfg.predict_constant_velocity && have_velocity_) {
+    // The fit pulled the root back against the predicted step: the motion
+    // turned, and the prediction may have led the limbs into a wrong basin.
+    bool overshot = false;
+    if (cfg.retry_overshoot > 0 && cfg.predict_constant_velocity && have_velocity_) {
+      const Eigen::Vector3d step = (start - previous_).head<3>();
+      const Eigen::Vector3d correction = (out - start).head<3>();
+      overshot = step.squaredNorm() > kMinOvershootStep * kMinOvershootStep &&
+                 -correction.dot(step) > cfg.retry_overshoot * step.squaredNorm();
+    }
+    if ((cfg.track_hypotheses >= 2 || cost_jumped || overshot) && cfg.predict_constant_velocity && have_velocity_) {
       // A second start, the previous pose itself: keeps the fit out of a
       // wrong basin that a bad prediction led into.
       Pose other;
@@ -703,8 +823,8 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       // warm fit and its continuations left of the budget.
       const int warm_iterations = report.iterations;
       fitter_.search_begin(search_, have_last_good_ ? &last_good_ : nullptr);
-      if (previous_cost_per_residual_ > 0)
-        search_.seed_max_cost_per_residual = cfg.init_seed_accept_ratio * previous_cost_per_residual_;
+      const double reference = reference_cost_per_residual();
+      if (reference > 0) search_.seed_max_cost_per_residual = cfg.init_seed_accept_ratio * reference;
       if (auto st = search_frame(voxels, std::max(0, budget - warm_iterations), out, report); !st) return st;
       report.iterations += warm_iterations;
       report.lost = true;  // a loss was detected on this frame
@@ -742,8 +862,16 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
   have_previous_ = true;
   if (report.initialized) have_velocity_ = false;
   if (!report.lost) {
-    last_good_ = out;
-    have_last_good_ = true;
+    // The seed of a later re-initialisation: a pose that costs what a
+    // right one costs here (not one of the drifting frames before a loss).
+    const double reference = reference_cost_per_residual();
+    if (!have_last_good_ || good_count_ < 4 || previous_cost_per_residual_ <= cfg.init_seed_accept_ratio * reference) {
+      last_good_ = out;
+      have_last_good_ = true;
+    }
+    good_cost_per_residual_[std::size_t(good_next_)] = previous_cost_per_residual_;
+    good_next_ = (good_next_ + 1) % kGoodHistory;
+    good_count_ = std::min(good_count_ + 1, kGoodHistory);
   }
   return {};
 }

@@ -179,6 +179,25 @@ void Pipeline::fault(const char* why) {
   transition(BoxState::kFault, why);
 }
 
+fit::FitConfig box_fit_config(const PipelineConfig& config, int max_voxels) {
+  fit::FitConfig fc;
+  fc.mode = config.fit_mode;
+  fc.obe_iterations = config.obe_iterations;
+  fc.max_voxels = max_voxels;
+  fc.init_iterations_per_frame = config.fit_init_iterations_per_frame;
+  // A second start from the unpredicted previous pose when the fit pulled
+  // the root back against the prediction (the sim's walk reverses at its
+  // loop point; a person turns round): without it the box lost the person
+  // once per pass of the walk (docs/firmware.md, fourth session).
+  fc.retry_overshoot = 0.5;
+  return fc;
+}
+
+double frame_step(std::int64_t previous_ns, std::int64_t now_ns, std::int64_t period_ns) {
+  if (period_ns <= 0 || now_ns <= previous_ns) return 1.0;
+  return std::clamp(std::round(double(now_ns - previous_ns) / double(period_ns)), 1.0, 1000.0);
+}
+
 Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig* rig) {
   config_ = config;
   bus_ = bus;
@@ -233,11 +252,7 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   cc.voxel_size_m = config.voxel_mm / 1000.0;
   if (auto st = carver_.init(rig_, cc); !st.ok()) return fail(st.error());
   if (auto st = voxels_.init(carver_.recommended_capacity()); !st.ok()) return fail(st.error());
-  fit::FitConfig fc;
-  fc.mode = config.fit_mode;
-  fc.obe_iterations = config.obe_iterations;
-  fc.max_voxels = int(std::min<std::size_t>(carver_.recommended_capacity(), 65536));
-  fc.init_iterations_per_frame = config.fit_init_iterations_per_frame;
+  const fit::FitConfig fc = box_fit_config(config, int(std::min<std::size_t>(carver_.recommended_capacity(), 65536)));
   if (config.fit_init_iterations_per_frame < 0)
     return fail(make_error("configuration", "fit.init_iterations_per_frame", "expected >= 0"));
   if (auto st = tracker_.init(body::default_body_shape(), fc); !st.ok()) return fail(st.error());
@@ -302,6 +317,7 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   }
   // The frame period the cameras actually run at (validate() may adjust it).
   const std::int64_t period_ns = std::int64_t(1e9 / (effective_fps > 0 ? effective_fps : config.fps));
+  period_ns_ = std::max<std::int64_t>(1, period_ns);
   if (auto st = grouper_.init(&ring_, camera_count_, period_ns, std::int64_t(config.group_tolerance_ms * 1e6),
                               std::int64_t(config.group_max_wait_ms * 1e6));
       !st.ok())
@@ -830,6 +846,11 @@ void Pipeline::process_set(const FrameSet& set) {
         input.masks = std::span<const ConstMaskView>(mask_views_.data(), std::size_t(camera_count_));
         input.cameras = usable;
       }
+      // Sets skipped since the last fit (ring drops, stalls): the tracker
+      // predicts by elapsed frames, not by calls.
+      if (last_fit_reference_ns_ != 0)
+        tracker_.set_frame_step(frame_step(last_fit_reference_ns_, set.reference_ns, period_ns_));
+      last_fit_reference_ns_ = set.reference_ns;
       Status tracked = tracker_.track(input, pose_, report);
       searching = tracked.ok() && report.searching;
       valid = tracked.ok() && !report.lost && !report.searching;

@@ -69,6 +69,9 @@ enum class BoxState : std::uint8_t {
 };
 const char* box_state_name(BoxState s);
 
+// The box's default budget of a (re)initialisation, LM iterations per set.
+inline constexpr int kDefaultInitIterationsPerFrame = 30;
+
 struct PipelineConfig {
   std::vector<std::string> cameras;       // camera specs, in rig order ("virtual:0", "v4l2:/dev/video0")
   std::string calibration_path;           // rig file; "" = use `rig` given to init()
@@ -87,7 +90,9 @@ struct PipelineConfig {
   // at most this many LM iterations of the person search per frame set, the
   // search going on over the next sets (CAN state INITIALIZING, no pose);
   // 0 = the whole search on one set (setting fit.init_iterations_per_frame).
-  int fit_init_iterations_per_frame = 0;
+  // Default 30 since the fourth session (docs/firmware.md): the search runs
+  // on one frozen frame and its result is carried to the live one.
+  int fit_init_iterations_per_frame = kDefaultInitIterationsPerFrame;
   int learn_frames = 50;                  // empty frame sets for the background
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
@@ -119,6 +124,14 @@ struct PipelineConfig {
   int trace_capacity = 0;
   int fault_after_sets_without_cameras = 50;  // kFault when < min_cameras this long
 };
+
+// The tracker's configuration the box runs (Pipeline::init; tests replay
+// the box's stages offline with the same): obe mode, the budgeted search,
+// the retry after a turned motion (docs/firmware.md).
+fit::FitConfig box_fit_config(const PipelineConfig& config, int max_voxels);
+// Frame periods between two sets' timestamps (>= 1): the tracker predicts
+// by elapsed time when sets were skipped.
+double frame_step(std::int64_t previous_ns, std::int64_t now_ns, std::int64_t period_ns);
 
 struct CameraStatus {
   hal::CameraState state = hal::CameraState::kIdle;
@@ -301,6 +314,8 @@ class Pipeline {
   Carver carver_;
   VoxelSet voxels_;
   fit::PostureTracker tracker_;
+  std::int64_t last_fit_reference_ns_ = 0;  // the last set given to the tracker (prediction by elapsed frames)
+  std::int64_t period_ns_ = 40'000'000;
   body::Pose pose_ = body::Pose::Zero();
   std::array<can::CanFrame, can::kMaxGroupFrames> frames_{};
   // can.output_divider / can.sync_trigger: which poses go on the bus.

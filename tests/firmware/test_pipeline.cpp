@@ -56,6 +56,14 @@ std::shared_ptr<sim::VirtualFeed> shared_feed(double speed) {
     if (!st.ok()) FAIL(st.error().text());
     feeds[slot] = feed;
   }
+  // The feed's clock runs from the first test on: a later test's box would
+  // learn walk frames as background (the performer partly invisible, the
+  // volume a fragment). The room is emptied for its boot and learning as
+  // the feed's first frames are for the first test's.
+  if (feeds[slot]->clock_started())
+    feeds[slot]->show_empty(std::uint64_t(feeds[slot]->frame_at(hal::monotonic_ns()) + 1), 30);
+  else
+    feeds[slot]->show_empty(0, 0);
   feeds[slot]->set_unplugged(0, false);
   for (int k = 0; k < feeds[slot]->camera_count(); ++k) {
     feeds[slot]->set_unplugged(k, false);
@@ -77,6 +85,8 @@ fw::PipelineConfig sim_config(const sim::VirtualFeed& feed) {
   c.ring_depth = 40;
   c.skip_stale_sets = false;  // and every queued set processed, in order
   c.camera_buffers = 16;
+  // Measurement aid (docs/firmware.md): HULLCAP_E2E_INIT_ITERATIONS=0 the one-frame search.
+  if (const char* m = std::getenv("HULLCAP_E2E_INIT_ITERATIONS")) c.fit_init_iterations_per_frame = std::max(0, std::atoi(m));
   return c;
 }
 
@@ -210,10 +220,7 @@ struct OfflineChain {
     cc.voxel_size_m = cfg.voxel_mm / 1000.0;
     REQUIRE(carver.init(feed.rig(), cc).ok());
     REQUIRE(voxels.init(carver.recommended_capacity()).ok());
-    fit::FitConfig fc;
-    fc.mode = cfg.fit_mode;
-    fc.obe_iterations = cfg.obe_iterations;
-    fc.max_voxels = int(std::min<std::size_t>(carver.recommended_capacity(), 65536));
+    const fit::FitConfig fc = fw::box_fit_config(cfg, int(std::min<std::size_t>(carver.recommended_capacity(), 65536)));
     REQUIRE(tracker.init(body::default_body_shape(), fc).ok());
     if (cfg.fit_silhouettes) REQUIRE(tracker.set_cameras(feed.rig().cameras).ok());
     bg = std::vector<BackgroundModel>(std::size_t(cams));
@@ -235,6 +242,7 @@ struct OfflineChain {
       if (b.learned_frames() > 0) REQUIRE(b.finish_learning().ok());
     tracker.reset();
   }
+  std::int64_t last_fit_frame = -1;
   // One set: camera k shows frame sequence[k] when bit k of present is set.
   bool process(const std::array<std::uint32_t, fw::kMaxCameras>& sequence, std::uint32_t present) {
     std::uint32_t usable = 0;
@@ -256,7 +264,14 @@ struct OfflineChain {
       input.masks = std::span<const ConstMaskView>(views.data(), views.size());
       input.cameras = usable;
     }
-    return tracker.track(input, pose, report).ok() && !report.lost;
+    // As the box: the prediction by elapsed frames (the set's frame number
+    // is its timestamp in frame periods: the sim's cameras are synchronous).
+    int first = 0;
+    while (first < cams && !((present >> first) & 1u)) ++first;
+    const std::int64_t n = std::int64_t(sequence[std::size_t(first)]);
+    if (last_fit_frame >= 0) tracker.set_frame_step(fw::frame_step(last_fit_frame, n, 1));
+    last_fit_frame = n;
+    return tracker.track(input, pose, report).ok() && !report.lost && !report.searching;
   }
 };
 
@@ -390,7 +405,9 @@ TEST_CASE("sim board end to end: studio cameras -> pipeline -> CAN log -> decode
   //    motion frame once, straight through, nothing dropped), background
   //    from the same number of empty frames: what the fitting alone gives
   //    on these frames. The difference to (2) is the frame order and drops.
-  OfflineChain straight(*feed, cfg);
+  fw::PipelineConfig straight_cfg = cfg;
+  straight_cfg.fit_init_iterations_per_frame = 0;  // and eval's one-frame search
+  OfflineChain straight(*feed, straight_cfg);
   for (int n = 0; n < cfg.learn_frames; ++n)
     for (int k = 0; k < feed->camera_count(); ++k) straight.learn(k, std::uint64_t(n));
   straight.finish();
@@ -469,7 +486,7 @@ TEST_CASE("budgeted person search (fit.init_iterations_per_frame): INITIALIZING 
   fw::PipelineStatus s;
   std::string text;
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(90e9);
-  while (hal::monotonic_ns() < until && box.sets_processed() < 60) {
+  while (hal::monotonic_ns() < until && box.sets_processed() < 80) {  // the empty room's sets first
     box.snapshot(s);
     if (s.searching && !saw_searching) {
       saw_searching = true;
@@ -527,6 +544,14 @@ TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on,
   };
   wait_sets(30);
   CHECK(box.state() == fw::BoxState::kTracking);
+  {  // the person found (the budgeted search takes a few dozen sets), then the fault
+    const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+    fw::PipelineStatus st;
+    do {
+      hal::sleep_for_ns(10'000'000);
+      box.snapshot(st);
+    } while (hal::monotonic_ns() < until && !st.pose_valid);
+  }
   feed->set_unplugged(3, true);
   std::uint64_t at_unplug = box.sets_processed();
   wait_sets(at_unplug + 20);
@@ -1022,6 +1047,12 @@ TEST_CASE("background learning on command: no tracking until asked, then learned
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
   while (hal::monotonic_ns() < until && box.sets_processed() < 15) hal::sleep_for_ns(10'000'000);
   box.snapshot(s);
+  // Then until a pose is sent (the budgeted person search takes a few dozen sets).
+  fw::PipelineStatus t;
+  do {
+    hal::sleep_for_ns(10'000'000);
+    box.snapshot(t);
+  } while (hal::monotonic_ns() < until && !t.pose_valid);
   box.stop();
   feed->show_empty(0, 0);
   CHECK(s.background_learned_sets == cfg.learn_frames);

@@ -61,6 +61,7 @@
 #include <cstdint>
 #include <memory>
 #include <span>
+#include <vector>
 
 #include "hullcap/core/body_model.hpp"
 #include "hullcap/core/camera.hpp"
@@ -113,6 +114,11 @@ struct FitConfig {
   // more than this factor over the last frame (a prediction that overshot);
   // 0 = never.
   double retry_cost_ratio = 0.0;
+  // ... and on frames where the fit moved the root back against the
+  // prediction by more than this share of the predicted step (squared
+  // norms): the motion turned (a walk reversed, sets skipped), so the
+  // prediction started the fit on the wrong side; 0 = never.
+  double retry_overshoot = 0.0;
   // Arm re-seeding per tracked frame: each arm is also restarted from its
   // rest configuration (hanging) and fitted alone for this many iterations;
   // the restart is kept when D is lower. Gets an arm out of a hull bulge
@@ -151,6 +157,10 @@ struct FitConfig {
   // whatever was fitted last).
   int init_refresh_iterations = 2;
   bool init_accept_early = false;        // off: the voxel-only pass alone can pass the test 0.5 m off (docs/fitting.md)
+  // Budgeted search: only the pass with the silhouette rays (half the
+  // frames: the result is that much less old when it is carried to the
+  // live frame). docs/fitting.md, "Initialisation, fourth session".
+  bool init_budget_one_pass = true;
   // Whole-body orientations from the volume's principal axes (the body
   // upside down or on its side), screened beside the standing hypotheses;
   // those within init_axis_skip_rad of upright are left to the standing ones.
@@ -227,7 +237,12 @@ struct InitSearchState {
   static constexpr int kMaxAxisHypotheses = 24;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
-  int frames = 0;                       // frames the search has run on
+  int frames = 0;                       // frames (search_step calls) the search has run on
+  // Set by the caller before a search_step: this call's frame is the last
+  // call's again (PostureTracker freezes the frame a search screens on), so
+  // nothing the search holds is stale and nothing moves.
+  bool same_frame = false;
+  int stamp = 0;                        // the frame's number within the search (changes when the frame does)
   int iterations = 0;                   // LM iterations so far
   // Where the search is: phase, pass (0 voxels alone, 1 with rays), job
   // index in the phase, LM run within the job and its iterations left.
@@ -356,7 +371,12 @@ class PostureTracker {
   // The same with the silhouettes (after set_cameras()); without masks it
   // is the call above. No allocation.
   Status track(const FitInput& input, body::Pose& out, FitReport& report);
-  Status set_cameras(std::span<const Camera> cameras) { return fitter_.set_cameras(cameras); }
+  // Allocates the ray tables and the frozen frame's masks (start-up only).
+  Status set_cameras(std::span<const Camera> cameras);
+  // The next track() call's frame comes `frames` frame periods after the
+  // previous call's (default 1: every frame; the box passes the sets it
+  // skipped, so that the prediction is by elapsed time, not by call).
+  void set_frame_step(double frames) { pending_step_ = frames > 0 ? frames : 1.0; }
   // Forget the history: the next frame initialises.
   void reset();
   // Force a loss (tests and the eval's induced-loss run): the next frame
@@ -384,6 +404,32 @@ class PostureTracker {
   InitSearchState search_;
   body::Pose last_good_ = body::Pose::Zero();
   bool have_last_good_ = false;
+  // D per residual of the last kGoodHistory frames that passed the loss
+  // test: their median is what a right pose costs here (the frames right
+  // before a loss already drift, so the last frame's is no reference).
+  static constexpr int kGoodHistory = 16;
+  std::array<double, kGoodHistory> good_cost_per_residual_{};
+  int good_count_ = 0;
+  int good_next_ = 0;
+  double reference_cost_per_residual() const;
+  // A budgeted search screens and refines on ONE frame, frozen when its
+  // screen begins (voxels and masks copied; sized at init / set_cameras):
+  // hypotheses fitted on different frames of a moving person are not
+  // comparable. Its result is then carried to the live frame by seeded
+  // starts (catch-up), accepted at a D per residual near the result's own.
+  void freeze_frame(std::span<const Eigen::Vector3f> voxels);
+  std::vector<Eigen::Vector3f> frozen_voxels_;
+  int frozen_count_ = 0;
+  std::vector<Image<std::uint8_t>> frozen_masks_;
+  std::vector<ConstMaskView> frozen_views_;
+  std::uint32_t frozen_cameras_ = 0;
+  bool frozen_ = false;
+  bool frozen_has_masks_ = false;
+  std::span<const ConstMaskView> live_masks_;  // this call's input (valid during track())
+  std::uint32_t live_cameras_ = 0;
+  // Prediction by elapsed frames (set_frame_step).
+  double pending_step_ = 1.0;
+  double previous_step_ = 1.0;
 };
 
 // Performer calibration (paper section 5.2): estimate shape parameters
