@@ -42,6 +42,22 @@ std::array<double, kSegments> default_segment_weights() {
           1.5, 2.0, 3.0};  // right
 }
 
+std::array<double, kSegments> default_silhouette_segment_scale() {
+  // The trunk's ray ellipsoid passes through the median of the trunk mesh's
+  // vertices (their median normalised radius in the OBE is 1.118 for the
+  // default shape: the OBE, inscribed in the box of a boxy tube widest at
+  // the chest, lies inside most of its surface). With the OBE itself the
+  // true pose's rays at the chest and shoulders miss it and pull the trunk
+  // forward, the pelvis back and the thighs with it, by 2-3 degrees per fit
+  // from the true pose, which tracking accumulates to 4-8 degrees. The
+  // limbs' caps are covered by their neighbours (scaling them was worse).
+  // docs/fitting.md, "Angle errors, fourth session".
+  std::array<double, kSegments> f;
+  f.fill(1.0);
+  f[body::kTrunk] = 1.12;
+  return f;
+}
+
 namespace {
 
 constexpr double kPi = std::numbers::pi;
@@ -845,6 +861,9 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
     return make_error("fit", "iterations", "must not be negative");
   if (config.init_headings < 1) return make_error("fit", "init_headings", "must be at least 1");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
+  for (int s = 0; s < kSegments; ++s)
+    if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))
+      return make_error("fit", "silhouette_segment_scale", "every factor must be within 0.5 .. 2");
   if (!(config.silhouette_weight >= 0)) return make_error("fit", "silhouette_weight", "must not be negative");
   if (!(config.silhouette_axis_scale >= 0.3 && config.silhouette_axis_scale <= 3))
     return make_error("fit", "silhouette_axis_scale", "must be within 0.3 .. 3");
@@ -905,6 +924,14 @@ Status PoseFitter::set_shape(const body::BodyShape& shape) {
     ws.cull_radius_f[s] = static_cast<float>(ws.cull_radius[s]);
   }
   silhouette_shape(ws);
+  // Per-segment ray ellipsoids: the OBE scaled again by the segment's
+  // silhouette_segment_scale (docs/fitting.md, "Angle errors, fourth session").
+  for (int s = 0; s < kSegments; ++s) {
+    const double f = ws.config.silhouette_segment_scale[s];
+    ws.sil.inv_axes[s] /= f;
+    ws.sil.scale[s] *= f;
+    ws.sil.max_axis[s] *= f;
+  }
   ws.tables_built = false;
   if (ws.config.mode == FitMode::kFull) {
     for (int s = 0; s < kSegments; ++s)

@@ -216,6 +216,58 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   CHECK(allocations == 0);
 }
 
+TEST_CASE("a fit from the true pose keeps the pelvis tilt / lumbar flexion split (the trunk's ray ellipsoid)") {
+  // Linear walk, exact masks, 40 mm, obe: one frame's fit started at the
+  // truth. The silhouettes cannot see the split (tilt the pelvis, counter-
+  // flex trunk and thighs): with the trunk's bare OBE as its ray ellipsoid
+  // the true pose's rays at the chest and shoulders miss it and push the
+  // fit by lumbar +3.2, pelvis tilt -2.0, hip flexion -1.7 deg on average
+  // (tracking accumulates that to 4-8 deg); the default trunk factor (1.12)
+  // removes it (docs/fitting.md, "Angle errors, fourth session").
+  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  Scene scene;
+  REQUIRE(scene.init(0.04, motion->shape));
+  fit::FitConfig cfg;
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(motion->shape, cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  constexpr double kToDeg = 180.0 / 3.14159265358979323846;
+  double tilt = 0, lumbar = 0, hips = 0;
+  int frames = 0;
+  for (int f = 0; f < static_cast<int>(motion->poses.size()); f += 7, ++frames) {
+    const body::Pose& truth = motion->poses[f];
+    REQUIRE(scene.show(truth, f));
+    REQUIRE(fitter.set_silhouettes(scene.views, scene.all) > 300);
+    body::Pose out;
+    fit::FitReport report;
+    REQUIRE(fitter.fit(scene.voxels.centers(), truth, out, report));
+    tilt += (out[body::kPelvisTilt] - truth[body::kPelvisTilt]) * kToDeg;
+    lumbar += (out[body::kLumbarFlexion] - truth[body::kLumbarFlexion]) * kToDeg;
+    hips += 0.5 * (out[body::kHipLFlexion] - truth[body::kHipLFlexion] + out[body::kHipRFlexion] -
+                   truth[body::kHipRFlexion]) * kToDeg;
+  }
+  REQUIRE(frames >= 5);
+  tilt /= frames;
+  lumbar /= frames;
+  hips /= frames;
+  INFO("mean fit - truth over " << frames << " frames: pelvis tilt " << tilt << ", lumbar flexion " << lumbar
+                                << ", hip flexion " << hips << " deg");
+  CHECK(std::abs(tilt) < 1.0);
+  CHECK(std::abs(lumbar) < 1.5);
+  CHECK(std::abs(hips) < 1.0);
+  CHECK(fit::default_silhouette_segment_scale()[body::kPelvis] == 1.0);  // only the trunk's is scaled
+}
+
+TEST_CASE("per-segment ray ellipsoid factors outside 0.5 .. 2 are refused") {
+  fit::FitConfig cfg;
+  cfg.silhouette_segment_scale[body::kTrunk] = 2.5;
+  fit::PoseFitter fitter;
+  const auto st = fitter.init(body::default_body_shape(), cfg);
+  REQUIRE_FALSE(st);
+  CHECK(st.error().text().find("silhouette_segment_scale") != std::string::npos);
+}
+
 #else
 TEST_CASE("silhouette term tests need the studio") { SUCCEED("core-only build: skipped"); }
 #endif

@@ -162,6 +162,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         const std::string key = item.substr(0, eq);
         const double v = std::atof(item.c_str() + eq + 1);
         if (key == "inside_weight") fc.inside_weight = v;
+        else if (key.rfind("silhouette_scale_", 0) == 0 && body::segment_index(key.substr(17)) >= 0)
+          fc.silhouette_segment_scale[body::segment_index(key.substr(17))] = v;
         else if (key == "robust_scale_m") fc.robust_scale_m = v;
         else if (key == "model_weight") fc.model_weight = v;
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;

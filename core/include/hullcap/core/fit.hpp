@@ -76,6 +76,9 @@ enum class Optimizer : std::uint8_t { kLevenbergMarquardt, kGradient };
 // Per-segment weights w_j (section 4): they make small parts count. Defaults
 // and how they were found: docs/fitting.md.
 std::array<double, body::kSegments> default_segment_weights();
+// Per-segment factors on the ray test's ellipsoids (docs/fitting.md, "Angle
+// errors, fourth session").
+std::array<double, body::kSegments> default_silhouette_segment_scale();
 
 struct FitConfig {
   FitMode mode = FitMode::kObe;
@@ -195,6 +198,8 @@ struct FitConfig {
   int silhouette_max_rays = 6000;         // per frame, all cameras (uniform stride above)
   double silhouette_robust_m = 0.05;      // robust scale of the ray misses (0: plain squares)
   double silhouette_axis_scale = 1.0;     // the rays test the OBEs scaled by this
+  // ... and each segment's OBE again by its factor here (pelvis .. foot_r).
+  std::array<double, body::kSegments> silhouette_segment_scale = default_silhouette_segment_scale();
 };
 
 // Constants of the silhouette term's capacity.
