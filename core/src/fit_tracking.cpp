@@ -54,6 +54,10 @@ constexpr int kSeedStarts = 3;
 constexpr int kAxisLimbConfigs = 2;
 constexpr int kUnlimited = std::numeric_limits<int>::max();
 constexpr double kMaxPredictedFrames = 3.0;
+// A budgeted search's result carried to the live frame (catch-up): the
+// lowest of its seeded starts, accepted within this factor of the result's
+// own D per residual (it is a dozen frames older: 1.25 rejected right ones).
+constexpr double kCatchUpAcceptRatio = 1.5;
 constexpr double kMinOvershootStep = 0.01;  // m: below, a "turn" is fit noise
 
 // Pelvis rotation (yaw, pitch, roll) of a world_R_pelvis (the root's
@@ -83,6 +87,7 @@ void PoseFitter::search_begin(InitSearchState& s, const Pose* last_good) const {
   s.axis_hypotheses = 0;
   s.seeds = 0;
   s.seed_max_cost_per_residual = 0;
+  s.seed_pick_best = false;
   s.phase = kPhaseScreen;
   if (last_good && ws_ && ws_->config.init_seed_last_pose) {
     s.seed = *last_good;
@@ -302,11 +307,12 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     }
     body::clamp_to_bounds(q);
   };
+  double per_residual = 0;  // of the last loss_test_passes()
   const auto loss_test_passes = [&](const Pose& q, double max_cost_per_residual) {
     set_mode(true, true);
     FitReport r;
     evaluate_built(final_stage, voxels, q, r);
-    const double per_residual = r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
+    per_residual = r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
     return !r.lost && (max_cost_per_residual <= 0 || per_residual <= max_cost_per_residual);
   };
 
@@ -318,6 +324,12 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       // The next job's start pose (or the next phase).
       if (s.phase == kPhaseSeed) {
         if (s.index >= s.seeds) {
+          if (s.seed_pick_best && s.have_chosen) {  // the lowest of the accepted seeds
+            s.phase = kPhaseDone;
+            continue;
+          }
+          s.have_chosen = false;  // the search's own choice from here
+          s.chosen_cost = 1e300;
           s.phase = kPhaseScreen;
           s.index = 0;
           continue;
@@ -409,11 +421,20 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     s.job_started = false;
     if (s.phase == kPhaseSeed) {
       ++used;
-      if (loss_test_passes(s.q, s.seed_max_cost_per_residual)) {
+      const bool accepted = loss_test_passes(s.q, s.seed_max_cost_per_residual);
+      if (accepted && !s.seed_pick_best) {
         s.chosen = s.q;
         s.have_chosen = true;
         s.phase = kPhaseDone;
       } else {
+        // Every seed tried, the lowest D per residual kept (they ran on
+        // frames a frame or two apart: the per-residual cost compares).
+        if (accepted && (!s.have_chosen || per_residual < s.chosen_cost)) {
+          s.chosen = s.q;
+          s.chosen_cost = per_residual;
+          s.chosen_frame = frame;
+          s.have_chosen = true;
+        }
         ++s.index;
       }
     } else if (s.phase == kPhaseScreen) {
@@ -639,12 +660,12 @@ void PostureTracker::reset() {
   have_velocity_ = false;
   have_last_good_ = false;
   search_.active = false;
-  frozen_ = false;
+  frozen_ = catching_up_ = false;
   good_count_ = good_next_ = 0;
 }
 
 double PostureTracker::reference_cost_per_residual() const {
-  if (good_count_ < 4) return previous_cost_per_residual_;
+  if (good_count_ < 4) return 0.0;  // no reference yet
   std::array<double, kGoodHistory> v = good_cost_per_residual_;
   auto mid = v.begin() + good_count_ / 2;
   std::nth_element(v.begin(), mid, v.begin() + good_count_);
@@ -659,14 +680,17 @@ void PostureTracker::inject_pose(const Pose& wrong_pose) {
   last_good_ = wrong_pose;
   have_last_good_ = true;
   search_.active = false;
-  frozen_ = false;
+  frozen_ = catching_up_ = false;
 }
 
 Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int budget, Pose& out, FitReport& report) {
   Pose candidate;
   bool have_out = false, done = false;
   // The screen and the refinement run on the frame frozen when the screen
-  // began (the seeds, from a recent pose, on the live frames).
+  // began (the seeds, from a recent pose, on the live frames). Tried: the
+  // refinement on a second frame frozen when it begins (a fresher result):
+  // worse (the box walk at N = 40: 104 mm instead of 13.9), the screened
+  // hypotheses' limbs were too old to refine on a newer frame.
   const bool use_frozen = frozen_ && search_.active;
   search_.same_frame = use_frozen;
   if (use_frozen) {
@@ -678,13 +702,41 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
   const std::span<const Eigen::Vector3f> data =
       use_frozen ? std::span<const Eigen::Vector3f>(frozen_voxels_.data(), std::size_t(frozen_count_)) : voxels;
   if (auto st = fitter_.search_step(search_, data, budget, candidate, have_out, done, report); !st) return st;
-  if (!use_frozen && search_.active && search_.phase >= kPhaseScreen) freeze_frame(voxels);
-  if (done && use_frozen) {
+  // A catch-up whose seeds all failed (the person changed posture too much
+  // while the frozen search ran: a bend, not a walk): the one-frame search
+  // on this frame, a stall as with a budget of 0, rather than another
+  // budgeted search that would be as old again.
+  const auto fall_back = [&]() -> Status {
+    const int spent = report.iterations;
+    search_.active = false;
+    catching_up_ = frozen_ = false;
+    if (auto st = fitter_.initialize(voxels, candidate, report); !st) return st;
+    report.iterations += spent;
+    have_out = done = true;
+    return {};
+  };
+  if (catching_up_ && search_.active && search_.phase >= kPhaseScreen) {
+    if (auto st = fall_back(); !st) return st;
+  }
+  if (!use_frozen && search_.active && search_.phase >= kPhaseScreen) {
+    freeze_frame(voxels);
+    frozen_phase_ = search_.phase;
+  }
+  if (done && use_frozen && report.lost) {
+    // The frozen search found nothing that passes the loss test there:
+    // the one-frame search on this frame (as N = 0 tries every frame).
+    if (!live_masks_.empty() && fitter_.camera_count() > 0)
+      fitter_.set_silhouettes(live_masks_, live_cameras_);
+    else
+      fitter_.clear_silhouettes();
+    search_.active = true;
+    if (auto st = fall_back(); !st) return st;
+  } else if (done && use_frozen) {
     // The result is the frozen frame's: carry it to the live one. Seeded
-    // starts from it (as found, heading + pi, legs swapped) on the live
-    // frames, the first accepted at a D per residual near the result's own
-    // on its frame; if none is, the search begins again on a new frozen
-    // frame.
+    // starts from it (as found, heading + pi, legs and arms swapped) on
+    // the live frames, the lowest accepted within kCatchUpAcceptRatio of
+    // the result's own D per residual on its frame; if none is, the
+    // one-frame search (fall_back).
     frozen_ = false;
     if (!live_masks_.empty() && fitter_.camera_count() > 0)
       fitter_.set_silhouettes(live_masks_, live_cameras_);
@@ -696,13 +748,19 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
     search_.seed = candidate;
     search_.seeds = kSeedStarts;
     search_.phase = kPhaseSeed;
-    search_.seed_max_cost_per_residual = fitter_.config().init_seed_accept_ratio * result_cost;
+    search_.seed_max_cost_per_residual = kCatchUpAcceptRatio * result_cost;
+    search_.seed_pick_best = true;
     search_.same_frame = false;
+    catching_up_ = true;
     if (auto st = fitter_.search_step(search_, voxels, std::max(0, budget - spent), candidate, have_out, done, report); !st)
       return st;
     report.iterations += spent;
+    if (search_.active && search_.phase >= kPhaseScreen) {
+      if (auto st = fall_back(); !st) return st;
+    }
     if (!done) have_out = false;  // nothing on the live frame yet
   }
+  if (done) catching_up_ = false;
   if (have_out) {
     out = candidate;
   } else {
@@ -822,8 +880,10 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       // Loss detected: a budgeted search, begun on this frame with what the
       // warm fit and its continuations left of the budget.
       const int warm_iterations = report.iterations;
-      fitter_.search_begin(search_, have_last_good_ ? &last_good_ : nullptr);
+      // Seeds only with a reference of good frames to accept them against
+      // (the loss test alone accepts a body turned round).
       const double reference = reference_cost_per_residual();
+      fitter_.search_begin(search_, have_last_good_ && reference > 0 ? &last_good_ : nullptr);
       if (reference > 0) search_.seed_max_cost_per_residual = cfg.init_seed_accept_ratio * reference;
       if (auto st = search_frame(voxels, std::max(0, budget - warm_iterations), out, report); !st) return st;
       report.iterations += warm_iterations;

@@ -259,6 +259,7 @@ struct InitSearchState {
   int remaining = 0;
   int seeds = 0;                        // starts from the last good pose
   double seed_max_cost_per_residual = 0;  // a seed's acceptance (0: the loss test alone)
+  bool seed_pick_best = false;          // try every seed, the lowest accepted wins (else the first)
   int axis_hypotheses = 0;
   double root_z = 0;                    // standing root height above the floor
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the last frame's voxels
@@ -429,6 +430,8 @@ class PostureTracker {
   std::vector<ConstMaskView> frozen_views_;
   std::uint32_t frozen_cameras_ = 0;
   bool frozen_ = false;
+  std::uint8_t frozen_phase_ = 0;  // the search's phase when the frame was frozen
+  bool catching_up_ = false;       // the seeds after a frozen search are running
   bool frozen_has_masks_ = false;
   std::span<const ConstMaskView> live_masks_;  // this call's input (valid during track())
   std::uint32_t live_cameras_ = 0;

@@ -1,0 +1,170 @@
+// The box's re-initialisation and prediction (PostureTracker, fourth
+// session): the budgeted search on a moving person, the retry after a
+// turned motion, the prediction by elapsed frames. Exact volumes of the
+// test walk (fit_test_volume.hpp); docs/fitting.md, "Initialisation,
+// fourth session".
+
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <vector>
+
+#include "fit_test_volume.hpp"
+#include "hullcap/core/fit.hpp"
+
+using namespace hullcap;
+
+namespace {
+
+// The test walk played forth and back (the sim board's loop): frame k of
+// the sequence shows walk_frame(walk_index(k)).
+int walk_index(int k, int length) {
+  const int period = 2 * length - 2;
+  const int r = k % period;
+  return r < length ? r : period - r;
+}
+
+struct Run {
+  std::vector<body::Pose> out;
+  std::vector<fit::FitReport> reports;
+};
+
+Run track_all(const fit::FitConfig& cfg, const std::vector<std::vector<Eigen::Vector3f>>& volumes) {
+  fit::PostureTracker tracker;
+  REQUIRE(tracker.init(body::default_body_shape(), cfg));
+  Run r;
+  r.out.resize(volumes.size());
+  r.reports.resize(volumes.size());
+  for (std::size_t i = 0; i < volumes.size(); ++i) REQUIRE(tracker.track(volumes[i], r.out[i], r.reports[i]));
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("a budgeted search while the person walks forth and back ends as accurate as the one-frame search") {
+  // The search spread over frames used to fit its hypotheses on different
+  // frames of the moving person and compare their costs: it ended in wrong
+  // poses (the box: 150-180 mm). Now it screens on one frozen frame and
+  // carries its result to the live frame.
+  const body::BodyShape shape = body::default_body_shape();
+  // The test walk at twice its pace (9 cm and 0.7 rad of stride phase per
+  // frame), forth and back over 8 frames: the person moves a lot while a
+  // budgeted search runs (measured with the search before the frozen
+  // frame: it ended 1036 mm off at a budget of 20).
+  const int length = 8, frames = 70;
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  std::vector<body::Pose> truth;
+  for (int k = 0; k < frames; ++k) {
+    body::Pose q = fit_test::walk_frame(2 * walk_index(k, length));
+    q[body::kRootX] += 0.045 * walk_index(k, length);
+    truth.push_back(q);
+    volumes.push_back(fit_test::exact_volume(shape, truth.back(), 0.045));
+  }
+  fit::FitConfig cfg;
+  const Run once = track_all(cfg, volumes);  // N = 0: the eval's one-frame search
+  for (int budget : {20, 40}) {
+    cfg.init_iterations_per_frame = budget;
+    const Run run = track_all(cfg, volumes);
+    int end = 0;
+    while (end < frames && run.reports[std::size_t(end)].searching) ++end;
+    INFO("budget " << budget << ": the search ended on frame " << end);
+    REQUIRE(end + 10 < frames);
+    CHECK(run.reports[std::size_t(end)].initialized);
+    // From the end of the search on: as accurate as the one-frame search
+    // on the same frames (measured: within 1 mm), never lost again.
+    double worst = 0, worst_once = 0;
+    int lost = 0;
+    for (int k = end; k < frames; ++k) {
+      worst = std::max(worst, fit_test::posture_error(shape, truth[std::size_t(k)], run.out[std::size_t(k)]));
+      worst_once = std::max(worst_once, fit_test::posture_error(shape, truth[std::size_t(k)], once.out[std::size_t(k)]));
+      lost += run.reports[std::size_t(k)].lost ? 1 : 0;
+    }
+    INFO("worst error after the search " << worst * 1000 << " mm, one-frame search " << worst_once * 1000 << " mm");
+    CHECK(worst < worst_once + 0.01);
+    CHECK(worst < 0.04);
+    CHECK(lost == 0);
+  }
+}
+
+TEST_CASE("a walk that turns back is followed through the turn (the retry after an overshot prediction)") {
+  // At the sim walk's loop point the person walks back at once: the
+  // constant-velocity prediction starts two fits on the wrong side. With
+  // FitConfig::retry_overshoot the fit that pulled the root back against
+  // the prediction is tried again from the unpredicted previous pose.
+  const body::BodyShape shape = body::default_body_shape();
+  const int length = 10, frames = 30;
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  std::vector<body::Pose> truth;
+  for (int k = 0; k < frames; ++k) {
+    body::Pose q = fit_test::walk_frame(walk_index(k, length));
+    // Twice the test walk's speed (9 cm per frame: a run), so that the
+    // wrong-way prediction at the turn is 2.7 frames of motion off.
+    q[body::kRootX] += 0.045 * walk_index(k, length);
+    truth.push_back(q);
+    volumes.push_back(fit_test::exact_volume(shape, q, 0.045));
+  }
+  fit::FitConfig cfg;
+  cfg.retry_overshoot = 0.0;
+  const Run plain = track_all(cfg, volumes);
+  cfg.retry_overshoot = 0.5;
+  const Run retry = track_all(cfg, volumes);
+  // The second start runs on the frames right after each turn (the
+  // sequence turns at k = 9, 18, 27) and on no frame before the first turn;
+  // the result is never worse than without it (exact volumes: the plain fit
+  // recovers here; on the sim board's rendered walk it lost the person at
+  // every turn: docs/firmware.md, fourth session).
+  int retried_after_turns = 0, retried_before = 0;
+  for (int k = 1; k < frames; ++k) {
+    const bool more = retry.reports[std::size_t(k)].iterations > plain.reports[std::size_t(k)].iterations;
+    if (k < 10) retried_before += more ? 1 : 0;
+    if (k == 10 || k == 11 || k == 19 || k == 20 || k == 28 || k == 29) retried_after_turns += more ? 1 : 0;
+    if (k < 10) CHECK(retry.out[std::size_t(k)] == plain.out[std::size_t(k)]);  // no second start: identical
+  }
+  double worst_retry = 0, worst_plain = 0;
+  for (int k = 1; k < frames; ++k) {
+    worst_plain = std::max(worst_plain, fit_test::posture_error(shape, truth[std::size_t(k)], plain.out[std::size_t(k)]));
+    worst_retry = std::max(worst_retry, fit_test::posture_error(shape, truth[std::size_t(k)], retry.out[std::size_t(k)]));
+  }
+  INFO("frames after a turn with a second start: " << retried_after_turns << " of 6; worst error "
+                                                   << worst_plain * 1000 << " mm without, " << worst_retry * 1000
+                                                   << " mm with");
+  CHECK(retried_before == 0);
+  CHECK(retried_after_turns >= 3);
+  CHECK(worst_retry <= worst_plain + 0.002);
+  CHECK(worst_retry < 0.03);
+}
+
+TEST_CASE("the prediction is by elapsed frames when frames were skipped (PostureTracker::set_frame_step)") {
+  // The box skips frame sets when processing falls behind: a constant
+  // velocity measured over one frame then predicts one frame of motion for
+  // a gap of two or three. With set_frame_step() the prediction spans the
+  // gap. One LM iteration per frame, so that the start shows in the result;
+  // a person gliding at a constant velocity (5 cm and 0.05 rad per frame).
+  const body::BodyShape shape = body::default_body_shape();
+  const auto glide = [](int i) {
+    body::Pose q = fit_test::walking_pose(-0.3 + 0.05 * i, 0.1, 0.3 + 0.05 * i);
+    return q;
+  };
+  std::vector<int> shown = {0, 1, 2, 3, 5, 7, 9, 10, 11, 13};
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  for (int i : shown) volumes.push_back(fit_test::exact_volume(shape, glide(i), 0.045));
+  double error[2] = {0, 0};
+  for (int with_step = 0; with_step < 2; ++with_step) {
+    fit::FitConfig cfg;
+    cfg.obe_iterations = 1;
+    cfg.loss_retry_fits = 0;
+    cfg.arm_reseed_iterations = 0;
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(shape, cfg));
+    for (std::size_t j = 0; j < shown.size(); ++j) {
+      if (with_step && j > 0) tracker.set_frame_step(double(shown[j] - shown[j - 1]));
+      body::Pose out;
+      fit::FitReport report;
+      REQUIRE(tracker.track(volumes[j], out, report));
+      if (j >= 2 && shown[j] - shown[j - 1] > 1)
+        error[with_step] += fit_test::posture_error(shape, glide(shown[j]), out);
+    }
+  }
+  INFO("error summed over the frames after a gap: " << error[0] * 1000 << " mm by calls, " << error[1] * 1000
+                                                     << " mm by elapsed frames");
+  CHECK(error[1] < 0.8 * error[0]);
+}
