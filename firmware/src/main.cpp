@@ -90,7 +90,8 @@ const char* kHelp =
     "  --seconds N           run N seconds, then shut down cleanly (0 or absent: until SIGTERM / Ctrl-C)\n"
     "  --offline             process recordings (replay cameras, best with rate=fast): no frame set is\n"
     "                        dropped (the replay waits for the processing), and hullcapd stops cleanly\n"
-    "                        once every camera's recording has ended and its last set is processed\n"
+    "                        once every camera's recording has ended and its last set is processed;\n"
+    "                        the person search runs on one set (fit.init_iterations_per_frame 0 unless set)\n"
     "  --quiet               no one-line-per-second summary\n"
     "  --log-level L         error|warning|info|debug (default info)\n"
     "  --rt-priority N       SCHED_FIFO priority of the processing thread (capture N+1); 0 = off\n"
@@ -457,6 +458,10 @@ int main(int argc, char** argv) {
   }
   if (o.bench || !o.json.empty()) cfg.latency_log_capacity = 1 << 20;
   cfg.lossless = o.offline;
+  // Offline there is no frame period to keep: the one-frame person search
+  // (no set without a pose while a budgeted search runs), unless the
+  // budget was set.
+  if (o.offline && running.is_default("fit.init_iterations_per_frame")) cfg.fit_init_iterations_per_frame = 0;
   if (!o.trace.empty()) cfg.trace_capacity = std::max(1000, int((o.seconds > 0 ? o.seconds : 600) * cfg.fps * 1.2) + 100);
 
   hal::Watchdog watchdog;

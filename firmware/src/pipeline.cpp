@@ -881,8 +881,13 @@ void Pipeline::process_set(const FrameSet& set) {
   can::PoseSample sample;
   sample.frame_counter = frame_counter_;
   sample.timestamp_us = std::uint64_t(set.reference_ns / 1000);
-  sample.state = searching || (report.initialized && valid) ? can::TrackingState::kInitializing
-                                                            : tracking_state_for(state_.load());
+  // A camera fault outranks the person search on CAN: DEGRADED while a
+  // camera is missing even when a budgeted search runs (its sets carry no
+  // pose either way; a search spans many sets).
+  const BoxState box_state = state_.load();
+  sample.state = (searching && box_state != BoxState::kDegraded) || (report.initialized && valid)
+                     ? can::TrackingState::kInitializing
+                     : tracking_state_for(box_state);
   sample.fit_quality = valid ? std::clamp(report.coverage, 0.0, 1.0) : 0.0;
   sample.cameras_ok = std::uint8_t(usable & 0xff);
   sample.pose = pose_;
