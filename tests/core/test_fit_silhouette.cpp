@@ -259,6 +259,41 @@ TEST_CASE("a fit from the true pose keeps the pelvis tilt / lumbar flexion split
   CHECK(fit::default_silhouette_segment_scale()[body::kPelvis] == 1.0);  // only the trunk's is scaled
 }
 
+TEST_CASE("the loss test flags a limb outside the silhouettes that the voxels still cover") {
+  // A wrong limb that stays inside the visual hull (the cartwheel's crouch,
+  // where the tracker drifted 50-150 mm off with 1.3-2.7 % of the rays
+  // missing and the truth's ~0 %) passes the voxel residual and coverage
+  // tests; only the silhouette rays show it. Good fits miss at most 0.3 %
+  // of the rays on the paper sequences, so the default threshold is 1 %
+  // (3 % until the fourth session let those drifts through: docs/fitting.md).
+  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  Scene scene;
+  REQUIRE(scene.init(0.035, motion->shape));
+  fit::FitConfig cfg;
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(motion->shape, cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  const body::Pose& truth = motion->poses[10];
+  REQUIRE(scene.show(truth, 10));
+  REQUIRE(fitter.set_silhouettes(scene.views, scene.all) > 300);
+  fit::FitReport at_truth;
+  fitter.evaluate(Stage::kObe, scene.voxels.centers(), truth, at_truth);
+  body::Pose wrong = truth;
+  wrong[body::kShoulderRAbduction] += 0.25;  // the right arm lifted sideways
+  wrong[body::kElbowRFlexion] += 0.3;
+  fit::FitReport at_wrong;
+  fitter.evaluate(Stage::kObe, scene.voxels.centers(), wrong, at_wrong);
+  INFO("rays missed: truth " << at_truth.silhouette_missed * 100 << " %, wrong arm "
+                             << at_wrong.silhouette_missed * 100 << " %; rms " << at_wrong.rms_m * 1000
+                             << " mm, coverage " << at_wrong.coverage * 100 << " %");
+  CHECK_FALSE(at_truth.lost);
+  CHECK(at_wrong.lost);
+  // The voxel tests alone would pass it: it is the rays that catch it.
+  CHECK(at_wrong.rms_m <= cfg.loss_rms_m);
+  CHECK(at_wrong.coverage >= cfg.loss_min_coverage);
+}
+
 TEST_CASE("per-segment ray ellipsoid factors outside 0.5 .. 2 are refused") {
   fit::FitConfig cfg;
   cfg.silhouette_segment_scale[body::kTrunk] = 2.5;

@@ -201,6 +201,9 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);
         else if (key == "loss_max_silhouette_missed") fc.loss_max_silhouette_missed = v;
         else if (key == "retry_cost_ratio") fc.retry_cost_ratio = v;
+        else if (key == "retry_overshoot") fc.retry_overshoot = v;
+        else if (key == "coverage_radius_m") fc.coverage_radius_m = v;
+        else if (key == "loss_rms_m") fc.loss_rms_m = v;
         else if (key == "silhouette_band_px") fc.silhouette_band_px = static_cast<int>(v);
         else if (key == "silhouette_interior_step") fc.silhouette_interior_step = static_cast<int>(v);
         else if (key == "leg_reseed_iterations") fc.leg_reseed_iterations = static_cast<int>(v);

@@ -180,8 +180,12 @@ struct FitConfig {
   double loss_rms_m = 0.08;
   double loss_min_coverage = 0.30;
   double loss_max_outside = 0.10;
-  double loss_max_silhouette_missed = 0.03;
-  int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation  // share of silhouette rays missing the model by > coverage_radius_m
+  // Share of silhouette rays missing the model by > coverage_radius_m:
+  // good fits 0-0.3 % on the paper sequences; 1 % catches a limb drifted
+  // inside the hull (the cartwheel's crouch: 1.3-2.7 %), which 3 % let
+  // through (docs/fitting.md, "The loss test's ray threshold").
+  double loss_max_silhouette_missed = 0.01;
+  int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
