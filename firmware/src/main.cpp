@@ -71,7 +71,7 @@ const char* kHelp =
     "                        rt.processing_cpu, rt.capture_cpu, watchdog.device, watchdog.timeout_s,\n"
     "                        pipeline.ring_depth, pipeline.learn_frames, pipeline.group_max_wait_ms,\n"
     "                        fit.silhouettes = 0|1); a bad line is an error\n"
-    "                        fit.init_iterations_per_frame = N (0..10000, default 30; also a console\n"
+    "                        fit.init_iterations_per_frame = N (0..10000, default 90; also a console\n"
     "                        setting, after a restart): the person search after a loss (or at the\n"
     "                        first set) runs at most N iterations per frame set and goes on over the\n"
     "                        next sets (CAN state initializing, no pose); 0 = the whole search on one set\n"

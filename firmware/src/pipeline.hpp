@@ -70,7 +70,7 @@ enum class BoxState : std::uint8_t {
 const char* box_state_name(BoxState s);
 
 // The box's default budget of a (re)initialisation, LM iterations per set.
-inline constexpr int kDefaultInitIterationsPerFrame = 30;
+inline constexpr int kDefaultInitIterationsPerFrame = 90;
 
 struct PipelineConfig {
   std::vector<std::string> cameras;       // camera specs, in rig order ("virtual:0", "v4l2:/dev/video0")

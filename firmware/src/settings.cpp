@@ -15,7 +15,7 @@ constexpr std::array<SettingSpec, 34> kSpecs = {{
     {"mode", T::kEnum, 0, 0, "", "obe", "obe|full", "fitting mode: obe = ellipsoids only (real time), full = ellipsoids then mesh"},
     {"voxel_mm", T::kInt, 25, 60, "mm", "40", "", "voxel edge length of the volume intersection", false, true},
     {"fit.max_iterations", T::kInt, 1, 200, "", "20", "", "iteration budget of the pose fit per frame"},
-    {"fit.init_iterations_per_frame", T::kInt, 0, 10000, "", "30", "",
+    {"fit.init_iterations_per_frame", T::kInt, 0, 10000, "", "90", "",
      "person search (re-initialisation) iterations per frame set, continued on the next sets; 0 = all on one set", false,
      true},
     {"tracking.auto_init", T::kBool, 0, 0, "", "on", "", "find the person automatically at start and after a loss"},

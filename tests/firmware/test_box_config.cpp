@@ -59,11 +59,11 @@ TEST_CASE("config file: a bad line is named, and nothing is changed") {
   CHECK(settings == settings_before);
 }
 
-TEST_CASE("fit.init_iterations_per_frame: default 30, from a config file and the console's set, validated") {
+TEST_CASE("fit.init_iterations_per_frame: default 90, from a config file and the console's set, validated") {
   fw::Settings settings;
   fw::BoxExtras extras;
-  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 30);
-  CHECK(fw::PipelineConfig{}.fit_init_iterations_per_frame == 30);
+  CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 90);
+  CHECK(fw::PipelineConfig{}.fit_init_iterations_per_frame == 90);
   const fw::SettingSpec* spec = fw::find_setting("fit.init_iterations_per_frame");
   REQUIRE(spec);
   CHECK(spec->restart);  // the tracker is sized at init: takes effect after restart
