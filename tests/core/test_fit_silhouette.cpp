@@ -264,7 +264,7 @@ TEST_CASE("the loss test flags a limb outside the silhouettes that the voxels st
   // where the tracker drifted 50-150 mm off with 1.3-2.7 % of the rays
   // missing and the truth's ~0 %) passes the voxel residual and coverage
   // tests; only the silhouette rays show it. Good fits miss at most 0.3 %
-  // of the rays on the paper sequences, so the default threshold is 1 %
+  // of the rays on the paper sequences, so the default threshold is 1.5 %
   // (3 % until the fourth session let those drifts through: docs/fitting.md).
   auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
   REQUIRE(motion);

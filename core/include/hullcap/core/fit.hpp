@@ -181,10 +181,12 @@ struct FitConfig {
   double loss_min_coverage = 0.30;
   double loss_max_outside = 0.10;
   // Share of silhouette rays missing the model by > coverage_radius_m:
-  // good fits 0-0.3 % on the paper sequences; 1 % catches a limb drifted
-  // inside the hull (the cartwheel's crouch: 1.3-2.7 %), which 3 % let
-  // through (docs/fitting.md, "The loss test's ray threshold").
-  double loss_max_silhouette_missed = 0.01;
+  // good fits 0-0.3 % on the paper sequences; 1.5 % catches a limb drifted
+  // inside the hull (the cartwheel's crouch: 1.1-2.7 %), which 3 % let
+  // through; 1 % also fired on the gymnastic sequence at 25 mm (1.1-1.4 %),
+  // whose re-initialisation did worse (docs/fitting.md, "The loss test's
+  // ray threshold").
+  double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
