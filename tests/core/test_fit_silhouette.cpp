@@ -61,6 +61,11 @@ struct Scene {
 };
 
 
+// The scene at `voxel_m` and a fitter with the default configuration on it.
+bool init_scene_and_fitter(double voxel_m, const body::BodyShape& shape, Scene& scene, fit::PoseFitter& fitter) {
+  return scene.init(voxel_m, shape) && fitter.init(shape, fit::FitConfig{}) && fitter.set_cameras(scene.rig.cameras);
+}
+
 }  // namespace
 
 TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
@@ -227,11 +232,8 @@ TEST_CASE("a fit from the true pose keeps the pelvis tilt / lumbar flexion split
   auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
   REQUIRE(motion);
   Scene scene;
-  REQUIRE(scene.init(0.04, motion->shape));
-  fit::FitConfig cfg;
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(motion->shape, cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  REQUIRE(init_scene_and_fitter(0.04, motion->shape, scene, fitter));
   constexpr double kToDeg = 180.0 / 3.14159265358979323846;
   double tilt = 0, lumbar = 0, hips = 0;
   int frames = 0;
@@ -269,11 +271,8 @@ TEST_CASE("the loss test flags a limb outside the silhouettes that the voxels st
   auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
   REQUIRE(motion);
   Scene scene;
-  REQUIRE(scene.init(0.035, motion->shape));
-  fit::FitConfig cfg;
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(motion->shape, cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  REQUIRE(init_scene_and_fitter(0.035, motion->shape, scene, fitter));
   const body::Pose& truth = motion->poses[10];
   REQUIRE(scene.show(truth, 10));
   REQUIRE(fitter.set_silhouettes(scene.views, scene.all) > 300);
@@ -290,8 +289,8 @@ TEST_CASE("the loss test flags a limb outside the silhouettes that the voxels st
   CHECK_FALSE(at_truth.lost);
   CHECK(at_wrong.lost);
   // The voxel tests alone would pass it: it is the rays that catch it.
-  CHECK(at_wrong.rms_m <= cfg.loss_rms_m);
-  CHECK(at_wrong.coverage >= cfg.loss_min_coverage);
+  CHECK(at_wrong.rms_m <= fitter.config().loss_rms_m);
+  CHECK(at_wrong.coverage >= fitter.config().loss_min_coverage);
 }
 
 TEST_CASE("per-segment ray ellipsoid factors outside 0.5 .. 2 are refused") {
