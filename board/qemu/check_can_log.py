@@ -47,7 +47,9 @@ def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
     an outage's two markers): a frame on the wire that is not in the log, out
     of order or altered, or a frame missing outside an outage, fails. The
     missing send cycles must also be what hullcapd itself counted as dropped
-    (tx_dropped_cycles in its heartbeats on the wire, before vs after)."""
+    (tx_dropped_cycles in its heartbeats on the wire, before vs after), less
+    at most the cycles the outage cut (partly on the wire: the kernel may
+    have accepted the lost rest without an error)."""
     windows, down = [], None
     for t, code in markers:
         if code == 0:
@@ -79,7 +81,14 @@ def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
         return any(a - MARKER_SLACK_S <= t <= b + MARKER_SLACK_S for a, b in windows)
     outside = [m for m in missing if not inside(m.timestamp)]
     # Send cycles: every frame of one cycle carries the same log timestamp.
-    cycles = len({m.timestamp for m in missing})
+    missing_stamps = {m.timestamp for m in missing}
+    cycles = len(missing_stamps)
+    # A cycle cut by the outage: some of its frames on the wire, the rest
+    # lost. The kernel can accept the rest without an error while vcan0 goes
+    # down (seen once: 0x100 on the wire, 0x101-0x108 written without an
+    # error and lost), so hullcapd may count such a cycle as sent.
+    missing_ids = {id(m) for m in missing}
+    cut = len({m.timestamp for m in emitted if m.timestamp in missing_stamps and id(m) not in missing_ids})
     detail = (f"wire {len(wire)} frames, hullcapd's log {len(emitted)}; {len(missing)} logged frames "
               f"({cycles} send cycles) not on the wire, {len(missing) - len(outside)} of them logged while vcan0 "
               f"was down (" + (", ".join(f"{a - t0:.2f}-{b - t0:.2f} s" for a, b in windows) or "no outage") +
@@ -99,8 +108,9 @@ def wire_vs_emitted(wire, emitted, markers, heartbeats_tx_dropped):
         if before and after:
             counted = after[0] - before[-1]
             detail += (f"; hullcapd's heartbeats: tx_dropped_cycles {before[-1]} before the outage, {after[0]} after "
-                       f"(+{counted}, {cycles} cycles missing)")
-            ok = ok and counted == cycles
+                       f"(+{counted}, {cycles} cycles missing" +
+                       (f", {cut} of them cut by the outage: partly on the wire" if cut else "") + ")")
+            ok = ok and cycles - cut <= counted <= cycles
         else:
             detail += "; no heartbeat on the wire on both sides of the outage: dropped-cycle count NOT-CHECKED"
     return ok, detail

@@ -2,7 +2,7 @@
 """The emulated board's CAN comparison (board/qemu/check_can_log.py
 wire_vs_emitted) on made-up recordings: it must pass the expected losses
 (frames hullcapd logged while vcan0 was down, as many cycles as its
-heartbeats count) and catch real mismatches (a frame missing outside the
+heartbeats count, or one fewer per cycle the outage cut) and catch real mismatches (a frame missing outside the
 outage, an extra or altered frame on the wire, a dropped-cycle count that
 disagrees). Runs in well under a second; no VM needed."""
 import os
@@ -59,12 +59,14 @@ def main():
     groups = cycles(base, 20)  # 20 pose groups, base .. base + 9.5 s
     down_groups = set(range(8, 12))  # logged at base + 4.0 .. 5.5 s: vcan0 down
 
-    def build(missing_groups, dropped_after, extra=None, alter=None, with_markers=True):
+    def build(missing_groups, dropped_after, extra=None, alter=None, with_markers=True, cut=None):
         emitted, wire = [], []
         for i, g in enumerate(groups):
             emitted += g
             if i not in missing_groups:
                 wire += g
+            elif i == cut:
+                wire += g[:1]  # the cycle's first frame went out, the rest was lost
         # heartbeats: one before the outage (0 dropped), one after (dropped_after)
         emitted += [(base + 3.9, heartbeat(0)), (base + 6.2, heartbeat(dropped_after))]
         wire += [(base + 3.9, heartbeat(0)), (base + 6.2, heartbeat(dropped_after))]
@@ -89,6 +91,9 @@ def main():
     expect("identical", True, build(set(), 0))
     expect("lost while down, counted", True, build(down_groups, len(down_groups)))
     expect("lost while down, miscounted", False, build(down_groups, len(down_groups) - 1))
+    expect("a cycle cut by the outage, not counted by hullcapd", True, build(down_groups, len(down_groups) - 1, cut=8))
+    expect("a cycle cut by the outage, counted", True, build(down_groups, len(down_groups), cut=8))
+    expect("a cut cycle, and one more cycle not counted", False, build(down_groups, len(down_groups) - 2, cut=8))
     expect("lost while down, no markers", False, build(down_groups, len(down_groups), with_markers=False))
     expect("lost after the outage", False, build(down_groups | {15}, len(down_groups) + 1))
     expect("extra frame on the wire", False, build(set(), 0, extra=(base + 7.01, "123#00")))
