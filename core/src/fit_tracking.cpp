@@ -655,6 +655,13 @@ void PostureTracker::freeze_frame(std::span<const Eigen::Vector3f> voxels) {
   frozen_ = true;
 }
 
+void PostureTracker::use_live_silhouettes() {
+  if (!live_masks_.empty() && fitter_.camera_count() > 0)
+    fitter_.set_silhouettes(live_masks_, live_cameras_);
+  else
+    fitter_.clear_silhouettes();
+}
+
 void PostureTracker::reset() {
   have_previous_ = false;
   have_velocity_ = false;
@@ -725,10 +732,7 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
   if (done && use_frozen && report.lost) {
     // The frozen search found nothing that passes the loss test there:
     // the one-frame search on this frame (as N = 0 tries every frame).
-    if (!live_masks_.empty() && fitter_.camera_count() > 0)
-      fitter_.set_silhouettes(live_masks_, live_cameras_);
-    else
-      fitter_.clear_silhouettes();
+    use_live_silhouettes();
     search_.active = true;
     if (auto st = fall_back(); !st) return st;
   } else if (done && use_frozen) {
@@ -738,10 +742,7 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
     // the result's own D per residual on its frame; if none is, the
     // one-frame search (fall_back).
     frozen_ = false;
-    if (!live_masks_.empty() && fitter_.camera_count() > 0)
-      fitter_.set_silhouettes(live_masks_, live_cameras_);
-    else
-      fitter_.clear_silhouettes();
+    use_live_silhouettes();
     const double result_cost = report.cost / std::max(1, report.voxels_used + report.silhouette_rays);
     const int spent = report.iterations;
     fitter_.search_begin(search_, nullptr);

@@ -430,6 +430,8 @@ class PostureTracker {
   // comparable. Its result is then carried to the live frame by seeded
   // starts (catch-up), accepted at a D per residual near the result's own.
   void freeze_frame(std::span<const Eigen::Vector3f> voxels);
+  // The fitter back on this frame's own silhouettes (or none) after the frozen ones.
+  void use_live_silhouettes();
   std::vector<Eigen::Vector3f> frozen_voxels_;
   int frozen_count_ = 0;
   std::vector<Image<std::uint8_t>> frozen_masks_;
