@@ -422,6 +422,9 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
     return make_error(kSource, "update_interval", "must be in [1, 16], got " + std::to_string(config.update_interval));
   if (config.min_blob_area < 0 || config.max_hole_area < 0)
     return make_error(kSource, "post-processing", "areas must not be negative");
+  if (config.reference_frames < 0 || config.reference_frames > 65535)
+    return make_error(kSource, "reference_frames",
+                      "must be 0 (the paper's rule) or in [1, 65535], got " + std::to_string(config.reference_frames));
   config_ = config;
   width_ = width;
   height_ = height;
@@ -520,15 +523,37 @@ Status BackgroundModel::learn(const YuyvView& frame) {
   return {};
 }
 
+namespace {
+// E[max of n |z|], z standard normal: the integral of P(max > x) =
+// 1 - (2 Phi(x) - 1)^n = 1 - erf(x / sqrt 2)^n over x >= 0 (midpoint rule;
+// the integrand is below 1e-12 past x = 8 for n <= 65535).
+double expected_max_abs_normal(int n) {
+  const int steps = 4000;
+  const double h = 8.0 / steps;
+  double sum = 0;
+  for (int i = 0; i < steps; ++i) {
+    const double x = (i + 0.5) * h;
+    sum += 1.0 - std::pow(std::erf(x / std::sqrt(2.0)), n);
+  }
+  return sum * h;
+}
+}  // namespace
+
+double learning_threshold_scale(int learned, int reference) {
+  if (reference <= 0 || learned <= 0 || learned == reference) return 1.0;
+  return expected_max_abs_normal(reference) / expected_max_abs_normal(learned);
+}
+
 Status BackgroundModel::finish_learning() {
   if (learned_ == 0) return make_error(kSource, "learn", "no empty-scene frame learned");
   const std::uint32_t nframes = static_cast<std::uint32_t>(learned_);
   const double floor_q8 = config_.min_threshold * 256.0;
+  const double tol = config_.alpha_tol * learning_threshold_scale(learned_, config_.reference_frames);
   for (std::size_t i = 0; i < sum_.size(); ++i) {
     const std::uint32_t mu = (sum_[i] * 256u + nframes / 2) / nframes;  // Q8
     const std::int32_t up = static_cast<std::int32_t>(max_[i]) * 256 - static_cast<std::int32_t>(mu);
     const std::int32_t down = static_cast<std::int32_t>(mu) - static_cast<std::int32_t>(min_[i]) * 256;
-    double t = config_.alpha_tol * std::max(up, down);
+    double t = tol * std::max(up, down);
     t = std::max(t, floor_q8);
     mean_q8_[i] = static_cast<std::uint16_t>(std::min<std::uint32_t>(mu, 65535u));
     thr_q2_[i] = static_cast<std::uint8_t>(std::min(255.0, std::round(t / 64.0)));  // Q8 -> Q2

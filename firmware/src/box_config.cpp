@@ -47,6 +47,10 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   c.learn_frames = extras.learn_frames > 0 ? extras.learn_frames : int(s.get_int("background.frames"));
   c.learn_at_boot = s.get_bool("background.auto_learn");
   c.background.alpha_tol = s.get_float("background.alpha_tol");
+  // alpha_tol means the same whatever background.frames is: thresholds as
+  // if learned from the default 200 frames (a 30-frame learning alone gives
+  // five times the noise specks, and slower silhouettes: docs/firmware.md).
+  c.background.reference_frames = kThresholdReferenceFrames;
   c.background.alpha_shadow = s.get_float("background.alpha_shadow");
   c.background.adaptation_alpha = s.get_float("background.update_rate");
   c.calibration_path = s.get_string("calibration.path");

@@ -38,6 +38,10 @@ struct BoxExtras {
 // camera.count, camera.replay_path). "sim" gives virtual:0..count-1.
 Result<std::vector<std::string>> camera_specs_from(const Settings& s);
 
+// The learning length the background thresholds are normalised to
+// (BackgroundConfig::reference_frames): background.frames' default.
+inline constexpr int kThresholdReferenceFrames = 200;
+
 PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras);
 
 // A configuration file in the store's format (config_format.hpp; the CRC

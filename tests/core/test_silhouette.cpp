@@ -102,6 +102,48 @@ TEST_CASE("learning: fixed-point mean and the paper's threshold") {
   CHECK(bg.learned_frames() == 10);
 }
 
+TEST_CASE("learning length: thresholds normalised to a reference length keep a short learning's specks near a long one's") {
+  // The expected largest deviation of n Gaussian samples (2.30 sigma for 30,
+  // 2.97 for 200, by a Monte Carlo of 4000 x n samples run 2026-12-12).
+  CHECK(learning_threshold_scale(30, 200) == Approx(2.97 / 2.30).epsilon(0.02));
+  CHECK(learning_threshold_scale(200, 200) == 1.0);
+  CHECK(learning_threshold_scale(30, 0) == 1.0);
+  CHECK(learning_threshold_scale(1000, 200) < 1.0);
+
+  auto false_positives = [](int learn, int reference) {
+    Synth s;
+    s.w = 160;
+    s.h = 120;
+    BackgroundConfig cfg;
+    cfg.reference_frames = reference;
+    cfg.min_blob_area = 0;  // raw classification: every noise pixel counts
+    cfg.max_hole_area = 0;
+    cfg.adapt = false;
+    BackgroundModel bg;
+    REQUIRE(bg.init(s.w, s.h, cfg).ok());
+    for (int i = 0; i < learn; ++i) {
+      auto f = s.frame(false, false);
+      REQUIRE(bg.learn(s.view(f)).ok());
+    }
+    REQUIRE(bg.finish_learning().ok());
+    Image<std::uint8_t> mask(s.w, s.h);
+    int n = 0;
+    for (int i = 0; i < 20; ++i) {
+      auto f = s.frame(false, false);
+      REQUIRE(bg.classify(s.view(f), mask.view()).ok());
+      n += count(mask, 0, s.w, 0, s.h);
+    }
+    return n;
+  };
+  const int short_paper = false_positives(30, 0);
+  const int short_normalised = false_positives(30, 200);
+  const int long_paper = false_positives(200, 0);
+  INFO("false positives in 20 empty frames: 30 learned " << short_paper << ", normalised " << short_normalised
+                                                         << ", 200 learned " << long_paper);
+  CHECK(short_normalised * 2 < short_paper);
+  CHECK(short_normalised < 3 * long_paper + 20);
+}
+
 TEST_CASE("classification: the person is foreground, the noisy background is not, shadows are background") {
   Synth s;
   BackgroundModel bg = learned(s);

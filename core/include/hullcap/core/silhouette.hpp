@@ -17,6 +17,12 @@
 //     T_c = alpha_tol * max(n_c,max - mu_c, mu_c - n_c,min), floored at
 //     min_threshold (a pixel that never moved during learning would otherwise
 //     have T = 0 and flip on the first noise step).
+//     Extension: the extremes of N noisy frames grow with N (for Gaussian
+//     noise the expected largest deviation is 2.3 sigma over 30 frames, 3.0
+//     sigma over 200), so T_c is scaled by E_max(reference_frames) /
+//     E_max(N) (learning_threshold_scale()): a short learning then gives
+//     the false-positive rate of a reference-length one (30 frames alone:
+//     5 times the specks of 200). reference_frames = 0 is the paper's rule.
 //   test (1): |p_c - mu_c| < T_c. Foreground when (1) fails for both U and V,
 //     or for Y and at least one of U, V.
 //   shadow: a foreground pixel that is darker than expected and of similar
@@ -80,6 +86,10 @@ struct BackgroundConfig {
   double adaptation_alpha = 0.02;  // mu_t = alpha p + (1 - alpha) mu_{t-1}; [0, 0.5]
   int learning_frames = 200;       // empty frames the caller means to give (info/validation)
   double min_threshold = 2.0;      // floor of T_c in 8-bit levels
+  // T_c as if learned from this many frames (see the comment at the top).
+  // 0 = the paper's rule (T_c from the learned frames' own extremes); the
+  // box sets 200, its background.frames default.
+  int reference_frames = 0;
   // Extension (0 = the paper's rule exactly): a pixel whose Y alone fails by
   // more than luma_only_factor * T_Y is foreground too (unless it passes the
   // shadow test). The paper's rule misses grey clothes in front of a grey
@@ -99,6 +109,11 @@ struct BackgroundConfig {
   int update_interval = 4;
   SimdLevel simd = SimdLevel::kAuto;  // kernels for classify() (same results either way)
 };
+
+// E[largest |deviation|] of n Gaussian samples (unit sigma) divided by the
+// same over `learned` samples: the factor finish_learning() applies to T_c.
+// 1 when reference == 0 or reference == learned.
+double learning_threshold_scale(int learned, int reference);
 
 // What classify() saw in one frame.
 struct SilhouetteStats {
