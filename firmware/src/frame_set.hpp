@@ -143,6 +143,8 @@ class FrameGrouper {
   std::int64_t tolerance_ns() const { return tolerance_ns_; }
   std::int64_t max_wait_ns() const { return max_wait_ns_; }
   bool open() const { return open_; }
+  // When poll() will close the open set at the latest; -1 when none is open.
+  std::int64_t deadline_ns() const { return open_ ? opened_at_ns_ + max_wait_ns_ : -1; }
 
  private:
   void close_open_set(std::int64_t now_ns);

@@ -618,7 +618,29 @@ void Pipeline::capture_loop() {
     if (streaming > 0 && pollable == streaming) {
       ::poll(fds.data(), nfds_t(pollable), 2);
     } else {
-      hal::sleep_for_ns(500'000);  // virtual / replay cameras: they pace themselves by time
+      // Virtual / replay cameras pace themselves by the clock: sleep until
+      // the first is due or the open set's deadline (at most 10 ms, for lost
+      // cameras' retries and the status). Waking every 0.5 ms instead cost
+      // the processing thread ~260 preemptions a second (docs/firmware.md).
+      std::int64_t wake = now + 10'000'000;
+      if (const std::int64_t d = grouper_.deadline_ns(); d >= 0) wake = std::min(wake, d);
+      bool known = true;
+      for (int k = 0; k < camera_count_; ++k) {
+        const auto& cam = *cameras_[std::size_t(k)];
+        if (cam.state() != hal::CameraState::kStreaming || cam.fd() >= 0) continue;
+        const std::int64_t due = cam.next_frame_ns();
+        if (due < 0) known = false;
+        else wake = std::min(wake, due);
+      }
+      if (!known) {
+        hal::sleep_for_ns(500'000);
+      } else if (pollable > 0) {
+        const std::int64_t wait_ns = std::max<std::int64_t>(0, wake - now);
+        const timespec timeout{time_t(wait_ns / 1'000'000'000), long(wait_ns % 1'000'000'000)};
+        ::ppoll(fds.data(), nfds_t(pollable), &timeout, nullptr);
+      } else {
+        hal::sleep_until_ns(wake);
+      }
     }
   }
   grouper_.flush();

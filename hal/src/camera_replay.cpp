@@ -230,6 +230,10 @@ class ReplayCamera final : public CameraSource {
   }
   void requeue(const CameraFrame&) override {}
   int reconnect() override { return state_ == CameraState::kStreaming ? 0 : -ENODEV; }
+  std::int64_t next_frame_ns() const override {
+    if (state_ != CameraState::kStreaming || opt_.fast) return -1;
+    return start_ns_ + std::int64_t(delivered_) * period_ns_;
+  }
 
  private:
   struct Info {

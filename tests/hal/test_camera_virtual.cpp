@@ -9,6 +9,7 @@
 #include <memory>
 
 #include "hullcap/hal/camera_source.hpp"
+#include "hullcap/hal/clock.hpp"
 #include "hullcap/hal/rig_file.hpp"
 #include "hullcap/sim/virtual_camera.hpp"
 
@@ -120,4 +121,29 @@ TEST_CASE("virtual cameras: adjusted configuration, synchronized timestamps, unp
     CHECK(fb.sequence > last);
     last = fb.sequence;
   }
+}
+
+TEST_CASE("virtual cameras: next_frame_ns says when the next frame is due, so a capture loop can sleep until then") {
+  auto feed = small_feed();
+  sim::register_virtual_camera_backend(feed);
+  auto a = hal::open_camera("virtual:0");
+  REQUIRE(a.ok());
+  CHECK((*a)->next_frame_ns() == -1);  // not streaming
+  hal::CameraConfig cfg;
+  (void)(*a)->validate(cfg);
+  cfg.buffer_count = 16;
+  REQUIRE((*a)->init(cfg).ok());
+  REQUIRE((*a)->start().ok());
+  hal::CameraFrame f;
+  for (int i = 0; i < 3; ++i) {
+    const std::int64_t due = (*a)->next_frame_ns();
+    REQUIRE(due > 0);
+    REQUIRE((*a)->dequeue(f, 1000) == 0);
+    CHECK(f.timestamp_ns == due);  // camera 0: no per-camera offset
+    CHECK((*a)->next_frame_ns() == due + 40'000'000);
+    // Not due yet: a poll (timeout 0) finds nothing before that time.
+    if (hal::monotonic_ns() < (*a)->next_frame_ns() - 5'000'000) CHECK((*a)->dequeue(f, 0) == -ETIMEDOUT);
+  }
+  (*a)->stop();
+  CHECK((*a)->next_frame_ns() == -1);
 }

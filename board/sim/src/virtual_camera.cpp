@@ -303,6 +303,13 @@ class VirtualCamera final : public hal::CameraSource {
 
   void requeue(const hal::CameraFrame&) override {}
 
+  std::int64_t next_frame_ns() const override {
+    if (state_ != hal::CameraState::kStreaming) return -1;
+    // Skipped frames (a simulated drop) are not delivered: due later, and
+    // being woken early only costs one more pass.
+    return feed_->start_ns() + next_ * feed_->period_ns();
+  }
+
   int reconnect() override {
     if (state_ == hal::CameraState::kStreaming) return 0;
     if (state_ != hal::CameraState::kLost) return -EINVAL;

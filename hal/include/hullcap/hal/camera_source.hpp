@@ -126,6 +126,11 @@ class CameraSource {
 
   // The pollable file descriptor of a streaming device, or -1 (not pollable).
   virtual int fd() const { return -1; }
+  // A source that paces itself by the clock instead of an fd (virtual
+  // cameras, a replay at its own rate): the monotonic time its next frame is
+  // due, so that a capture loop can sleep until then. -1: not known (a
+  // pollable device, a fast replay, not streaming).
+  virtual std::int64_t next_frame_ns() const { return -1; }
 
   virtual CameraState state() const = 0;
   virtual const CameraConfig& config() const = 0;
