@@ -103,6 +103,7 @@ TEST_CASE("replay plays a recording as fast as asked, loops or ends with -EPIPE"
     last = f.timestamp_ns;
     (*cam)->requeue(f);
   }
+  CHECK((*cam)->next_frame_ns() == -1);  // fast: paced by its reader, not the clock
   CHECK((*cam)->dequeue(f, 100) == -EPIPE);
   CHECK((*cam)->state() == hal::CameraState::kEnded);
 
@@ -128,6 +129,7 @@ TEST_CASE("replay at the native rate paces frames by the recording's fps") {
   hal::CameraFrame f;
   REQUIRE((*cam)->dequeue(f, 100) == 0);
   const std::int64_t first = f.timestamp_ns;
+  CHECK((*cam)->next_frame_ns() == first + 500'000'000);  // a capture loop sleeps until then
   CHECK((*cam)->dequeue(f, 0) == -ETIMEDOUT);  // the next one is not due yet
   REQUIRE((*cam)->dequeue(f, 2000) == 0);      // it comes when due
   CHECK(f.timestamp_ns - first == 500'000'000);
