@@ -28,6 +28,8 @@ for key in frames mean_mm max_mm min_mm std_mm angle_mean_deg ms_per_frame; do
   grep -q "\"$key\"" "$tmp/r.json" || fail "JSON lacks $key"
 done
 grep -q '"frames": 3' "$tmp/r.json" || fail "JSON frames != 3"
+python3 -c "import json,sys; d=json.load(open(sys.argv[1])); p=d['angle_per_dof_deg']; assert len(p)==29 and 'bias' in p['neck_rotation'], p" "$tmp/r.json" \
+  || fail "JSON angle_per_dof_deg: 29 DOFs with mean_abs / bias"
 [ "$(wc -l < "$tmp/r.csv")" -eq 4 ] || fail "CSV rows"
 head -c 8 "$tmp/r.png" | od -c | grep -q "P   N   G" || fail "plot is not a PNG"
 rm -rf "$tmp"

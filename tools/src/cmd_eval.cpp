@@ -5,11 +5,13 @@
 //   hullcap eval --motion clip.bvh --start 1.0 --frames 50
 //   hullcap eval --paper-tables --out docs/paper-tables
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "command.hpp"
@@ -28,7 +30,7 @@ const char* kUsage =
     "                    [--cameras 0,1,2,3,4] [--rig FILE] [--optimizer lm|gradient]\n"
     "                    [--noise SHARE] [--drop-camera C --drop-start F --drop-frames N]\n"
     "                    [--induce-loss FRAME] [--learn-frames N] [--no-silhouettes]\n"
-    "                    [--json OUT] [--csv OUT] [--plot OUT.png]\n"
+    "                    [--json OUT] [--csv OUT] [--dof-csv OUT] [--plot OUT.png] [--start-at-truth]\n"
     "       hullcap eval --paper-tables [--out DIR] [--input images|masks] [--quick]\n";
 
 struct PaperRow {
@@ -112,6 +114,8 @@ int run_single(Args& args) {
   const int learn = static_cast<int>(args.integer("learn-frames", 1, 10000).value_or(60));
   const auto json_out = args.value("json");
   const auto csv_out = args.value("csv");
+  const auto dof_csv_out = args.value("dof-csv");
+  const bool start_at_truth = args.flag("start-at-truth");
   const auto plot_out = args.value("plot");
   const bool no_silhouettes = args.flag("no-silhouettes");
   if (!args.finish()) return usage_error(args, args.error());
@@ -157,6 +161,7 @@ int run_single(Args& args) {
   run.drop_start = drop_start;
   run.drop_frames = drop_frames;
   run.induce_loss_frame = induce;
+  run.start_at_truth = start_at_truth;
   ProgressBar fit_bar("eval: carve + fit", static_cast<long>(seq->truth.size()));
   auto result = eval::run_fit(*rig, *seq, run, &fit_bar);
   fit_bar.finish();
@@ -169,6 +174,24 @@ int run_single(Args& args) {
               r.error_mm.min, r.error_mm.std);
   std::printf("  angular error  mean %.2f  max %.2f  min %.2f  std %.2f deg\n", r.angle_deg.mean, r.angle_deg.max,
               r.angle_deg.min, r.angle_deg.std);
+  std::printf("  joint angles   mean %.2f deg (the 26 without the pelvis' world orientation)\n",
+              r.joint_angle_deg.mean);
+  {
+    // The DOFs that carry the angular error: mean |error|, bias (mean signed
+    // error, fit - truth) and spread, largest first.
+    std::vector<int> order;
+    for (int k = 3; k < body::kDofs; ++k) order.push_back(k);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return r.dof[a].mean_abs > r.dof[b].mean_abs; });
+    std::printf("  largest DOF errors (deg, mean |e| / bias / std):");
+    for (int i = 0; i < 6; ++i) {
+      const auto& e = r.dof[order[i]];
+      const auto& name = body::kDofTable[order[i]].name;
+      std::printf("%s %.*s %.1f/%+.1f/%.1f", i ? "," : "", static_cast<int>(name.size()), name.data(), e.mean_abs, e.bias,
+                  e.std);
+    }
+    std::printf("\n");
+  }
+  if (start_at_truth) std::printf("  (every frame started at the true pose: one warm fit per frame)\n");
   std::printf("  ms per frame   silhouettes %.2f  carve %.2f  fit %.2f (median, warm-started)\n", r.ms_silhouette,
               r.ms_carve_median, r.ms_fit_median);
   std::printf("  losses detected %d, re-initialisations %d", r.losses, r.reinitializations);
@@ -180,6 +203,10 @@ int run_single(Args& args) {
   }
   if (csv_out) {
     if (auto st = hal::write_file_atomic(*csv_out, eval::result_csv(r)); !st) return input_error(st.error().text());
+  }
+  if (dof_csv_out) {
+    if (auto st = hal::write_file_atomic(*dof_csv_out, eval::dof_csv(*seq, r)); !st)
+      return input_error(st.error().text());
   }
   if (plot_out) {
     std::vector<double> e;
@@ -193,6 +220,47 @@ int run_single(Args& args) {
 }
 
 // ------------------------------------------------------------ paper tables
+
+// Markdown: one row per angular DOF, one column per run: mean |error| /
+// bias (mean of fit - truth) / spread (std of the signed error), degrees;
+// the cells of the largest contributors in bold.
+std::string per_dof_table(const std::vector<std::pair<std::string, eval::RunResult>>& runs) {
+  std::string md =
+      "## Angle errors per DOF (full mode, 35 mm; degrees)\n\n"
+      "Each cell: mean |error| / bias (mean of fit - truth) / std of the signed error, over the frames. A bias far "
+      "from 0 with a small std is a constant offset (modelling, prior or retargeting); a large std with a bias near 0 "
+      "is noise (a DOF the silhouettes barely show). Bold: the five largest mean |error| of the column. The last rows: "
+      "the Table 5 figure (the mean over the 29 angles, the pelvis' world orientation included) and the mean over the "
+      "26 joint angles.\n\n| DOF |";
+  std::string rule = "|---|";
+  std::vector<std::vector<int>> top(runs.size());
+  for (std::size_t c = 0; c < runs.size(); ++c) {
+    md += " " + runs[c].first + " |";
+    rule += "---|";
+    std::vector<int> order;
+    for (int k = 3; k < body::kDofs; ++k) order.push_back(k);
+    std::sort(order.begin(), order.end(),
+              [&](int a, int b) { return runs[c].second.dof[a].mean_abs > runs[c].second.dof[b].mean_abs; });
+    top[c].assign(order.begin(), order.begin() + 5);
+  }
+  md += "\n" + rule + "\n";
+  for (int k = 3; k < body::kDofs; ++k) {
+    md += "| " + std::string(body::kDofTable[k].name) + " |";
+    for (std::size_t c = 0; c < runs.size(); ++c) {
+      const eval::DofError& e = runs[c].second.dof[k];
+      const bool bold = std::find(top[c].begin(), top[c].end(), k) != top[c].end();
+      const std::string cell = fmt("%.1f", e.mean_abs) + " / " + fmt("%+.1f", e.bias) + " / " + fmt("%.1f", e.std);
+      md += " " + (bold ? "**" + cell + "**" : cell) + " |";
+    }
+    md += "\n";
+  }
+  md += "| mean of 29 (Table 5) |";
+  for (const auto& r : runs) md += " " + fmt("%.2f", r.second.angle_deg.mean) + " |";
+  md += "\n| mean of 26 joint angles |";
+  for (const auto& r : runs) md += " " + fmt("%.2f", r.second.joint_angle_deg.mean) + " |";
+  md += "\n";
+  return md;
+}
 
 struct TableRun {
   std::string label;
@@ -291,6 +359,8 @@ int run_paper_tables(Args& args) {
     return r.frames.empty() ? 0.0 : s / r.frames.size();
   };
 
+  // Per-DOF angle errors of the full 35 mm runs (the Table 5 cells), per sequence.
+  std::vector<std::pair<std::string, eval::RunResult>> per_dof_runs;
   for (const PaperSequence& ps : kPaper) {
     std::vector<TableRun> runs;
     for (double v : {25.0, 35.0, 45.0}) runs.push_back({fmt("full %.0f mm", v), base(v, fit::FitMode::kFull)});
@@ -367,6 +437,7 @@ int run_paper_tables(Args& args) {
     if (res[3].error_mm.mean > 20.0) goal_obe = false;
     const double angle_goal = ps.name == std::string("gymnastic") ? 3.0 : 1.5;
     if (res[1].angle_deg.mean > angle_goal) goal_angle = false;
+    per_dof_runs.emplace_back(ps.title, res[1]);
     // Plot: full mode at the three voxel sizes (like Diagrams 1-4).
     std::vector<eval::PlotSeries> series;
     for (int k = 0; k < 3; ++k) {
@@ -410,7 +481,7 @@ int run_paper_tables(Args& args) {
   goals_md += "- induced loss re-initialised within 10 frames on every sequence: " + pass(goal_loss) + "\n\n";
   const double minutes =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count() / 60.0;
-  md += angle_md + "\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + speed_md + "\n" +
+  md += angle_md + "\n" + per_dof_table(per_dof_runs) + "\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + speed_md + "\n" +
         "Fit times here are wall-clock inside the evaluation (warm-started frames); the isolated benchmark is "
         "`hullcap bench --stage fit`. Whole run: " + fmt("%.1f", minutes) + " minutes.\n";
   all.set("generated", today_utc());

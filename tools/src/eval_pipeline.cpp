@@ -52,6 +52,75 @@ struct Xorshift {
 
 }  // namespace
 
+body::Pose pose_difference(const body::Pose& fit, const body::Pose& truth) {
+  body::Pose d = fit - truth;
+  for (int k = 3; k < body::kDofs; ++k) d[k] = std::remainder(d[k], 2 * std::numbers::pi);
+  return d;
+}
+
+double mean_angle_error_deg(const body::Pose& fit, const body::Pose& truth) {
+  const body::Pose d = pose_difference(fit, truth);
+  double sum = 0;
+  for (int k = 3; k < body::kDofs; ++k) sum += std::abs(d[k]);
+  return sum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+}
+
+double mean_joint_angle_error_deg(const body::Pose& fit, const body::Pose& truth) {
+  const body::Pose d = pose_difference(fit, truth);
+  double sum = 0;
+  for (int k = 6; k < body::kDofs; ++k) sum += std::abs(d[k]);
+  return sum / (body::kDofs - 6) * 180.0 / std::numbers::pi;
+}
+
+double dof_display_value(int k, double value) { return k < 3 ? value * 1000.0 : value * 180.0 / std::numbers::pi; }
+
+DofErrors dof_errors(std::span<const body::Pose> fits, std::span<const body::Pose> truths) {
+  DofErrors out{};
+  const std::size_t n = std::min(fits.size(), truths.size());
+  if (n == 0) return out;
+  for (int k = 0; k < body::kDofs; ++k) {
+    double sum = 0, sum_abs = 0, max_abs = 0, truth_sum = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double e = dof_display_value(k, pose_difference(fits[i], truths[i])[k]);
+      sum += e;
+      sum_abs += std::abs(e);
+      max_abs = std::max(max_abs, std::abs(e));
+      truth_sum += dof_display_value(k, truths[i][k]);
+    }
+    DofError& o = out[k];
+    o.bias = sum / n;
+    o.mean_abs = sum_abs / n;
+    o.max_abs = max_abs;
+    o.truth_mean = truth_sum / n;
+    double var = 0, truth_var = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double e = dof_display_value(k, pose_difference(fits[i], truths[i])[k]);
+      var += (e - o.bias) * (e - o.bias);
+      const double t = dof_display_value(k, truths[i][k]) - o.truth_mean;
+      truth_var += t * t;
+    }
+    o.std = n > 1 ? std::sqrt(var / (n - 1)) : 0;
+    o.truth_std = n > 1 ? std::sqrt(truth_var / (n - 1)) : 0;
+  }
+  return out;
+}
+
+JsonValue dof_errors_json(const DofErrors& errors, bool angles) {
+  JsonValue o = JsonValue::new_object();
+  for (int k = angles ? 3 : 0; k < (angles ? body::kDofs : 3); ++k) {
+    const DofError& e = errors[k];
+    JsonValue d = JsonValue::new_object();
+    d.set("mean_abs", e.mean_abs);
+    d.set("bias", e.bias);
+    d.set("std", e.std);
+    d.set("max_abs", e.max_abs);
+    d.set("truth_mean", e.truth_mean);
+    d.set("truth_std", e.truth_std);
+    o.set(std::string(body::kDofTable[k].name), d);
+  }
+  return o;
+}
+
 Summary summarize(const std::vector<double>& values) {
   Summary s;
   s.frames = static_cast<int>(values.size());
@@ -236,7 +305,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   Xorshift rng(options.noise_seed);
   const BackgroundConfig defaults;
 
-  std::vector<double> errors, angles, carve_ms, fit_ms, fit_cpu_ms;
+  std::vector<double> errors, angles, joint_angles, carve_ms, fit_ms, fit_cpu_ms;
   std::vector<ConstMaskView> views(cams);
   const int drop_start = options.drop_start >= 0 ? options.drop_start : std::max(0, frames / 2 - options.drop_frames / 2);
   for (int f = 0; f < frames; ++f) {
@@ -266,6 +335,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     auto t0 = Clock::now();
     if (auto st = carver.carve(views, enabled, voxels); !st) return st.error();
     const double t_carve = ms_since(t0);
+    if (options.start_at_truth) tracker.inject_pose(seq.truth[f]);
     if (f == options.induce_loss_frame) {
       body::Pose wrong = seq.truth[f];
       wrong[body::kRootX] += 1.5;
@@ -302,10 +372,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     }
     FrameResult fr;
     fr.error_mm = 1000.0 * sum / mesh.vertex_count;
-    double asum = 0;
-    for (int k = 3; k < body::kDofs; ++k)
-      asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
-    fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+    fr.angle_deg = mean_angle_error_deg(pose, seq.truth[f]);
+    fr.joint_angle_deg = mean_joint_angle_error_deg(pose, seq.truth[f]);
     if (const char* dofs_env = std::getenv("HULLCAP_EVAL_DOFS")) {
       // Developer aid: the DOFs with the largest error on this frame (those
       // above the variable's value in deg / mm; "1" keeps the old meaning,
@@ -340,8 +408,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.truth_silhouette_missed = truth_report.silhouette_missed;
     }
     result.frames.push_back(fr);
+    result.poses.push_back(pose);
     errors.push_back(fr.error_mm);
     angles.push_back(fr.angle_deg);
+    joint_angles.push_back(fr.joint_angle_deg);
     carve_ms.push_back(t_carve);
     if (f > 0 && !report.initialized) {  // warm-started frames
       fit_ms.push_back(t_fit);
@@ -356,6 +426,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   }
   result.error_mm = summarize(errors);
   result.angle_deg = summarize(angles);
+  result.joint_angle_deg = summarize(joint_angles);
+  result.dof = dof_errors(result.poses, seq.truth);
   result.ms_silhouette = seq.ms_silhouette_per_frame;
   result.ms_carve_median = median(carve_ms);
   result.ms_fit_median = median(fit_ms);
@@ -380,6 +452,11 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   o.set("angle_max_deg", r.angle_deg.max);
   o.set("angle_min_deg", r.angle_deg.min);
   o.set("angle_std_deg", r.angle_deg.std);
+  // The 26 joint angles alone (the pelvis' world tilt, obliquity and heading out).
+  o.set("joint_angle_mean_deg", r.joint_angle_deg.mean);
+  o.set("angle_per_dof_deg", dof_errors_json(r.dof, true));
+  o.set("root_error_mm", dof_errors_json(r.dof, false));
+  if (options.start_at_truth) o.set("start_at_truth", true);
   JsonValue ms = JsonValue::new_object();
   ms.set("silhouettes", r.ms_silhouette);
   ms.set("carve", r.ms_carve_median);
@@ -412,6 +489,22 @@ std::string result_csv(const RunResult& r) {
                   f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost,
                   f.silhouette_missed, f.truth_silhouette_missed);
     s += line;
+  }
+  return s;
+}
+
+std::string dof_csv(const RenderedSequence& seq, const RunResult& r) {
+  std::string s = "frame,dof,truth,fit,error\n";
+  char line[160];
+  for (std::size_t i = 0; i < r.poses.size() && i < seq.truth.size(); ++i) {
+    const body::Pose d = pose_difference(r.poses[i], seq.truth[i]);
+    for (int k = 0; k < body::kDofs; ++k) {
+      const auto& name = body::kDofTable[k].name;
+      std::snprintf(line, sizeof line, "%zu,%.*s,%.4f,%.4f,%.4f\n", i, static_cast<int>(name.size()), name.data(),
+                    dof_display_value(k, seq.truth[i][k]), dof_display_value(k, r.poses[i][k]),
+                    dof_display_value(k, d[k]));
+      s += line;
+    }
   }
   return s;
 }

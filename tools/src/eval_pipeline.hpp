@@ -11,7 +11,9 @@
 // The masks of a sequence are kept, so several voxel sizes and modes reuse
 // one rendering (silhouettes do not depend on them).
 
+#include <array>
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -64,11 +66,42 @@ struct RunOptions {
   // Give the tracker the silhouettes too (the silhouette-consistency term);
   // false: voxels only, as before.
   bool silhouettes = true;
+  // Diagnosis: before every frame the tracker is put at the true pose
+  // (inject_pose), so each frame is ONE warm fit (the frame's budget) from
+  // the truth: what is left is the objective's own pull away from the truth,
+  // not accumulated drift or a wrong basin.
+  bool start_at_truth = false;
 };
+
+// Per-DOF errors over the frames of a run, fit minus truth: angles wrapped
+// into (-180, 180] degrees, the root position in millimetres.
+struct DofError {
+  double mean_abs = 0;    // mean |error|
+  double bias = 0;        // mean signed error: a constant offset
+  double std = 0;         // spread of the signed error around the bias
+  double max_abs = 0;
+  double truth_mean = 0;  // the true value's mean over the frames
+  double truth_std = 0;   // how much the DOF moves in the window
+};
+using DofErrors = std::array<DofError, body::kDofs>;
+
+// fit - truth per DOF (radians / metres), angles wrapped into (-pi, pi].
+body::Pose pose_difference(const body::Pose& fit, const body::Pose& truth);
+// The per-frame angular error of Table 5 as the eval computes it: the mean
+// |wrapped difference| over the 29 angular DOFs (root translation out; the
+// pelvis' three world angles, heading included, in), degrees.
+double mean_angle_error_deg(const body::Pose& fit, const body::Pose& truth);
+// The same without the pelvis' world orientation (26 joint angles).
+double mean_joint_angle_error_deg(const body::Pose& fit, const body::Pose& truth);
+// Per-DOF statistics over paired frames (sizes must match).
+DofErrors dof_errors(std::span<const body::Pose> fits, std::span<const body::Pose> truths);
+// DOF k's value in the unit the per-DOF tables use (degrees; mm for the root position).
+double dof_display_value(int k, double value);
 
 struct FrameResult {
   double error_mm = 0;   // mean distance of corresponding mesh vertices
   double angle_deg = 0;  // mean absolute angular error over the 29 angles
+  double joint_angle_deg = 0;  // ... over the 26 joint angles (no pelvis world orientation)
   double ms_carve = 0;
   double ms_fit = 0;
   int voxels = 0;
@@ -92,8 +125,11 @@ Summary summarize(const std::vector<double>& values);
 
 struct RunResult {
   std::vector<FrameResult> frames;
+  std::vector<body::Pose> poses;  // the recovered pose of every frame
   Summary error_mm;
   Summary angle_deg;
+  Summary joint_angle_deg;        // the 26 joint angles (no pelvis world orientation)
+  DofErrors dof{};
   double ms_silhouette = 0;  // per frame, from the rendering
   double ms_carve_median = 0;
   double ms_fit_median = 0;
@@ -113,6 +149,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
 // angle_mean_deg, ms_per_frame, ...) and the per-frame CSV.
 JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, const RunResult& result);
 std::string result_csv(const RunResult& result);
+// Long-format per-DOF CSV: frame,dof,truth,fit,error (degrees; mm for root_x/y/z).
+std::string dof_csv(const RenderedSequence& seq, const RunResult& result);
+// The per-DOF errors as JSON: {"pelvis_rotation": {"mean_abs": .., "bias": .., "std": .., "max_abs": ..,
+// "truth_mean": .., "truth_std": ..}, ...}; angles (29 DOFs) or the root position (3).
+JsonValue dof_errors_json(const DofErrors& errors, bool angles);
 
 // Per-frame error diagram (like the paper's Diagrams 1-4): one line per run.
 struct PlotSeries {
