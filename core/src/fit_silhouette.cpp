@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 #include "fit_workspace.hpp"
 
@@ -33,7 +34,69 @@ using Eigen::Vector3d;
 
 void silhouette_shape(FitWorkspace& ws) {
   for (int s = 0; s < body::kSegments; ++s) {
-    Vector3d a = ws.obe[s].semi_axes * ws.config.silhouette_axis_scale;
+    ws.sil.ellipsoid_R_segment[s].setIdentity();
+    ws.sil.centre_segment[s] = ws.obe[s].center_local;
+    Vector3d half = ws.obe[s].semi_axes;
+    if (ws.mesh && ws.config.silhouette_tilt) {
+      // The OBE's long axis is the segment's; a mesh whose centre line slopes
+      // in the segment frame (the foot: tall at the heel, flat at the toes)
+      // leaves the OBE's ends off the surface, and at the true pose rays at
+      // the toes and the heel miss it: the fit tilts the foot to cover them
+      // (ankle dorsiflexion -3 deg from the truth, docs/fitting.md "Angle
+      // errors per DOF"). Tilt the ray ellipsoid along the least-squares
+      // slope of the other two coordinates over the long one, then bound
+      // the vertices in that frame.
+      int n = 0;
+      int axis = 0;
+      ws.obe[s].semi_axes.maxCoeff(&axis);
+      const int o1 = (axis + 1) % 3, o2 = (axis + 2) % 3;
+      double sx = 0, sxx = 0, s1 = 0, s2 = 0, sx1 = 0, sx2 = 0;
+      for (int i = 0; i < ws.mesh->vertex_count; ++i) {
+        if (ws.mesh->vertex_segment[i] != s) continue;
+        const Vector3d v = ws.mesh->vertex_local[i];
+        ++n;
+        sx += v[axis];
+        sxx += v[axis] * v[axis];
+        s1 += v[o1];
+        s2 += v[o2];
+        sx1 += v[axis] * v[o1];
+        sx2 += v[axis] * v[o2];
+      }
+      const double den = n * sxx - sx * sx;
+      if (n > 3 && den > 1e-12) {
+        const double k1 = (n * sx1 - sx * s1) / den, k2 = (n * sx2 - sx * s2) / den;
+        if (std::hypot(k1, k2) > std::tan(0.5 * std::numbers::pi / 180.0)) {
+          Vector3d long_axis = Vector3d::Zero();
+          long_axis[axis] = 1;
+          long_axis[o1] = k1;
+          long_axis[o2] = k2;
+          long_axis.normalize();
+          // Rows: the ellipsoid's axes in the segment frame (the long one
+          // tilted, the others kept as close to the segment's as possible).
+          Vector3d e1 = Vector3d::Zero();
+          e1[o1] = 1;
+          e1 = (e1 - e1.dot(long_axis) * long_axis).normalized();
+          const Vector3d e2 = long_axis.cross(e1);
+          Matrix3d rows;
+          rows.row(axis) = long_axis.transpose();
+          rows.row(o1) = e1.transpose();
+          rows.row(o2) = e2.transpose();
+          // Keep a right-handed frame whatever the axis order.
+          if (rows.determinant() < 0) rows.row(o2) = -rows.row(o2);
+          Vector3d lo = Vector3d::Constant(1e300), hi = Vector3d::Constant(-1e300);
+          for (int i = 0; i < ws.mesh->vertex_count; ++i) {
+            if (ws.mesh->vertex_segment[i] != s) continue;
+            const Vector3d u = rows * ws.mesh->vertex_local[i];
+            lo = lo.cwiseMin(u);
+            hi = hi.cwiseMax(u);
+          }
+          ws.sil.ellipsoid_R_segment[s] = rows;
+          ws.sil.centre_segment[s] = rows.transpose() * (0.5 * (lo + hi));
+          half = 0.5 * (hi - lo);
+        }
+      }
+    }
+    Vector3d a = half * ws.config.silhouette_axis_scale;
     ws.sil.inv_axes[s] = a.cwiseInverse();
     std::sort(a.data(), a.data() + 3);
     ws.sil.scale[s] = a[1];
@@ -45,11 +108,13 @@ void silhouette_prepare(FitWorkspace& ws) {
   SilhouetteRays& r = ws.sil;
   for (int s = 0; s < body::kSegments; ++s) {
     const Vector3d& inv_a = r.inv_axes[s];
-    r.normalise[s] = inv_a.asDiagonal() * ws.segment_R_world[s];
+    const Matrix3d& tilt = r.ellipsoid_R_segment[s];
+    r.normalise[s] = inv_a.asDiagonal() * tilt * ws.segment_R_world[s];
+    const Vector3d centre_world = ws.segment_t[s] + ws.segment_R_world[s].transpose() * r.centre_segment[s];
     for (int c = 0; c < r.cameras; ++c) {
-      const Vector3d p = ws.segment_R_world[s] * (r.centre[c] - ws.segment_t[s]) - ws.obe[s].center_local;
+      const Vector3d p = tilt * (ws.segment_R_world[s] * (r.centre[c] - ws.segment_t[s]) - r.centre_segment[s]);
       r.centre_local[c][s] = p.cwiseProduct(inv_a);
-      r.to_obe_centre[c][s] = ws.obe_centre_world[s] - r.centre[c];
+      r.to_obe_centre[c][s] = centre_world - r.centre[c];
       // The kernel's line: u0 + t N d with d = (x, y, 1) in the camera frame.
       const Matrix3d n = r.normalise[s] * r.world_R_camera[c];
       r.camera_to_normalised[c][s] = n;
@@ -76,7 +141,7 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector
   if (grad) {
     if (m > 1e-12) {
       const Vector3d g_local = u.cwiseProduct(r.inv_axes[s]) / m;
-      *grad = k * (ws.segment_R_world[s].transpose() * g_local);
+      *grad = k * (ws.segment_R_world[s].transpose() * (r.ellipsoid_R_segment[s].transpose() * g_local));
     } else {
       grad->setZero();
     }

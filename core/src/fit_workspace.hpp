@@ -96,6 +96,11 @@ struct SilhouetteRays {
   // Per shape: metric scale k_s of the normalised miss and the largest semi-axis.
   std::array<double, body::kSegments> scale{}, max_axis{};
   std::array<Eigen::Vector3d, body::kSegments> inv_axes{};  // 1 / (OBE semi-axes x silhouette_axis_scale)
+  // Per shape: the ray ellipsoid's frame in the segment frame (identity but
+  // for a segment whose mesh is not symmetric about its OBE's axes: the foot,
+  // tilted along the slope of its centre line) and its centre (segment frame).
+  std::array<Eigen::Matrix3d, body::kSegments> ellipsoid_R_segment{};
+  std::array<Eigen::Vector3d, body::kSegments> centre_segment{};
 };
 
 struct FitWorkspace {

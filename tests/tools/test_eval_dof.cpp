@@ -110,3 +110,34 @@ TEST_CASE("per-DOF errors of a real eval run average to its angle_mean_deg and r
   const std::string csv = tools::eval::dof_csv(*seq, *r);
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 1 + 3 * body::kDofs);
 }
+
+TEST_CASE("one fit from the true pose keeps the ankle dorsiflexion (the foot's tilted ray ellipsoid)") {
+  // The foot's mesh is tall at the heel and flat at the toes: its centre
+  // line slopes ~5 deg in the segment frame, so the bare OBE's ends are off
+  // the surface and at the true pose the rays at the toes and the heel miss
+  // it. Measured with this eval (--start-at-truth, full 35 mm): both ankles
+  // -3 deg on every paper sequence with the OBE's axes, ~0 with the tilted
+  // ray ellipsoid (docs/fitting.md, "Angle errors per DOF").
+  auto rig = hal::load_rig_file(std::string(HULLCAP_SHARED_DIR) + "/benchmark/paper_rig.json");
+  REQUIRE(rig);
+  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_03_run_jog.bvh", 0.02, 12);
+  REQUIRE(motion);
+  tools::eval::RenderOptions ro;
+  ro.from_images = false;
+  auto seq = tools::eval::render_sequence(*rig, *motion, ro, nullptr);
+  REQUIRE(seq);
+  const auto ankle_bias = [&](bool tilt) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    run.start_at_truth = true;
+    run.fit_config.silhouette_tilt = tilt;
+    auto r = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(r);
+    return 0.5 * (r->dof[body::kAnkleLDorsiflexion].bias + r->dof[body::kAnkleRDorsiflexion].bias);
+  };
+  const double with_tilt = ankle_bias(true), without = ankle_bias(false);
+  INFO("mean ankle dorsiflexion bias (fit - truth): tilted " << with_tilt << " deg, OBE axes " << without << " deg");
+  CHECK(std::abs(with_tilt) < 1.2);
+  CHECK(without < -2.0);  // the bias the tilt removes (the test would not show a regression without it)
+}

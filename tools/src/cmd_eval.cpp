@@ -228,8 +228,9 @@ std::string per_dof_table(const std::vector<std::pair<std::string, eval::RunResu
   std::string md =
       "## Angle errors per DOF (full mode, 35 mm; degrees)\n\n"
       "Each cell: mean |error| / bias (mean of fit - truth) / std of the signed error, over the frames. A bias far "
-      "from 0 with a small std is a constant offset (modelling, prior or retargeting); a large std with a bias near 0 "
-      "is noise (a DOF the silhouettes barely show). Bold: the five largest mean |error| of the column. The last rows: "
+      "from 0 with a small std is a constant offset (the objective or a prior: the truth is our own model at the "
+      "retargeted pose, so not the retargeting); a large std with a bias near 0 is noise (a DOF the silhouettes barely "
+      "show). Bold: the five largest mean |error| of the column. The last rows: "
       "the Table 5 figure (the mean over the 29 angles, the pelvis' world orientation included) and the mean over the "
       "26 joint angles.\n\n| DOF |";
   std::string rule = "|---|";

@@ -257,6 +257,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_max_rays") fc.silhouette_max_rays = static_cast<int>(v);
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
         else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
+        else if (key == "silhouette_tilt") fc.silhouette_tilt = v != 0;
         else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
         else if (key == "init_seed_last_pose") fc.init_seed_last_pose = v != 0;
         else if (key == "init_seed_accept_ratio") fc.init_seed_accept_ratio = v;
@@ -335,7 +336,30 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     auto t0 = Clock::now();
     if (auto st = carver.carve(views, enabled, voxels); !st) return st.error();
     const double t_carve = ms_since(t0);
-    if (options.start_at_truth) tracker.inject_pose(seq.truth[f]);
+    if (options.start_at_truth) {
+      body::Pose start = seq.truth[f];
+      if (const char* offsets = std::getenv("HULLCAP_EVAL_TRUTH_OFFSET")) {
+        // Developer aid (observability): "dof=deg,dof=deg" moves the start
+        // away from the truth; how much of it one fit takes back is what the
+        // data shows of that DOF (mm for root_x/y/z).
+        std::string t(offsets);
+        for (std::size_t pos = 0; pos < t.size();) {
+          std::size_t end = t.find(',', pos);
+          if (end == std::string::npos) end = t.size();
+          const std::string item = t.substr(pos, end - pos);
+          const std::size_t eq = item.find('=');
+          if (eq != std::string::npos) {
+            const int k = body::dof_index(item.substr(0, eq));
+            const double v = std::atof(item.c_str() + eq + 1);
+            if (k >= 0) start[k] += k < 3 ? v / 1000.0 : v * std::numbers::pi / 180.0;
+            else std::fprintf(stderr, "HULLCAP_EVAL_TRUTH_OFFSET: unknown DOF '%s' ignored\n", item.substr(0, eq).c_str());
+          }
+          pos = end + 1;
+        }
+        body::clamp_to_bounds(start);
+      }
+      tracker.inject_pose(start);
+    }
     if (f == options.induce_loss_frame) {
       body::Pose wrong = seq.truth[f];
       wrong[body::kRootX] += 1.5;

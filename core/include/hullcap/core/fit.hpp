@@ -206,6 +206,10 @@ struct FitConfig {
   double silhouette_axis_scale = 1.0;     // the rays test the OBEs scaled by this
   // ... and each segment's OBE again by its factor here (pelvis .. foot_r).
   std::array<double, body::kSegments> silhouette_segment_scale = default_silhouette_segment_scale();
+  // The ray test tilts a segment's ellipsoid along its mesh's centre line
+  // where that slopes in the segment frame (the foot): docs/fitting.md,
+  // "Angle errors per DOF". false: the OBE's own axes.
+  bool silhouette_tilt = true;
 };
 
 // Constants of the silhouette term's capacity.
