@@ -9,6 +9,7 @@
 
 #include "eval_pipeline.hpp"
 #include "hullcap/core/json.hpp"
+#include "hullcap/hal/file_io.hpp"
 #include "hullcap/hal/rig_file.hpp"
 #include "hullcap/sim/motion_source.hpp"
 
@@ -105,6 +106,13 @@ TEST_CASE("per-DOF errors of a real eval run average to its angle_mean_deg and r
         Approx(r->dof[body::kNeckRotation].mean_abs).margin(1e-12));
   REQUIRE(j.find("root_error_mm") != nullptr);
   REQUIRE(j.find("joint_angle_mean_deg") != nullptr);
+
+  // The per-DOF bar plot of the paper tables.
+  const std::string png = std::string(HULLCAP_TEST_TMP) + "/eval_dof_plot.png";
+  REQUIRE(tools::eval::plot_dof_errors(png, "test", {{"a", r->dof}, {"b", r->dof}}));
+  auto bytes = hal::read_file(png);
+  REQUIRE(bytes);
+  CHECK(bytes->substr(1, 3) == "PNG");
 
   // The long CSV: a header and one row per frame and DOF.
   const std::string csv = tools::eval::dof_csv(*seq, *r);

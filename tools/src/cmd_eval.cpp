@@ -482,7 +482,15 @@ int run_paper_tables(Args& args) {
   goals_md += "- induced loss re-initialised within 10 frames on every sequence: " + pass(goal_loss) + "\n\n";
   const double minutes =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count() / 60.0;
-  md += angle_md + "\n" + per_dof_table(per_dof_runs) + "\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + speed_md + "\n" +
+  {
+    std::vector<eval::DofSeries> dof_series;
+    for (const auto& [title, r] : per_dof_runs) dof_series.push_back({title, r.dof});
+    if (auto st = eval::plot_dof_errors(out_dir + "/angle_per_dof.png",
+                                        "Angle errors per DOF, full mode, 35 mm voxels, 5 cameras", dof_series);
+        !st)
+      return input_error(st.error().text());
+  }
+  md += angle_md + "\n" + per_dof_table(per_dof_runs) + "\n![Angle errors per DOF](angle_per_dof.png)\n\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + speed_md + "\n" +
         "Fit times here are wall-clock inside the evaluation (warm-started frames); the isolated benchmark is "
         "`hullcap bench --stage fit`. Whole run: " + fmt("%.1f", minutes) + " minutes.\n";
   all.set("generated", today_utc());

@@ -582,4 +582,55 @@ Status plot_errors(const std::string& path, const std::string& title, const std:
   return hal::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
+Status plot_dof_errors(const std::string& path, const std::string& title, const std::vector<DofSeries>& series) {
+  constexpr int kAngles = body::kDofs - 3;
+  const int group = 6 + 7 * static_cast<int>(series.size());
+  const int left = 60, right = 20, top = 60, bottom = 170;
+  const int w = left + right + group * kAngles, h = 560;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  double ymax = 2;
+  for (const auto& s : series)
+    for (int k = 3; k < body::kDofs; ++k) ymax = std::max(ymax, s.errors[k].mean_abs);
+  ymax = std::ceil(ymax / 2.0) * 2.0;
+  const auto py = [&](double v) { return h - bottom - static_cast<int>(std::lround(v * (h - top - bottom) / ymax)); };
+  const cv::Scalar grid(225, 225, 225), ink(40, 40, 40);
+  for (double v = 0; v <= ymax + 1e-9; v += ymax > 10 ? 2.0 : 1.0) {
+    cv::line(img, {left, py(v)}, {w - right, py(v)}, grid, 1);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    cv::putText(img, buf, {left - 30, py(v) + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  cv::putText(img, title, {left, 22}, cv::FONT_HERSHEY_SIMPLEX, 0.6, ink, 1, cv::LINE_AA);
+  cv::putText(img, "deg: bar = mean |error|, black tick = |bias| (mean signed error)", {left, 44},
+              cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  const cv::Scalar colours[] = {{200, 80, 30}, {40, 150, 40}, {30, 30, 200}, {160, 60, 160}, {0, 140, 200}, {90, 90, 90}};
+  for (int k = 3; k < body::kDofs; ++k) {
+    const int x0 = left + (k - 3) * group + 3;
+    for (std::size_t i = 0; i < series.size(); ++i) {
+      const DofError& e = series[i].errors[k];
+      const int x = x0 + 7 * static_cast<int>(i);
+      cv::rectangle(img, {x, py(e.mean_abs)}, {x + 5, py(0)}, colours[i % 6], cv::FILLED);
+      cv::line(img, {x - 1, py(std::abs(e.bias))}, {x + 6, py(std::abs(e.bias))}, ink, 2);
+    }
+    // The DOF's name, written vertically under its group.
+    const std::string name(body::kDofTable[k].name);
+    cv::Mat label(group, bottom - 10, CV_8UC3, cv::Scalar(255, 255, 255));
+    cv::putText(label, name, {4, group / 2 + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, ink, 1, cv::LINE_AA);
+    cv::Mat turned;
+    cv::rotate(label, turned, cv::ROTATE_90_CLOCKWISE);
+    const int lx = left + (k - 3) * group;
+    if (lx + turned.cols <= w && h - bottom + 5 + turned.rows <= h)
+      turned.copyTo(img(cv::Rect(lx, h - bottom + 5, turned.cols, turned.rows)));
+  }
+  cv::rectangle(img, {left, top}, {w - right, h - bottom}, ink, 1);
+  for (std::size_t i = 0; i < series.size(); ++i) {
+    const int lx = w - right - 170, ly = top + 18 + 18 * static_cast<int>(i);
+    cv::rectangle(img, {lx, ly - 10}, {lx + 20, ly}, colours[i % 6], cv::FILLED);
+    cv::putText(img, series[i].label, {lx + 26, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", img, png)) return make_error(path, "", "PNG encoding failed");
+  return hal::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
 }  // namespace hullcap::tools::eval

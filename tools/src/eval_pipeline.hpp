@@ -163,4 +163,12 @@ struct PlotSeries {
 Status plot_errors(const std::string& path, const std::string& title, const std::vector<PlotSeries>& series,
                    const std::string& y_label = "posture error (mm)");
 
+// Per-DOF angle errors of several runs as grouped bars (one group per
+// angular DOF, one bar per run: mean |error|; a black tick at |bias|).
+struct DofSeries {
+  std::string label;
+  DofErrors errors{};
+};
+Status plot_dof_errors(const std::string& path, const std::string& title, const std::vector<DofSeries>& series);
+
 }  // namespace hullcap::tools::eval
