@@ -52,6 +52,75 @@ struct Xorshift {
 
 }  // namespace
 
+body::Pose pose_difference(const body::Pose& fit, const body::Pose& truth) {
+  body::Pose d = fit - truth;
+  for (int k = 3; k < body::kDofs; ++k) d[k] = std::remainder(d[k], 2 * std::numbers::pi);
+  return d;
+}
+
+double mean_angle_error_deg(const body::Pose& fit, const body::Pose& truth) {
+  const body::Pose d = pose_difference(fit, truth);
+  double sum = 0;
+  for (int k = 3; k < body::kDofs; ++k) sum += std::abs(d[k]);
+  return sum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+}
+
+double mean_joint_angle_error_deg(const body::Pose& fit, const body::Pose& truth) {
+  const body::Pose d = pose_difference(fit, truth);
+  double sum = 0;
+  for (int k = 6; k < body::kDofs; ++k) sum += std::abs(d[k]);
+  return sum / (body::kDofs - 6) * 180.0 / std::numbers::pi;
+}
+
+double dof_display_value(int k, double value) { return k < 3 ? value * 1000.0 : value * 180.0 / std::numbers::pi; }
+
+DofErrors dof_errors(std::span<const body::Pose> fits, std::span<const body::Pose> truths) {
+  DofErrors out{};
+  const std::size_t n = std::min(fits.size(), truths.size());
+  if (n == 0) return out;
+  for (int k = 0; k < body::kDofs; ++k) {
+    double sum = 0, sum_abs = 0, max_abs = 0, truth_sum = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double e = dof_display_value(k, pose_difference(fits[i], truths[i])[k]);
+      sum += e;
+      sum_abs += std::abs(e);
+      max_abs = std::max(max_abs, std::abs(e));
+      truth_sum += dof_display_value(k, truths[i][k]);
+    }
+    DofError& o = out[k];
+    o.bias = sum / n;
+    o.mean_abs = sum_abs / n;
+    o.max_abs = max_abs;
+    o.truth_mean = truth_sum / n;
+    double var = 0, truth_var = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double e = dof_display_value(k, pose_difference(fits[i], truths[i])[k]);
+      var += (e - o.bias) * (e - o.bias);
+      const double t = dof_display_value(k, truths[i][k]) - o.truth_mean;
+      truth_var += t * t;
+    }
+    o.std = n > 1 ? std::sqrt(var / (n - 1)) : 0;
+    o.truth_std = n > 1 ? std::sqrt(truth_var / (n - 1)) : 0;
+  }
+  return out;
+}
+
+JsonValue dof_errors_json(const DofErrors& errors, bool angles) {
+  JsonValue o = JsonValue::new_object();
+  for (int k = angles ? 3 : 0; k < (angles ? body::kDofs : 3); ++k) {
+    const DofError& e = errors[k];
+    JsonValue d = JsonValue::new_object();
+    d.set("mean_abs", e.mean_abs);
+    d.set("bias", e.bias);
+    d.set("std", e.std);
+    d.set("max_abs", e.max_abs);
+    d.set("truth_mean", e.truth_mean);
+    d.set("truth_std", e.truth_std);
+    o.set(std::string(body::kDofTable[k].name), d);
+  }
+  return o;
+}
+
 Summary summarize(const std::vector<double>& values) {
   Summary s;
   s.frames = static_cast<int>(values.size());
@@ -188,6 +257,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_max_rays") fc.silhouette_max_rays = static_cast<int>(v);
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
         else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
+        else if (key == "silhouette_tilt") fc.silhouette_tilt = v != 0;
         else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
         else if (key == "init_seed_last_pose") fc.init_seed_last_pose = v != 0;
         else if (key == "init_seed_accept_ratio") fc.init_seed_accept_ratio = v;
@@ -236,7 +306,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   Xorshift rng(options.noise_seed);
   const BackgroundConfig defaults;
 
-  std::vector<double> errors, angles, carve_ms, fit_ms, fit_cpu_ms;
+  std::vector<double> errors, angles, joint_angles, carve_ms, fit_ms, fit_cpu_ms;
   std::vector<ConstMaskView> views(cams);
   const int drop_start = options.drop_start >= 0 ? options.drop_start : std::max(0, frames / 2 - options.drop_frames / 2);
   for (int f = 0; f < frames; ++f) {
@@ -266,6 +336,30 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     auto t0 = Clock::now();
     if (auto st = carver.carve(views, enabled, voxels); !st) return st.error();
     const double t_carve = ms_since(t0);
+    if (options.start_at_truth) {
+      body::Pose start = seq.truth[f];
+      if (const char* offsets = std::getenv("HULLCAP_EVAL_TRUTH_OFFSET")) {
+        // Developer aid (observability): "dof=deg,dof=deg" moves the start
+        // away from the truth; how much of it one fit takes back is what the
+        // data shows of that DOF (mm for root_x/y/z).
+        std::string t(offsets);
+        for (std::size_t pos = 0; pos < t.size();) {
+          std::size_t end = t.find(',', pos);
+          if (end == std::string::npos) end = t.size();
+          const std::string item = t.substr(pos, end - pos);
+          const std::size_t eq = item.find('=');
+          if (eq != std::string::npos) {
+            const int k = body::dof_index(item.substr(0, eq));
+            const double v = std::atof(item.c_str() + eq + 1);
+            if (k >= 0) start[k] += k < 3 ? v / 1000.0 : v * std::numbers::pi / 180.0;
+            else std::fprintf(stderr, "HULLCAP_EVAL_TRUTH_OFFSET: unknown DOF '%s' ignored\n", item.substr(0, eq).c_str());
+          }
+          pos = end + 1;
+        }
+        body::clamp_to_bounds(start);
+      }
+      tracker.inject_pose(start);
+    }
     if (f == options.induce_loss_frame) {
       body::Pose wrong = seq.truth[f];
       wrong[body::kRootX] += 1.5;
@@ -302,10 +396,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     }
     FrameResult fr;
     fr.error_mm = 1000.0 * sum / mesh.vertex_count;
-    double asum = 0;
-    for (int k = 3; k < body::kDofs; ++k)
-      asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
-    fr.angle_deg = asum / (body::kDofs - 3) * 180.0 / std::numbers::pi;
+    fr.angle_deg = mean_angle_error_deg(pose, seq.truth[f]);
+    fr.joint_angle_deg = mean_joint_angle_error_deg(pose, seq.truth[f]);
     if (const char* dofs_env = std::getenv("HULLCAP_EVAL_DOFS")) {
       // Developer aid: the DOFs with the largest error on this frame (those
       // above the variable's value in deg / mm; "1" keeps the old meaning,
@@ -340,8 +432,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.truth_silhouette_missed = truth_report.silhouette_missed;
     }
     result.frames.push_back(fr);
+    result.poses.push_back(pose);
     errors.push_back(fr.error_mm);
     angles.push_back(fr.angle_deg);
+    joint_angles.push_back(fr.joint_angle_deg);
     carve_ms.push_back(t_carve);
     if (f > 0 && !report.initialized) {  // warm-started frames
       fit_ms.push_back(t_fit);
@@ -356,6 +450,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   }
   result.error_mm = summarize(errors);
   result.angle_deg = summarize(angles);
+  result.joint_angle_deg = summarize(joint_angles);
+  result.dof = dof_errors(result.poses, seq.truth);
   result.ms_silhouette = seq.ms_silhouette_per_frame;
   result.ms_carve_median = median(carve_ms);
   result.ms_fit_median = median(fit_ms);
@@ -380,6 +476,11 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   o.set("angle_max_deg", r.angle_deg.max);
   o.set("angle_min_deg", r.angle_deg.min);
   o.set("angle_std_deg", r.angle_deg.std);
+  // The 26 joint angles alone (the pelvis' world tilt, obliquity and heading out).
+  o.set("joint_angle_mean_deg", r.joint_angle_deg.mean);
+  o.set("angle_per_dof_deg", dof_errors_json(r.dof, true));
+  o.set("root_error_mm", dof_errors_json(r.dof, false));
+  if (options.start_at_truth) o.set("start_at_truth", true);
   JsonValue ms = JsonValue::new_object();
   ms.set("silhouettes", r.ms_silhouette);
   ms.set("carve", r.ms_carve_median);
@@ -412,6 +513,22 @@ std::string result_csv(const RunResult& r) {
                   f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost,
                   f.silhouette_missed, f.truth_silhouette_missed);
     s += line;
+  }
+  return s;
+}
+
+std::string dof_csv(const RenderedSequence& seq, const RunResult& r) {
+  std::string s = "frame,dof,truth,fit,error\n";
+  char line[160];
+  for (std::size_t i = 0; i < r.poses.size() && i < seq.truth.size(); ++i) {
+    const body::Pose d = pose_difference(r.poses[i], seq.truth[i]);
+    for (int k = 0; k < body::kDofs; ++k) {
+      const auto& name = body::kDofTable[k].name;
+      std::snprintf(line, sizeof line, "%zu,%.*s,%.4f,%.4f,%.4f\n", i, static_cast<int>(name.size()), name.data(),
+                    dof_display_value(k, seq.truth[i][k]), dof_display_value(k, r.poses[i][k]),
+                    dof_display_value(k, d[k]));
+      s += line;
+    }
   }
   return s;
 }
@@ -460,6 +577,57 @@ Status plot_errors(const std::string& path, const std::string& title, const std:
     cv::putText(img, series[k].label, {w - right - 160, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
   }
   // Encode and write atomically (old file or new, never half).
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", img, png)) return make_error(path, "", "PNG encoding failed");
+  return hal::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
+Status plot_dof_errors(const std::string& path, const std::string& title, const std::vector<DofSeries>& series) {
+  constexpr int kAngles = body::kDofs - 3;
+  const int group = 6 + 7 * static_cast<int>(series.size());
+  const int left = 60, right = 20, top = 60, bottom = 170;
+  const int w = left + right + group * kAngles, h = 560;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  double ymax = 2;
+  for (const auto& s : series)
+    for (int k = 3; k < body::kDofs; ++k) ymax = std::max(ymax, s.errors[k].mean_abs);
+  ymax = std::ceil(ymax / 2.0) * 2.0;
+  const auto py = [&](double v) { return h - bottom - static_cast<int>(std::lround(v * (h - top - bottom) / ymax)); };
+  const cv::Scalar grid(225, 225, 225), ink(40, 40, 40);
+  for (double v = 0; v <= ymax + 1e-9; v += ymax > 10 ? 2.0 : 1.0) {
+    cv::line(img, {left, py(v)}, {w - right, py(v)}, grid, 1);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    cv::putText(img, buf, {left - 30, py(v) + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
+  cv::putText(img, title, {left, 22}, cv::FONT_HERSHEY_SIMPLEX, 0.6, ink, 1, cv::LINE_AA);
+  cv::putText(img, "deg: bar = mean |error|, black tick = |bias| (mean signed error)", {left, 44},
+              cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  const cv::Scalar colours[] = {{200, 80, 30}, {40, 150, 40}, {30, 30, 200}, {160, 60, 160}, {0, 140, 200}, {90, 90, 90}};
+  for (int k = 3; k < body::kDofs; ++k) {
+    const int x0 = left + (k - 3) * group + 3;
+    for (std::size_t i = 0; i < series.size(); ++i) {
+      const DofError& e = series[i].errors[k];
+      const int x = x0 + 7 * static_cast<int>(i);
+      cv::rectangle(img, {x, py(e.mean_abs)}, {x + 5, py(0)}, colours[i % 6], cv::FILLED);
+      cv::line(img, {x - 1, py(std::abs(e.bias))}, {x + 6, py(std::abs(e.bias))}, ink, 2);
+    }
+    // The DOF's name, written vertically under its group.
+    const std::string name(body::kDofTable[k].name);
+    cv::Mat label(group, bottom - 10, CV_8UC3, cv::Scalar(255, 255, 255));
+    cv::putText(label, name, {4, group / 2 + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, ink, 1, cv::LINE_AA);
+    cv::Mat turned;
+    cv::rotate(label, turned, cv::ROTATE_90_CLOCKWISE);
+    const int lx = left + (k - 3) * group;
+    if (lx + turned.cols <= w && h - bottom + 5 + turned.rows <= h)
+      turned.copyTo(img(cv::Rect(lx, h - bottom + 5, turned.cols, turned.rows)));
+  }
+  cv::rectangle(img, {left, top}, {w - right, h - bottom}, ink, 1);
+  for (std::size_t i = 0; i < series.size(); ++i) {
+    const int lx = w - right - 170, ly = top + 18 + 18 * static_cast<int>(i);
+    cv::rectangle(img, {lx, ly - 10}, {lx + 20, ly}, colours[i % 6], cv::FILLED);
+    cv::putText(img, series[i].label, {lx + 26, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
+  }
   std::vector<unsigned char> png;
   if (!cv::imencode(".png", img, png)) return make_error(path, "", "PNG encoding failed");
   return hal::write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
