@@ -168,15 +168,23 @@ inline int assign_voxel(const FitWorkspace& ws, Stage stage, const Vector3d& c, 
   return ws.partial ? closest_segment_partial(ws, stage, c, i, d) : closest_segment(ws, stage, c, ws.assignment[i], d);
 }
 
-inline double residual_scale(const FitWorkspace& ws, int s, double d) {
-  return ws.sqrt_weight[s] * (d < 0 ? ws.config.inside_weight : 1.0);
+inline double residual_scale(const FitWorkspace& ws, Stage stage, int s, double d) {
+  if (d >= 0) return ws.sqrt_weight[s];
+  return ws.sqrt_weight[s] * (stage == Stage::kMesh && ws.config.mesh_inside_weight > 0 ? ws.config.mesh_inside_weight
+                                                                                        : ws.config.inside_weight);
 }
 
 // Robust data residual r = k d f(d), f = 1 / sqrt(1 + (d / sigma)^2);
 // dr/dd = k f^3. Returns r, sets the derivative factor.
-inline double robust_residual(const FitWorkspace& ws, int s, double d, double& dr_dd) {
-  const double k = residual_scale(ws, s, d);
-  const double sigma = ws.robust_active ? ws.config.robust_scale_m : 0.0;
+inline double voxel_sigma(const FitWorkspace& ws, Stage stage) {
+  if (!ws.robust_active) return 0.0;
+  return stage == Stage::kMesh && ws.config.mesh_robust_scale_m > 0 ? ws.config.mesh_robust_scale_m
+                                                                     : ws.config.robust_scale_m;
+}
+
+inline double robust_residual(const FitWorkspace& ws, Stage stage, int s, double d, double& dr_dd) {
+  const double k = residual_scale(ws, stage, s, d);
+  const double sigma = voxel_sigma(ws, stage);
   if (sigma <= 0) {
     dr_dd = k;
     return k * d;
@@ -455,7 +463,7 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
       ws.assignment[i] = static_cast<std::uint8_t>(s);
       ws.distance[i] = static_cast<float>(d);
       double unused;
-      const double r = robust_residual(ws, s, d, unused);
+      const double r = robust_residual(ws, stage, s, d, unused);
       cost += r * r;
     }
   }
@@ -539,7 +547,7 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
       Vector3d grad;
       const double d = segment_distance(ws, stage, s, c, &grad);
       double scale;
-      const double r = robust_residual(ws, s, d, scale);
+      const double r = robust_residual(ws, stage, s, d, scale);
       Vec6 phi;
       phi.head<3>() = -scale * grad;
       phi.tail<3>() = -scale * c.cross(grad);
@@ -1072,8 +1080,8 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
     const int s = ws.assignment[i];
     const double d = segment_distance(ws, stage, s, voxel_at(voxels, i, n), nullptr);
     // The inside/outside factor is that of the assignment pose (fixed).
-    const double k = residual_scale(ws, s, ws.distance[i]);
-    const double sigma = ws.robust_active ? ws.config.robust_scale_m : 0.0;
+    const double k = residual_scale(ws, stage, s, ws.distance[i]);
+    const double sigma = voxel_sigma(ws, stage);
     residuals[i] = k * d / (sigma > 0 ? std::sqrt(1.0 + (d / sigma) * (d / sigma)) : 1.0);
   }
   for (int v = 0; v < m; ++v)
@@ -1104,7 +1112,7 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
     Vector3d grad;
     const double d = segment_distance(ws, stage, s, c, &grad);
     double scale;
-    residuals[i] = robust_residual(ws, s, d, scale);
+    residuals[i] = robust_residual(ws, stage, s, d, scale);
     const Vector3d cxg = c.cross(grad);
     for (int a = 0; a < ws.chain_length[s]; ++a) {
       const int k = ws.chain[s][a];

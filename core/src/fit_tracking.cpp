@@ -549,9 +549,13 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
   const Stage stage = cfg.mode == FitMode::kFull ? Stage::kMesh : Stage::kObe;
   const int arms[2][4] = {{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
                           {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
+  const double warm_cost = report.cost;
   double best = report.cost;
   bool changed = false;
   int it = 0;
+  // The lowest arm-only restart, kept or not (the whole-body refit's start).
+  Pose lowest = out;
+  double lowest_cost = std::numeric_limits<double>::infinity();
   // One arm per frame, in turn: half the cost, and a stuck arm waits one frame.
   reseed_turn_ ^= 1;
   for (int a = 0; a < 2; ++a) {
@@ -573,6 +577,10 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
     // D at q as the fit left it (what cost() would recompute).
     double c = fitter_.last_stage_cost();
     if (!std::isfinite(c)) c = fitter_.cost(stage, voxels, q);
+    if (c < lowest_cost) {
+      lowest_cost = c;
+      lowest = q;
+    }
     if (c < best * (1.0 - cfg.arm_reseed_margin)) {
       best = c;
       out = q;
@@ -585,6 +593,21 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
     report.iterations = total;
   } else {
     report.iterations += it;
+  }
+  if (cfg.arm_reseed_refit && lowest_cost < warm_cost * (1.0 - cfg.arm_reseed_refit_margin)) {
+    // An arm restart that lowers D, with the arm alone, may be the
+    // right arm with the rest of the body still fitted around the wrong
+    // one (the root pulled aside, the legs bent to match): a whole-body
+    // fit from it, kept when its D is lower than what the frame has.
+    Pose again;
+    FitReport again_report;
+    if (auto st = fitter_.fit(voxels, lowest, again, again_report); st && !again_report.lost && again_report.cost < report.cost) {
+      again_report.iterations += report.iterations;
+      out = again;
+      report = again_report;
+    } else {
+      report.iterations += again_report.iterations;
+    }
   }
 }
 

@@ -162,9 +162,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         const std::string key = item.substr(0, eq);
         const double v = std::atof(item.c_str() + eq + 1);
         if (key == "inside_weight") fc.inside_weight = v;
+        else if (key == "mesh_inside_weight") fc.mesh_inside_weight = v;
         else if (key.rfind("silhouette_scale_", 0) == 0 && body::segment_index(key.substr(17)) >= 0)
           fc.silhouette_segment_scale[body::segment_index(key.substr(17))] = v;
         else if (key == "robust_scale_m") fc.robust_scale_m = v;
+        else if (key == "mesh_robust_scale_m") fc.mesh_robust_scale_m = v;
         else if (key == "model_weight") fc.model_weight = v;
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
         else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;
@@ -180,6 +182,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
         else if (key == "loss_retry_fits") fc.loss_retry_fits = static_cast<int>(v);
         else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
+        else if (key == "arm_reseed_refit") fc.arm_reseed_refit = v != 0;
+        else if (key == "arm_reseed_refit_margin") fc.arm_reseed_refit_margin = v;
         else if (key == "arm_reseed_alternate") fc.arm_reseed_alternate = v != 0;
         else if (key == "arm_reseed_skip_rad") fc.arm_reseed_skip_rad = v;
         else if (key == "mesh_table_margin_m") fc.mesh_table_margin_m = v;
@@ -290,7 +294,14 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     body::forward_kinematics(seq.shape, pose, sk);
     body::pose_mesh(mesh, sk, v_est);
     double sum = 0;
-    for (int i = 0; i < mesh.vertex_count; ++i) sum += (v_true[i] - v_est[i]).norm();
+    std::array<double, body::kSegments> segment_sum{};
+    std::array<int, body::kSegments> segment_vertices{};
+    for (int i = 0; i < mesh.vertex_count; ++i) {
+      const double e = (v_true[i] - v_est[i]).norm();
+      sum += e;
+      segment_sum[mesh.vertex_segment[i]] += e;
+      ++segment_vertices[mesh.vertex_segment[i]];
+    }
     if (const char* dump = std::getenv("HULLCAP_EVAL_DUMP")) {
       // Developer aid: voxel centres and the true pose of every frame.
       std::string bytes;
@@ -302,6 +313,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     }
     FrameResult fr;
     fr.error_mm = 1000.0 * sum / mesh.vertex_count;
+    for (int j = 0; j < body::kSegments; ++j)
+      fr.segment_error_mm[j] = segment_vertices[j] ? 1000.0 * segment_sum[j] / segment_vertices[j] : 0.0;
     double asum = 0;
     for (int k = 3; k < body::kDofs; ++k)
       asum += std::abs(std::remainder(pose[k] - seq.truth[f][k], 2 * std::numbers::pi));
@@ -338,6 +351,68 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.silhouette_missed = report.silhouette_missed;
       fr.silhouette_rays = report.silhouette_rays;
       fr.truth_silhouette_missed = truth_report.silhouette_missed;
+      if (const char* from_truth = std::getenv("HULLCAP_EVAL_FROM_TRUTH")) {
+        // Developer aid (stderr): where the objective's minimum near the
+        // truth is. N fits of the frame's budget chained from the true pose
+        // and N more from the tracked one: error and D of each, the
+        // from-truth fit's error per segment (pelvis .. foot_r), D split
+        // into its voxel and ray parts (truth / tracked / from truth), and
+        // the DOFs the from-truth fit moved more than 3 deg / 20 mm. The
+        // extra fits share the tracker's workspace and move later frames a
+        // little (linear walk full 35: 11.84 -> 11.87 mm).
+        const int n = std::max(1, std::atoi(from_truth));
+        const auto vertex_error_mm = [&](const body::Pose& q) {
+          body::forward_kinematics(seq.shape, q, sk);
+          body::pose_mesh(mesh, sk, v_est);
+          double e = 0;
+          for (int i = 0; i < mesh.vertex_count; ++i) e += (v_true[i] - v_est[i]).norm();
+          return 1000.0 * e / mesh.vertex_count;
+        };
+        body::Pose q = seq.truth[f], q_out;
+        fit::FitReport rep;
+        for (int k = 0; k < n; ++k) {
+          if (auto st = tracker.fitter().fit(voxels.centers(), q, q_out, rep); !st) return st.error();
+          q = q_out;
+        }
+        body::Pose t = pose, t_out;
+        fit::FitReport trep;
+        for (int k = 0; k < n; ++k) {
+          if (auto st = tracker.fitter().fit(voxels.centers(), t, t_out, trep); !st) return st.error();
+          t = t_out;
+        }
+        std::fprintf(stderr, "frame %d: tracked %.1f mm D %.4f | truth D %.4f | from truth %.1f mm D %.4f | from tracked %.1f mm D %.4f |", f,
+                     fr.error_mm, report.cost, truth_report.cost, vertex_error_mm(q), rep.cost, vertex_error_mm(t), trep.cost);
+        {
+          (void)vertex_error_mm(q);  // v_est: the from-truth fit's vertices
+          std::array<double, body::kSegments> se{};
+          std::array<int, body::kSegments> sn{};
+          for (int i = 0; i < mesh.vertex_count; ++i) {
+            se[mesh.vertex_segment[i]] += (v_true[i] - v_est[i]).norm();
+            ++sn[mesh.vertex_segment[i]];
+          }
+          std::fprintf(stderr, " segq");
+          for (int j = 0; j < body::kSegments; ++j) std::fprintf(stderr, " %.1f", sn[j] ? 1000.0 * se[j] / sn[j] : 0.0);
+          std::fprintf(stderr, " |");
+        }
+        {
+          const auto stage = options.mode == fit::FitMode::kFull ? fit::PoseFitter::Stage::kMesh : fit::PoseFitter::Stage::kObe;
+          auto& fitter = tracker.fitter();
+          const double dt = fitter.cost(stage, voxels.centers(), seq.truth[f]), dp = fitter.cost(stage, voxels.centers(), pose),
+                       dq = fitter.cost(stage, voxels.centers(), q);
+          fitter.clear_silhouettes();
+          const double vt = fitter.cost(stage, voxels.centers(), seq.truth[f]), vp = fitter.cost(stage, voxels.centers(), pose),
+                       vq = fitter.cost(stage, voxels.centers(), q);
+          if (use_silhouettes) fitter.set_silhouettes(views, enabled);
+          std::fprintf(stderr, " vox/ray truth %.3f/%.3f tracked %.3f/%.3f fromtruth %.3f/%.3f |", vt, dt - vt, vp, dp - vp, vq, dq - vq);
+        }
+        for (int k = 0; k < body::kDofs; ++k) {
+          const double e = k < 3 ? (q[k] - seq.truth[f][k]) * 1000.0
+                                 : std::remainder(q[k] - seq.truth[f][k], 2 * std::numbers::pi) * 180.0 / std::numbers::pi;
+          if (std::abs(e) > (k < 3 ? 20.0 : 3.0))
+            std::fprintf(stderr, " %.*s %+.0f", static_cast<int>(body::kDofTable[k].name.size()), body::kDofTable[k].name.data(), e);
+        }
+        std::fprintf(stderr, "\n");
+      }
     }
     result.frames.push_back(fr);
     errors.push_back(fr.error_mm);
@@ -403,7 +478,9 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
 }
 
 std::string result_csv(const RunResult& r) {
-  std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost,silhouette_missed,truth_silhouette_missed\n";
+  std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost,silhouette_missed,truth_silhouette_missed";
+  for (int j = 0; j < body::kSegments; ++j) s += ",err_" + std::string(body::kSegmentNames[j]) + "_mm";
+  s += "\n";
   char line[256];
   for (std::size_t i = 0; i < r.frames.size(); ++i) {
     const FrameResult& f = r.frames[i];
@@ -412,6 +489,12 @@ std::string result_csv(const RunResult& r) {
                   f.rms_mm, f.coverage, f.truth_rms_mm, f.truth_coverage, f.fit_cost, f.truth_cost,
                   f.silhouette_missed, f.truth_silhouette_missed);
     s += line;
+    s.pop_back();  // the per-segment errors follow on the same row
+    for (int j = 0; j < body::kSegments; ++j) {
+      std::snprintf(line, sizeof line, ",%.1f", f.segment_error_mm[j]);
+      s += line;
+    }
+    s += '\n';
   }
   return s;
 }

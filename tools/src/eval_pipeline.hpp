@@ -82,6 +82,8 @@ struct FrameResult {
   double truth_cost = 0, fit_cost = 0;
   double silhouette_missed = 0, truth_silhouette_missed = 0;  // share of silhouette rays missing the model
   int silhouette_rays = 0;
+  // Mean vertex error of each segment (pelvis .. foot_r), mm: which part is off.
+  std::array<double, body::kSegments> segment_error_mm{};
 };
 
 struct Summary {

@@ -86,9 +86,19 @@ struct FitConfig {
   int max_voxels = 65536;                 // capacity, sized at init
   std::array<double, body::kSegments> segment_weights = default_segment_weights();
   double inside_weight = 0.5;             // r(d) = inside_weight * d for d < 0
+  // ... in the mesh stage (full mode); 0: inside_weight. 1.0 lowers the
+  // objective's bias (fits from the truth) but moves the walks' hard
+  // frames between basins: not the default (docs/fitting.md, "Local
+  // minima, fifth session").
+  double mesh_inside_weight = 0.0;
   // Robust data term: r = d / sqrt(1 + (d / robust_scale_m)^2), so that far
   // voxels (phantom volumes of the visual hull) stop pulling; 0: plain d.
   double robust_scale_m = 0.05;
+  // ... in the mesh stage (full mode) this scale instead; 0: robust_scale_m.
+  // 0.03 lowers the bias of fits from the truth most, but loses the
+  // cartwheel (129 mm) and the 4-camera gymnastic run (51 mm): not the
+  // default (docs/fitting.md, "Local minima, fifth session").
+  double mesh_robust_scale_m = 0.0;
   // Model -> data term: every mesh vertex of the model outside the visual
   // hull costs model_weight * (its distance to the hull)^2. The true pose
   // has no cost here even when the hull has phantom volumes.
@@ -130,6 +140,13 @@ struct FitConfig {
   bool arm_reseed_alternate = false;     // one arm per frame, in turn
   double arm_reseed_skip_rad = 0.3;      // skip an arm whose DOFs are all this close to the restart
   double arm_reseed_margin = 0.02;        // the restart must lower D by this fraction (docs/fitting.md)
+  // ... and when the lowest arm restart lowered D (fitted alone) by more
+  // than arm_reseed_refit_margin, a whole-body fit from it (the rest of the
+  // body was fitted around the stuck arm: root pulled aside, legs bent to
+  // match), kept when its D is lower than the frame's. docs/fitting.md,
+  // "Local minima, fifth session".
+  bool arm_reseed_refit = true;
+  double arm_reseed_refit_margin = 0.02;
   // Leg re-seeding per tracked frame: the two legs' angles exchanged
   // (left/right swap where they cross), fitted alone for this many
   // iterations, kept when D drops by the margin. 0 = off.
