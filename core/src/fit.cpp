@@ -178,7 +178,7 @@ inline double residual_scale(const FitWorkspace& ws, Stage stage, int s, double 
 // dr/dd = k f^3. Returns r, sets the derivative factor.
 inline double voxel_sigma(const FitWorkspace& ws, Stage stage) {
   if (!ws.robust_active) return 0.0;
-  return stage == Stage::kMesh && ws.config.mesh_robust_scale_m > 0 ? ws.config.mesh_robust_scale_m
+  return stage == Stage::kMesh && ws.config.mesh_robust_scale_m > 0 && !ws.mesh_wide_pass ? ws.config.mesh_robust_scale_m
                                                                      : ws.config.robust_scale_m;
 }
 
@@ -1057,6 +1057,11 @@ Status PoseFitter::fit(std::span<const Eigen::Vector3f> voxels, const Pose& star
     if (full) it += run_stage(Stage::kMesh, voxels, out, cfg.gradient_iterations, nullptr);
   } else {
     it += run_stage(Stage::kObe, voxels, out, full ? cfg.full_mode_obe_iterations : cfg.obe_iterations, nullptr);
+    if (full && cfg.mesh_robust_scale_m > 0 && cfg.mesh_wide_iterations > 0) {
+      ws_->mesh_wide_pass = true;
+      it += run_stage(Stage::kMesh, voxels, out, cfg.mesh_wide_iterations, nullptr);
+      ws_->mesh_wide_pass = false;
+    }
     if (full) it += run_stage(Stage::kMesh, voxels, out, cfg.mesh_iterations, nullptr);
   }
   evaluate_built(full ? Stage::kMesh : Stage::kObe, voxels, out, report);

@@ -113,6 +113,7 @@ struct FitWorkspace {
   std::array<std::array<std::int8_t, body::kDofs>, body::kSegments> chain{};
   std::array<int, body::kSegments> chain_length{};
   bool numeric_twists = false;
+  bool mesh_wide_pass = false;  // the mesh stage with robust_scale_m (PoseFitter::fit's first mesh pass)
   bool robust_active = true;    // off during the initialisation search (far voxels must pull)  // fall back when the analytic twists disagree with FK
 
   // Per pose (filled by prepare()).

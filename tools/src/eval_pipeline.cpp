@@ -167,6 +167,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
           fc.silhouette_segment_scale[body::segment_index(key.substr(17))] = v;
         else if (key == "robust_scale_m") fc.robust_scale_m = v;
         else if (key == "mesh_robust_scale_m") fc.mesh_robust_scale_m = v;
+        else if (key == "mesh_wide_iterations") fc.mesh_wide_iterations = static_cast<int>(v);
         else if (key == "model_weight") fc.model_weight = v;
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
         else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;

@@ -99,6 +99,9 @@ struct FitConfig {
   // cartwheel (129 mm) and the 4-camera gymnastic run (51 mm): not the
   // default (docs/fitting.md, "Local minima, fifth session").
   double mesh_robust_scale_m = 0.0;
+  // ... and with it, PoseFitter::fit's mesh stage first runs this many
+  // iterations with robust_scale_m (the wide basin), then mesh_iterations.
+  int mesh_wide_iterations = 0;
   // Model -> data term: every mesh vertex of the model outside the visual
   // hull costs model_weight * (its distance to the hull)^2. The true pose
   // has no cost here even when the hull has phantom volumes.
