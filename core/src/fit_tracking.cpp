@@ -47,11 +47,82 @@ constexpr double kPi = std::numbers::pi;
 
 namespace {
 
-enum SearchPhase : std::uint8_t { kPhaseSeed, kPhaseScreen, kPhaseRefine, kPhaseRobust, kPhaseDone };
+enum SearchPhase : std::uint8_t { kPhaseSeed, kPhaseScreen, kPhaseRefine, kPhaseLimbs, kPhaseRobust, kPhaseDone };
 constexpr int kLegConfigs = 3;
 constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
 constexpr int kSeedStarts = 3;
 constexpr int kAxisLimbConfigs = 2;
+// Arm restarts (init_arm_restarts): each arm raised forward, raised up, out
+// to the side (shoulder flexion, abduction; elbow slightly bent), a short
+// fit of that arm and then of everything.
+constexpr int kArmStarts = 3;
+constexpr double kArmStart[kArmStarts][2] = {{1.6, 0.1}, {2.7, 0.1}, {0.0, 1.5}};
+constexpr int kArmRestarts = 2 * kArmStarts;
+constexpr double kArmStartElbow = 0.8;
+constexpr int kArmRestartJobs = InitSearchState::kLimbCandidates * kArmRestarts;
+constexpr int kArmDofs[2][4] = {
+    {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
+    {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
+constexpr double kArmRestartSkipRad = 0.5;  // the arm already near the start: the same basin
+constexpr int kArmRestartArmIterations = 4;
+constexpr int kArmRestartAllIterations = 6;
+constexpr int kArmPolishIterations = 12;  // a candidate a restart improved: refined again
+// Kept lists, one per family of hypotheses: [lo, hi) slots.
+constexpr int kStandingLo = 0, kStandingHi = InitSearchState::kKeep;
+constexpr int kAxisLo = kStandingHi, kAxisHi = kAxisLo + InitSearchState::kKeepAxis;
+constexpr int kCrouchLo = kAxisHi, kCrouchHi = kCrouchLo + InitSearchState::kKeepCrouch;
+static_assert(kCrouchHi == InitSearchState::kKeepAll);
+
+// A crouch: hips and knees folded, the pelvis and trunk leaning forward,
+// ankles flexed, arms forward (heading and root set by the caller).
+void set_crouch(Pose& q) {
+  q[body::kPelvisTilt] = 0.35;
+  q[body::kLumbarFlexion] = 0.6;
+  q[body::kShoulderLFlexion] = q[body::kShoulderRFlexion] = 0.8;
+  q[body::kElbowLFlexion] = q[body::kElbowRFlexion] = 0.5;
+  q[body::kHipLFlexion] = q[body::kHipRFlexion] = 1.6;
+  q[body::kHipLAbduction] = q[body::kHipRAbduction] = 0.15;
+  q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = 1.9;
+  q[body::kAnkleLDorsiflexion] = q[body::kAnkleRDorsiflexion] = 0.5;
+}
+
+// Whether the arm of pose q reaches into the volume: its elbow within
+// kElbowInVolume of a voxel and its wrist within kWristInVolume. D alone
+// does not see a limb outside the hull (no voxel is assigned to it): an arm
+// restart raised into the air above the head passed (bend clip, 2.0 s:
+// elbow 0.11-0.15 m, wrist 0.30-0.38 m from the nearest voxel; the raised
+// arm found: 0.01-0.02 / 0.15-0.25 m after its short fit, the hand may be
+// above the carved volume).
+constexpr double kElbowInVolume = 0.12, kWristInVolume = 0.25;  // m
+bool arm_in_volume(const body::BodyShape& shape, const Pose& q, int arm, std::span<const Eigen::Vector3f> voxels) {
+  body::Skeleton sk;
+  body::forward_kinematics(shape, q, sk);
+  const Eigen::Vector3f elbow = sk.distal_end[std::size_t(arm == 0 ? body::kUpperArmL : body::kUpperArmR)].cast<float>();
+  const Eigen::Vector3f wrist = sk.distal_end[std::size_t(arm == 0 ? body::kForearmL : body::kForearmR)].cast<float>();
+  const float e2 = float(kElbowInVolume * kElbowInVolume), w2 = float(kWristInVolume * kWristInVolume);
+  bool elbow_in = false, wrist_in = false;
+  for (const Eigen::Vector3f& v : voxels) {
+    elbow_in = elbow_in || (v - elbow).squaredNorm() < e2;
+    wrist_in = wrist_in || (v - wrist).squaredNorm() < w2;
+    if (elbow_in && wrist_in) return true;
+  }
+  return false;
+}
+
+// Height of the root above the lowest point of the feet (soles, heels, toe
+// tips) in pose q (root x, y, z ignored).
+double root_above_feet(const body::BodyShape& shape, Pose q) {
+  q[body::kRootX] = q[body::kRootY] = q[body::kRootZ] = 0;
+  body::Skeleton sk;
+  body::forward_kinematics(shape, q, sk);
+  double lowest = 0;
+  for (int seg : {body::kFootL, body::kFootR}) {
+    const Eigen::Isometry3d& t = sk.world_T_segment[std::size_t(seg)];
+    const double heel = -body::kHeelFraction * shape.segment[std::size_t(seg)].length;
+    lowest = std::min({lowest, sk.distal_end[std::size_t(seg)].z(), (t * Eigen::Vector3d(heel, 0, -shape.ankle_height)).z()});
+  }
+  return -lowest;
+}
 constexpr int kUnlimited = std::numeric_limits<int>::max();
 constexpr double kMaxPredictedFrames = 3.0;
 // A budgeted search's result carried to the live frame (catch-up): the
@@ -135,6 +206,11 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     s.centroid = centroid;
     // Standing on the lowest voxel (whose centre is about half a voxel up).
     s.root_z = std::max(0.0, zmin - 0.02) + body::standing_root_height(ws.shape);
+    {
+      Pose crouch = body::rest_pose(ws.shape);
+      set_crouch(crouch);
+      s.crouch_root_z = std::max(0.0, zmin - 0.02) + root_above_feet(ws.shape, crouch);
+    }
     s.seed[body::kRootX] = centroid.x();
     s.seed[body::kRootY] = centroid.y();
     s.chosen = body::rest_pose(ws.shape, centroid.x(), centroid.y());
@@ -211,9 +287,16 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
 
   std::array<bool, kDofs> torso{};
   for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
+  std::array<std::array<bool, kDofs>, 2> arm_mask{};
+  for (int a = 0; a < 2; ++a)
+    for (int k : kArmDofs[a]) arm_mask[std::size_t(a)][std::size_t(k)] = true;
   const int screen_iterations = std::max(4, cfg.init_iterations / 3);
   const int standing = cfg.init_headings * kLegConfigs;
-  const int hypotheses = standing + s.axis_hypotheses;
+  // The crouched starts and the arm restarts: the one-frame search, the
+  // budgeted one only when asked (FitConfig::init_budget_wide_starts).
+  const bool wide_starts = !s.budgeted || cfg.init_budget_wide_starts;
+  const int crouched = wide_starts ? std::max(0, cfg.init_crouch_headings) : 0;
+  const int hypotheses = standing + s.axis_hypotheses + crouched;
   const int passes = rays > 0 ? 2 : 1;
 
   // The objective of each phase: the search lets every voxel (and ray) pull;
@@ -246,6 +329,14 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       case kPhaseRefine:
         runs[0] = {cfg.init_iterations, nullptr, Stage::kObe, false, s.pass > 0};
         return 1;
+      case kPhaseLimbs:
+        if (s.index >= kArmRestartJobs) {  // a candidate a restart improved: refined again
+          runs[0] = {kArmPolishIterations, nullptr, Stage::kObe, false, s.pass > 0};
+          return 1;
+        }
+        runs[0] = {kArmRestartArmIterations, &arm_mask[(s.index % kArmRestarts) / kArmStarts], Stage::kObe, false, s.pass > 0};
+        runs[1] = {kArmRestartAllIterations, nullptr, Stage::kObe, false, s.pass > 0};
+        return 2;
       case kPhaseRobust:
         runs[0] = {cfg.obe_iterations, nullptr, Stage::kObe, true, true};
         runs[1] = {cfg.mesh_iterations * 2, nullptr, Stage::kMesh, true, true};
@@ -265,6 +356,13 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       q[body::kHipLFlexion] = kLegSwing[l];
       q[body::kHipRFlexion] = -kLegSwing[l];
       q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = l == 0 ? 0.0 : 0.3;
+      return;
+    }
+    if (i >= standing + s.axis_hypotheses) {  // crouched, at a heading
+      const int h = i - standing - s.axis_hypotheses;
+      set_crouch(q);
+      q[body::kRootZ] = s.crouch_root_z;
+      q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / std::max(1, crouched);
       return;
     }
     // A whole-body orientation (moved with the centroid since), limbs
@@ -290,6 +388,21 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       q[body::kHipLFlexion] = q[body::kHipRFlexion] = 1.9;
       q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = 2.2;
     }
+  };
+  // The arm restart `index` of the limb phase from its candidate's kept
+  // pose; false when there is nothing to try (no candidate, the arm near).
+  const auto arm_restart = [&](int index, Pose& q) {
+    const int slot = s.limb_slot[std::size_t(index / kArmRestarts)];
+    if (slot < 0 || s.keep_cost[std::size_t(slot)] >= 1e300) return false;
+    const int arm = (index % kArmRestarts) / kArmStarts, start = index % kArmStarts;
+    q = s.keep_pose[std::size_t(slot)];
+    const int* dofs = kArmDofs[arm];
+    const double target[4] = {kArmStart[start][0], kArmStart[start][1], 0.0, kArmStartElbow};
+    double away = 0;
+    for (int k = 0; k < 4; ++k) away = std::max(away, std::abs(q[dofs[k]] - target[k]));
+    if (away < kArmRestartSkipRad) return false;
+    for (int k = 0; k < 4; ++k) q[dofs[k]] = target[k];
+    return true;
   };
   const auto seed_start = [&](int i, Pose& q) {
     q = s.seed;
@@ -339,7 +452,21 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
         hypothesis(s.index, s.q);
       } else if (s.phase == kPhaseRefine) {
         if (s.index >= InitSearchState::kKeepAll) {
-          s.phase = kPhaseRobust;
+          // The arm restarts' candidates: every refined standing pose (the
+          // lowest may face the wrong way: a raised arm turned it round)
+          // and the lowest crouched one.
+          const auto lowest = [&](int lo, int hi) {
+            int slot = -1;
+            for (int k = lo; k < hi; ++k)
+              if (s.keep_cost[std::size_t(k)] < 1e300 &&
+                  (slot < 0 || s.keep_cost[std::size_t(k)] < s.keep_cost[std::size_t(slot)]))
+                slot = k;
+            return slot;
+          };
+          s.limb_slot[0] = lowest(kStandingLo, kStandingHi);
+          s.limb_slot[1] = lowest(kCrouchLo, kCrouchHi);
+          s.limb_improved = 0;
+          s.phase = wide_starts && cfg.init_arm_restarts ? kPhaseLimbs : kPhaseRobust;
           s.index = 0;
           continue;
         }
@@ -348,6 +475,23 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           continue;
         }
         s.q = s.keep_pose[s.index];
+      } else if (s.phase == kPhaseLimbs) {
+        if (s.index >= kArmRestartJobs + InitSearchState::kLimbCandidates) {
+          s.phase = kPhaseRobust;
+          s.index = 0;
+          continue;
+        }
+        if (s.index >= kArmRestartJobs) {
+          const int cand = s.index - kArmRestartJobs;
+          if (!((s.limb_improved >> cand) & 1u)) {
+            ++s.index;
+            continue;
+          }
+          s.q = s.keep_pose[std::size_t(s.limb_slot[std::size_t(cand)])];
+        } else if (!arm_restart(s.index, s.q)) {
+          ++s.index;
+          continue;
+        }
       } else {
         s.q = s.best;
       }
@@ -383,7 +527,12 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       if (s.phase == kPhaseScreen)
         for (int k = 0; k < InitSearchState::kKeepAll; ++k)
           stale += s.keep_cost[k] < 1e300 && s.keep_frame[k] != frame ? 1 : 0;
-      if (s.phase == kPhaseRefine) stale += s.have_best && s.best_frame != frame ? 1 : 0;
+      if (s.phase == kPhaseRefine || s.phase == kPhaseLimbs) stale += s.have_best && s.best_frame != frame ? 1 : 0;
+      if (s.phase == kPhaseLimbs) {
+        const int cand = s.index >= kArmRestartJobs ? s.index - kArmRestartJobs : s.index / kArmRestarts;
+        const int slot = s.limb_slot[std::size_t(std::min(cand, InitSearchState::kLimbCandidates - 1))];
+        stale += slot >= 0 && s.keep_frame[std::size_t(slot)] != frame ? 1 : 0;
+      }
       if (s.phase == kPhaseRobust) stale += s.have_chosen && s.chosen_frame != frame ? 1 : 0;
       if (used > 0 && used + stale * std::max(1, refresh) + 2 > budget) break;
     }
@@ -460,12 +609,13 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           }
       };
       if (stale) {  // re-sort after the re-evaluation
-        sort_range(0, InitSearchState::kKeep);
-        sort_range(InitSearchState::kKeep, InitSearchState::kKeepAll);
+        sort_range(kStandingLo, kStandingHi);
+        sort_range(kAxisLo, kAxisHi);
+        sort_range(kCrouchLo, kCrouchHi);
       }
       // Insert into its kept list.
-      const int lo = s.index < standing ? 0 : InitSearchState::kKeep;
-      const int hi = s.index < standing ? InitSearchState::kKeep : InitSearchState::kKeepAll;
+      const int lo = s.index < standing ? kStandingLo : s.index < standing + s.axis_hypotheses ? kAxisLo : kCrouchLo;
+      const int hi = s.index < standing ? kStandingHi : s.index < standing + s.axis_hypotheses ? kAxisHi : kCrouchHi;
       for (int k = lo; k < hi; ++k) {
         if (c < s.keep_cost[k]) {
           for (int m = hi - 1; m > k; --m) {
@@ -488,7 +638,27 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       }
     } else if (s.phase == kPhaseRefine) {
       search_mode();
-      keep_if_lower(Stage::kObe, cost_of(Stage::kObe, s.q), s.best, s.best_cost, s.best_frame, s.have_best);
+      const double c = cost_of(Stage::kObe, s.q);
+      keep_if_lower(Stage::kObe, c, s.best, s.best_cost, s.best_frame, s.have_best);
+      // The refined pose replaces its screened one (the arm restarts start
+      // from the refined poses).
+      s.keep_pose[std::size_t(s.index)] = s.q;
+      s.keep_cost[std::size_t(s.index)] = c;
+      s.keep_frame[std::size_t(s.index)] = frame;
+      ++s.index;
+    } else if (s.phase == kPhaseLimbs) {
+      search_mode();
+      const bool polish = s.index >= kArmRestartJobs;
+      const int cand = polish ? s.index - kArmRestartJobs : s.index / kArmRestarts;
+      const int slot = s.limb_slot[std::size_t(cand)];
+      const int arm = (s.index % kArmRestarts) / kArmStarts;
+      const double c = polish || arm_in_volume(ws.shape, s.q, arm, voxels) ? cost_of(Stage::kObe, s.q) : 1e300;
+      bool kept = true;
+      const double before = s.keep_cost[std::size_t(slot)];
+      keep_if_lower(Stage::kObe, c, s.keep_pose[std::size_t(slot)], s.keep_cost[std::size_t(slot)],
+                    s.keep_frame[std::size_t(slot)], kept);
+      if (!polish && s.keep_cost[std::size_t(slot)] < before) s.limb_improved |= 1u << cand;
+      keep_if_lower(Stage::kObe, c, s.best, s.best_cost, s.best_frame, s.have_best);
       ++s.index;
     } else {  // robust
       set_mode(true, true);
@@ -522,7 +692,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
   } else if (s.have_best) {
     out = s.best;
     have_out = true;
-  } else if (s.phase == kPhaseRefine || (s.phase == kPhaseScreen && s.index > 0 && s.keep_cost[0] < 1e300)) {
+  } else if (s.phase == kPhaseRefine || s.phase == kPhaseLimbs || (s.phase == kPhaseScreen && s.index > 0 && s.keep_cost[0] < 1e300)) {
     out = s.keep_pose[0];
     have_out = true;
   }

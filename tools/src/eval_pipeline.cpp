@@ -196,6 +196,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "init_axis_hypotheses") fc.init_axis_hypotheses = v != 0;
         else if (key == "init_axis_skip_rad") fc.init_axis_skip_rad = v;
         else if (key == "init_low_volume_share") fc.init_low_volume_share = v;
+        else if (key == "init_crouch_headings") fc.init_crouch_headings = static_cast<int>(v);
+        else if (key == "init_arm_restarts") fc.init_arm_restarts = v != 0;
         else if (key == "init_iterations") fc.init_iterations = static_cast<int>(v);
         else if (key == "init_iterations_per_frame") fc.init_iterations_per_frame = static_cast<int>(v);
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);
@@ -273,6 +275,9 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       body::clamp_to_bounds(wrong);
       tracker.inject_pose(wrong);
     }
+    // Developer aid: every frame from a cold start (the person search on
+    // that frame alone: what a re-initialisation finds there).
+    if (std::getenv("HULLCAP_EVAL_COLD")) tracker.reset();
     body::Pose pose;
     fit::FitReport report;
     auto t1 = Clock::now();

@@ -174,6 +174,23 @@ struct FitConfig {
   // a tucked body on every axis. 0: off (measured worse on the cartwheel:
   // docs/fitting.md).
   double init_low_volume_share = 0.0;
+  // Crouched starts (hips and knees folded, trunk forward, the feet on the
+  // lowest voxel) at this many headings, screened beside the standing ones
+  // in their own kept list (a squat, a crouch before a jump); 0: off.
+  int init_crouch_headings = 4;
+  // Arm restarts in the search: after the refinement, the best standing and
+  // the best crouched hypothesis try each arm raised forward, raised up and
+  // out to the side (a short fit of the arm, then of everything), kept
+  // when D drops (a raised arm the standing starts cannot reach: they
+  // fold the trunk into the arm's voxels instead); false: off.
+  bool init_arm_restarts = true;
+  // The budgeted search (init_iterations_per_frame > 0) screens the
+  // crouched starts and runs the arm restarts only with this on: they make
+  // a search ~40 % longer, so its result is that much older when carried to
+  // the live frame (the test walk forth and back: 17.9 -> 85.6 mm at a
+  // budget of 40). The one-frame search (the eval, and the box's fallback
+  // when a catch-up fails) always has them. docs/fitting.md.
+  bool init_budget_wide_starts = false;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -244,7 +261,9 @@ struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
 struct InitSearchState {
   static constexpr int kKeep = 3;        // standing hypotheses refined per pass
   static constexpr int kKeepAxis = 2;    // whole-body orientation hypotheses refined per pass
-  static constexpr int kKeepAll = kKeep + kKeepAxis;
+  static constexpr int kKeepCrouch = 2;  // crouched hypotheses refined per pass
+  static constexpr int kKeepAll = kKeep + kKeepAxis + kKeepCrouch;
+  static constexpr int kLimbCandidates = 2;  // kept hypotheses that get the arm restarts (the best standing one, the best crouched one)
   static constexpr int kMaxAxisHypotheses = 24;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
@@ -268,6 +287,7 @@ struct InitSearchState {
   bool seed_pick_best = false;          // try every seed, the lowest accepted wins (else the first)
   int axis_hypotheses = 0;
   double root_z = 0;                    // standing root height above the floor
+  double crouch_root_z = 0;             // the crouched starts' root height (feet on the floor)
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the last frame's voxels
   std::array<Eigen::Matrix3d, kMaxAxisHypotheses> axis_world_R_pelvis{};
   std::array<Eigen::Vector3d, kMaxAxisHypotheses> axis_root{};  // on the first frame
@@ -279,6 +299,8 @@ struct InitSearchState {
   std::array<body::Pose, kKeepAll> keep_pose{};
   std::array<double, kKeepAll> keep_cost{};
   std::array<int, kKeepAll> keep_frame{};  // frame (of `frames`) the cost was computed on
+  std::array<int, kLimbCandidates> limb_slot{};  // kept slots of the arm restarts' candidates (-1: none)
+  std::uint32_t limb_improved = 0;      // bit i: candidate i was improved by a restart (then refined again)
   body::Pose best = body::Pose::Zero();
   double best_cost = 0;
   int best_frame = 0;
