@@ -465,7 +465,6 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           };
           s.limb_slot[0] = lowest(kStandingLo, kStandingHi);
           s.limb_slot[1] = lowest(kCrouchLo, kCrouchHi);
-          s.limb_slot[2] = lowest(kAxisLo, kAxisHi);
           s.limb_improved = 0;
           s.phase = wide_starts && cfg.init_arm_restarts ? kPhaseLimbs : kPhaseRobust;
           s.index = 0;

@@ -263,7 +263,7 @@ struct InitSearchState {
   static constexpr int kKeepAxis = 2;    // whole-body orientation hypotheses refined per pass
   static constexpr int kKeepCrouch = 2;  // crouched hypotheses refined per pass
   static constexpr int kKeepAll = kKeep + kKeepAxis + kKeepCrouch;
-  static constexpr int kLimbCandidates = 3;  // kept hypotheses that get the arm restarts (the best standing, crouched and whole-body ones)
+  static constexpr int kLimbCandidates = 2;  // kept hypotheses that get the arm restarts (the best standing one, the best crouched one)
   static constexpr int kMaxAxisHypotheses = 24;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
