@@ -30,7 +30,7 @@ constexpr std::array<SettingSpec, 34> kSpecs = {{
     {"camera.replay_path", T::kString, 0, 200, "", "", "", "recording folder for camera.backend replay", false, true},
     {"background.frames", T::kInt, 10, 1000, "frames", "200", "", "empty-scene frames learned by 'background learn'"},
     {"background.auto_learn", T::kBool, 0, 0, "", "on", "", "learn the background at boot"},
-    {"background.alpha_tol", T::kFloat, 0.1, 3, "", "0.9", "", "threshold factor T = alpha_tol * spread (paper: < 1)"},
+    {"background.alpha_tol", T::kFloat, 0.1, 3, "", "0.9", "", "threshold factor T = alpha_tol * spread, the spread scaled to a 200-frame learning (paper: < 1)"},
     {"background.alpha_shadow", T::kFloat, 1, 3, "", "1.2", "", "shadow test factor T_s = alpha_shadow * T_Y"},
     {"background.update_rate", T::kFloat, 0, 0.5, "", "0.05", "", "adaptive background update alpha per frame"},
     {"calibration.path", T::kString, 0, 200, "", "/etc/hullcap/rig.json", "", "rig (camera calibration) file", false, true},
