@@ -717,8 +717,7 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
 void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
   const FitConfig& cfg = fitter_.config();
   const Stage stage = cfg.mode == FitMode::kFull ? Stage::kMesh : Stage::kObe;
-  const int arms[2][4] = {{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
-                          {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
+  const auto& arms = kArmDofs;
   const double warm_cost = report.cost;
   double best = report.cost;
   bool changed = false;

@@ -117,9 +117,9 @@ struct FitWorkspace {
   // DOFs that move each segment (its own and its ancestors'), in order.
   std::array<std::array<std::int8_t, body::kDofs>, body::kSegments> chain{};
   std::array<int, body::kSegments> chain_length{};
-  bool numeric_twists = false;
+  bool numeric_twists = false;  // fall back when the analytic twists disagree with FK
   bool mesh_wide_pass = false;  // the mesh stage with robust_scale_m (PoseFitter::fit's first mesh pass)
-  bool robust_active = true;    // off during the initialisation search (far voxels must pull)  // fall back when the analytic twists disagree with FK
+  bool robust_active = true;    // off during the initialisation search (far voxels must pull)
 
   // Per pose (filled by prepare()).
   body::Skeleton skeleton;

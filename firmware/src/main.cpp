@@ -81,8 +81,8 @@ const char* kHelp =
     "  --voxel-mm N          voxel size (setting voxel_mm, 25..60; default 40)\n"
     "  --mode obe|full       fitting mode (setting mode; default obe)\n"
     "  --learn-frames N      empty frame sets learned at boot (sim default 30, else background.frames);\n"
-    "                        the sim renders that many empty frames (a real box learns 200: fewer\n"
-    "                        frames give noisier thresholds and slower silhouettes)\n"
+    "                        the sim renders that many empty frames (a real box learns 200; the\n"
+    "                        thresholds are scaled to a 200-frame learning whatever N is)\n"
     "  --record-dir DIR      where console `record start` writes (setting record.path); nothing is\n"
     "                        recorded unless that command is given\n"
     "\n"
@@ -398,8 +398,8 @@ int main(int argc, char** argv) {
     vo.speed = o.sim_speed;
     // The empty room the background is learned from: as many distinct
     // frames as are learned (30 by default; a real box learns
-    // background.frames = 200, and fewer frames give noisier thresholds,
-    // more specks and slower silhouettes: docs/firmware.md).
+    // background.frames = 200; the box scales the thresholds of a shorter
+    // learning to 200 frames: docs/firmware.md, "Fifth session").
     // Plus a margin: sets dropped while the box learns (start-up load) make
     // it learn from later frames, and a walk frame learned as background
     // hides the performer wherever the walk passes that pose again (seen
