@@ -185,8 +185,135 @@ int bench_vcpu_gaps(tools::bench::Context& ctx) {
   return 0;
 }
 
+// Do the stalls hit every CPU at once? One thread per online CPU, each
+// pinned and spinning on CLOCK_MONOTONIC for the whole window (normal
+// scheduling: spinning SCHED_FIFO on every CPU would starve the guest),
+// records its gaps > 1 ms. A stall that one CPU sees while another runs
+// could be hidden by a second processing thread (hedged processing); a
+// stall that every CPU shares (the hypervisor descheduling the whole VM)
+// cannot. Reported: each CPU's stalled time, the time every CPU was
+// stalled together, and how many gaps > 5 ms were shared by all CPUs.
+struct SpinGaps {
+  int cpu = 0;
+  long involuntary = 0;
+  std::vector<std::int64_t> begin_ns, end_ns;
+};
+
+void spin_record(SpinGaps* g, std::int64_t t_end) {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  CPU_SET(g->cpu, &set);
+  (void)pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+  rusage r0{}, r1{};
+  getrusage(RUSAGE_THREAD, &r0);
+  std::int64_t prev = hal::monotonic_ns();
+  while (prev < t_end) {
+    const std::int64_t now = hal::monotonic_ns();
+    if (now - prev > 1'000'000 && g->begin_ns.size() < g->begin_ns.capacity()) {
+      g->begin_ns.push_back(prev);
+      g->end_ns.push_back(now);
+    }
+    prev = now;
+  }
+  getrusage(RUSAGE_THREAD, &r1);
+  g->involuntary = r1.ru_nivcsw - r0.ru_nivcsw;
+}
+
+// Total length of the intersection of two sorted, disjoint interval lists.
+std::int64_t overlap_ns(const std::vector<std::int64_t>& b0, const std::vector<std::int64_t>& e0,
+                        const std::vector<std::int64_t>& b1, const std::vector<std::int64_t>& e1) {
+  std::int64_t total = 0;
+  std::size_t i = 0, j = 0;
+  while (i < b0.size() && j < b1.size()) {
+    const std::int64_t lo = std::max(b0[i], b1[j]), hi = std::min(e0[i], e1[j]);
+    if (hi > lo) total += hi - lo;
+    if (e0[i] < e1[j]) ++i; else ++j;
+  }
+  return total;
+}
+
+int bench_vcpu_overlap(tools::bench::Context& ctx) {
+  const double seconds = ctx.quick ? 1.0 : std::max(5.0, ctx.frames / 20.0);
+  const int cpus = std::max(1, int(sysconf(_SC_NPROCESSORS_ONLN)));
+  std::vector<SpinGaps> gaps(static_cast<std::size_t>(cpus));
+  for (int c = 0; c < cpus; ++c) {
+    gaps[std::size_t(c)].cpu = c;
+    gaps[std::size_t(c)].begin_ns.reserve(1 << 16);
+    gaps[std::size_t(c)].end_ns.reserve(1 << 16);
+  }
+  const std::int64_t t_end = hal::monotonic_ns() + std::int64_t(seconds * 1e9);
+  std::vector<pthread_t> threads(static_cast<std::size_t>(cpus));
+  struct Arg { SpinGaps* g; std::int64_t t_end; };
+  std::vector<Arg> args(static_cast<std::size_t>(cpus));
+  for (int c = 0; c < cpus; ++c) {
+    args[std::size_t(c)] = {&gaps[std::size_t(c)], t_end};
+    pthread_create(&threads[std::size_t(c)], nullptr, [](void* a) -> void* {
+      auto* arg = static_cast<Arg*>(a);
+      spin_record(arg->g, arg->t_end);
+      return nullptr;
+    }, &args[std::size_t(c)]);
+  }
+  for (auto& t : threads) pthread_join(t, nullptr);
+  // The intervals every CPU was stalled in together (intersection over all).
+  std::vector<std::int64_t> all_b = gaps[0].begin_ns, all_e = gaps[0].end_ns;
+  for (int c = 1; c < cpus; ++c) {
+    std::vector<std::int64_t> b, e;
+    const auto& g = gaps[std::size_t(c)];
+    std::size_t i = 0, j = 0;
+    while (i < all_b.size() && j < g.begin_ns.size()) {
+      const std::int64_t lo = std::max(all_b[i], g.begin_ns[j]), hi = std::min(all_e[i], g.end_ns[j]);
+      if (hi > lo) { b.push_back(lo); e.push_back(hi); }
+      if (all_e[i] < g.end_ns[j]) ++i; else ++j;
+    }
+    all_b.swap(b);
+    all_e.swap(e);
+  }
+  std::int64_t together = 0;
+  for (std::size_t k = 0; k < all_b.size(); ++k) together += all_e[k] - all_b[k];
+  JsonValue j = JsonValue::new_object();
+  JsonValue per = JsonValue::new_array();
+  long big = 0, big_shared = 0;
+  for (const auto& g : gaps) {
+    std::int64_t stalled = 0, longest = 0;
+    for (std::size_t k = 0; k < g.begin_ns.size(); ++k) {
+      const std::int64_t len = g.end_ns[k] - g.begin_ns[k];
+      stalled += len;
+      longest = std::max(longest, len);
+      if (len <= 5'000'000) continue;
+      ++big;
+      // Shared: every CPU's stall covers at least half of this gap.
+      const std::vector<std::int64_t> b1{g.begin_ns[k]}, e1{g.end_ns[k]};
+      const std::int64_t shared = overlap_ns(all_b, all_e, b1, e1);
+      if (2 * shared >= len) ++big_shared;
+    }
+    std::printf("  vcpu-overlap  CPU %d: %zu gaps > 1 ms totalling %.1f ms (%.2f %% of %.0f s), longest %.1f ms, "
+                "%ld involuntary switches\n",
+                g.cpu, g.begin_ns.size(), double(stalled) * 1e-6, 100.0 * double(stalled) * 1e-9 / seconds, seconds,
+                double(longest) * 1e-6, g.involuntary);
+    JsonValue c = JsonValue::new_object();
+    c.set("cpu", JsonValue(double(g.cpu)));
+    c.set("gaps_over_1ms", JsonValue(double(g.begin_ns.size())));
+    c.set("stalled_ms", JsonValue(double(stalled) * 1e-6));
+    c.set("longest_gap_ms", JsonValue(double(longest) * 1e-6));
+    c.set("involuntary_switches", JsonValue(double(g.involuntary)));
+    per.push(c);
+  }
+  std::printf("  vcpu-overlap  every CPU stalled together: %.1f ms; gaps > 5 ms: %ld, of which %ld shared by every CPU "
+              "(a second processing thread could not run through those)\n",
+              double(together) * 1e-6, big, big_shared);
+  j.set("cpus", per);
+  j.set("seconds", JsonValue(seconds));
+  j.set("all_stalled_ms", JsonValue(double(together) * 1e-6));
+  j.set("gaps_over_5ms", JsonValue(double(big)));
+  j.set("gaps_over_5ms_shared_by_all", JsonValue(double(big_shared)));
+  ctx.json.set("vcpu_overlap", j);
+  return 0;
+}
+
 }  // namespace
 
 HULLCAP_BENCH_STAGE("vcpu-gaps", "the machine's scheduling gaps (no hullcapd): clock-read gaps and wake-up lateness", 45,
                     bench_vcpu_gaps);
+HULLCAP_BENCH_STAGE("vcpu-overlap", "do the machine's stalls hit every CPU at once? (one spinning thread per CPU)", 46,
+                    bench_vcpu_overlap);
 HULLCAP_BENCH_STAGE("pipeline", "hullcapd pipeline in real time: latency to the CAN write, CPU", 40, bench_pipeline);
