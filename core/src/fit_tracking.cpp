@@ -39,7 +39,12 @@ constexpr double kPi = std::numbers::pi;
 //           axes): root and trunk first, then everything, a short fit;
 //   refine  the kKeep best standing and kKeepAxis best whole-body
 //           hypotheses of the screen: the full init budget;
-//   robust  the best of those: the tracking objective (robust, rays);
+//   limbs   (one-frame search) arm restarts on the best standing and
+//           crouched ones;
+//   robust  the best of those: the tracking objective (robust, rays); in
+//           the one-frame search also the lowest of each other family and
+//           the restarted candidates' bodies from before their restarts,
+//           the lowest on that objective wins;
 // run once on the voxels alone and, with silhouettes, once more with the
 // rays; the lower combined D of the two passes wins. With an unlimited
 // budget on one frame the calls and their order are exactly those of the
@@ -429,6 +434,47 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     return !r.lost && (max_cost_per_residual <= 0 || per_residual <= max_cost_per_residual);
   };
 
+  // The kept slot of lowest cost in [lo, hi), -1 when none.
+  const auto lowest = [&](int lo, int hi) {
+    int slot = -1;
+    for (int k = lo; k < hi; ++k)
+      if (s.keep_cost[std::size_t(k)] < 1e300 &&
+          (slot < 0 || s.keep_cost[std::size_t(k)] < s.keep_cost[std::size_t(slot)]))
+        slot = k;
+    return slot;
+  };
+  // The robust phase's jobs: 0 the best refined pose, then (one-frame
+  // search) the lowest of each family within init_robust_cost_ratio of it.
+  constexpr int kFamilies = 3;
+  constexpr int kFamilyLo[kFamilies] = {kStandingLo, kCrouchLo, kAxisLo};
+  constexpr int kFamilyHi[kFamilies] = {kStandingHi, kCrouchHi, kAxisHi};
+  const bool robust_families = wide_starts && cfg.init_robust_each_family;
+  const auto robust_start = [&](int index, Pose& q) {
+    if (index == 0) {
+      q = s.best;
+      return true;
+    }
+    if (index > kFamilies) {  // a candidate a restart changed, as it was before
+      const int c = index - kFamilies - 1;
+      if (!((s.limb_improved >> c) & 1u) || s.limb_before_cost[std::size_t(c)] > cfg.init_robust_cost_ratio * s.best_cost)
+        return false;
+      q = s.limb_before[std::size_t(c)];
+      // The arms as the restarts left them: the restart found the arm,
+      // and the refit after it may have turned the body (the bow: the
+      // pelvis 14 deg round, a hip abducted 25 deg to follow).
+      const Pose& restarted = s.keep_pose[std::size_t(s.limb_slot[std::size_t(c)])];
+      for (const auto& arm : kArmDofs)
+        for (int k : arm) q[k] = restarted[k];
+      return true;
+    }
+    const int slot = lowest(kFamilyLo[index - 1], kFamilyHi[index - 1]);
+    if (slot < 0 || s.keep_pose[std::size_t(slot)] == s.best ||
+        s.keep_cost[std::size_t(slot)] > cfg.init_robust_cost_ratio * s.best_cost)
+      return false;
+    q = s.keep_pose[std::size_t(slot)];
+    return true;
+  };
+
   int used = 0;  // LM iterations + cost evaluations this frame
   int lm = 0;    // LM iterations this frame
   std::array<Run, 4> runs{};
@@ -455,17 +501,14 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           // The arm restarts' candidates: every refined standing pose (the
           // lowest may face the wrong way: a raised arm turned it round)
           // and the lowest crouched one.
-          const auto lowest = [&](int lo, int hi) {
-            int slot = -1;
-            for (int k = lo; k < hi; ++k)
-              if (s.keep_cost[std::size_t(k)] < 1e300 &&
-                  (slot < 0 || s.keep_cost[std::size_t(k)] < s.keep_cost[std::size_t(slot)]))
-                slot = k;
-            return slot;
-          };
           s.limb_slot[0] = lowest(kStandingLo, kStandingHi);
           s.limb_slot[1] = lowest(kCrouchLo, kCrouchHi);
           s.limb_improved = 0;
+          for (int c = 0; c < InitSearchState::kLimbCandidates; ++c) {
+            const int slot = s.limb_slot[std::size_t(c)];
+            s.limb_before_cost[std::size_t(c)] = slot >= 0 ? s.keep_cost[std::size_t(slot)] : 1e300;
+            if (slot >= 0) s.limb_before[std::size_t(c)] = s.keep_pose[std::size_t(slot)];
+          }
           s.phase = wide_starts && cfg.init_arm_restarts ? kPhaseLimbs : kPhaseRobust;
           s.index = 0;
           continue;
@@ -493,7 +536,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           continue;
         }
       } else {
-        s.q = s.best;
+        robust_start(s.index, s.q);  // a valid one: the robust job's end skips the others
       }
       s.job_started = true;
       s.stage = 0;
@@ -663,14 +706,21 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     } else {  // robust
       set_mode(true, true);
       keep_if_lower(final_stage, cost_of(final_stage, s.q), s.chosen, s.chosen_cost, s.chosen_frame, s.have_chosen);
-      ++s.pass;
-      const bool accept = s.budgeted && cfg.init_accept_early && s.pass < passes && (++used, loss_test_passes(s.chosen, 0.0));
-      if (s.pass >= passes || accept) {
-        s.phase = kPhaseDone;
-      } else {
-        s.phase = kPhaseScreen;
-        s.index = 0;
-        reset_keep();
+      // The next candidate of the robust phase, or the pass is over.
+      const int robust_jobs = robust_families ? 1 + kFamilies + InitSearchState::kLimbCandidates : 1;
+      Pose unused;
+      do ++s.index;
+      while (s.index < robust_jobs && !robust_start(s.index, unused));
+      if (s.index >= robust_jobs) {
+        ++s.pass;
+        const bool accept = s.budgeted && cfg.init_accept_early && s.pass < passes && (++used, loss_test_passes(s.chosen, 0.0));
+        if (s.pass >= passes || accept) {
+          s.phase = kPhaseDone;
+        } else {
+          s.phase = kPhaseScreen;
+          s.index = 0;
+          reset_keep();
+        }
       }
     }
   }

@@ -211,6 +211,16 @@ struct FitConfig {
   // budget of 40). The one-frame search (the eval, and the box's fallback
   // when a catch-up fails) always has them. docs/fitting.md.
   bool init_budget_wide_starts = false;
+  // The search's last phase (the tracking objective: robust, with the rays)
+  // runs on the lowest refined pose of each family (standing, crouched,
+  // whole-body) whose search cost is within init_robust_cost_ratio of the
+  // best's, and the lowest on that objective wins. The search's own cost
+  // (every voxel pulls, no rays in the first pass) preferred a crouch on
+  // the bow that the tracking objective scores 50 % above an upright bent
+  // pose (docs/fitting.md, sixth session). One-frame search only (as the
+  // wide starts); false: the best refined pose alone.
+  bool init_robust_each_family = true;
+  double init_robust_cost_ratio = 2.0;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -325,6 +335,8 @@ struct InitSearchState {
   std::array<int, kKeepAll> keep_frame{};  // frame (of `frames`) the cost was computed on
   std::array<int, kLimbCandidates> limb_slot{};  // kept slots of the arm restarts' candidates (-1: none)
   std::uint32_t limb_improved = 0;      // bit i: candidate i was improved by a restart (then refined again)
+  std::array<body::Pose, kLimbCandidates> limb_before{};  // the candidates as refined, before the restarts
+  std::array<double, kLimbCandidates> limb_before_cost{};  // their search cost (1e300: none)
   body::Pose best = body::Pose::Zero();
   double best_cost = 0;
   int best_frame = 0;

@@ -1,0 +1,45 @@
+// Re-initialisation after an induced loss on a rendered window (the eval's
+// pipeline: images -> background model -> silhouettes -> carving -> the
+// tracker), docs/fitting.md, "Re-initialisation, sixth session".
+#include <catch2/catch.hpp>
+
+#include <vector>
+
+#include "eval_pipeline.hpp"
+#include "hullcap/hal/rig_file.hpp"
+#include "hullcap/sim/motion_source.hpp"
+
+using namespace hullcap;
+
+TEST_CASE("the bow's induced loss is recovered at once: the search's families compared on the tracking objective") {
+  // `hullcap eval --sequence bow --voxel-mm 40 --mode obe --induce-loss 10`:
+  // the search's own cost (every voxel pulls, no rays on its first pass)
+  // ranked a crouch whose arm restart had dragged the pelvis round first
+  // (root 21 mm low, right hip abducted 25 deg); the tracker carried it at
+  // 32-45 mm for 13 frames. Measured on the first 22 frames: not recovered
+  // within the window without init_robust_each_family, on that very frame
+  // with it.
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_benchmark_sequence("bow", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  motion->poses.resize(22);
+  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  REQUIRE(seq);
+  int recovery[2] = {0, 0};
+  for (int each = 0; each < 2; ++each) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.040;
+    run.mode = fit::FitMode::kObe;
+    run.induce_loss_frame = 10;
+    run.fit_config.init_robust_each_family = each != 0;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    recovery[each] = result->recovery_frames;
+  }
+  INFO("frames to recover: " << recovery[0] << " with the best refined pose alone, " << recovery[1]
+                             << " with each family's (-1: not within the window)");
+  CHECK((recovery[0] < 0 || recovery[0] > 5));
+  CHECK(recovery[1] >= 0);
+  CHECK(recovery[1] <= 2);
+}
