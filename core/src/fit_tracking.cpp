@@ -705,7 +705,8 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       ++s.index;
     } else {  // robust
       set_mode(true, true);
-      keep_if_lower(final_stage, cost_of(final_stage, s.q), s.chosen, s.chosen_cost, s.chosen_frame, s.have_chosen);
+      const double robust_cost = cost_of(final_stage, s.q);
+      keep_if_lower(final_stage, robust_cost, s.chosen, s.chosen_cost, s.chosen_frame, s.have_chosen);
       // The next candidate of the robust phase, or the pass is over.
       const int robust_jobs = robust_families ? 1 + kFamilies + InitSearchState::kLimbCandidates : 1;
       Pose unused;
@@ -906,6 +907,7 @@ void PostureTracker::use_live_silhouettes() {
 
 void PostureTracker::reset() {
   have_previous_ = false;
+  suspect_frames_left_ = 0;
   have_velocity_ = false;
   have_last_good_ = false;
   search_.active = false;
@@ -928,6 +930,7 @@ void PostureTracker::inject_pose(const Pose& wrong_pose) {
   // As if tracking had drifted there: that is also the last pose it trusted.
   last_good_ = wrong_pose;
   have_last_good_ = true;
+  suspect_frames_left_ = 0;
   search_.active = false;
   frozen_ = catching_up_ = false;
 }
@@ -1138,7 +1141,23 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       have_previous_ = true;
       return {};
     }
-    if (report.lost) {
+    const auto cost_per_residual_of = [](const FitReport& r) {
+      return r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
+    };
+    // The pose a re-initialisation left costs far more than the frames before
+    // the loss did: search again (a body turned round passes the loss test).
+    bool suspect = false;
+    if (budget == 0 && !report.lost && suspect_frames_left_ > 0) {
+      --suspect_frames_left_;
+      suspect = cost_per_residual_of(report) > cfg.reinit_suspect_cost_ratio * suspect_reference_;
+      if (!suspect) suspect_frames_left_ = 0;
+    }
+    if (report.lost || suspect) {
+      if (report.lost) {
+        const double reference = reference_cost_per_residual();
+        suspect_frames_left_ = cfg.reinit_suspect_cost_ratio > 0 && reference > 0 ? cfg.reinit_suspect_frames : 0;
+        suspect_reference_ = reference;
+      }
       // Loss detected: re-initialise on this very frame, keep the better fit.
       Pose again;
       FitReport again_report;
@@ -1151,6 +1170,8 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       report.iterations = it;
       report.initialized = true;
       report.lost = true;  // a loss was detected on this frame
+      if (suspect_frames_left_ > 0 && cost_per_residual_of(report) <= cfg.reinit_suspect_cost_ratio * suspect_reference_)
+        suspect_frames_left_ = 0;  // this one costs what the frames before the loss did
       have_velocity_ = false;
       before_previous_ = out;
       previous_ = out;

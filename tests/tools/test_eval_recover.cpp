@@ -3,6 +3,7 @@
 // tracker), docs/fitting.md, "Re-initialisation, sixth session".
 #include <catch2/catch.hpp>
 
+#include <string>
 #include <vector>
 
 #include "eval_pipeline.hpp"
@@ -42,4 +43,39 @@ TEST_CASE("the bow's induced loss is recovered at once: the search's families co
   CHECK((recovery[0] < 0 || recovery[0] > 5));
   CHECK(recovery[1] >= 0);
   CHECK(recovery[1] <= 2);
+}
+
+TEST_CASE("a re-initialised pose that costs twice the frames before the loss is searched again") {
+  // The held-out bend from 15 s, the loss induced at frame 25 (full 35 mm):
+  // the search returns the body turned round, 0.52 m off, at a D per
+  // residual of 3.5 against 1.6 before the loss, and the loss test passes
+  // it (coverage 0.73, 0.4-0.7 % of the rays missed), so the tracker kept
+  // it to the end of the window. Searching again while D stays above twice
+  // the good frames' median (FitConfig::reinit_suspect_cost_ratio) finds it
+  // on frame 28, as a loss detected there would (measured: never -> 3).
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30);
+  REQUIRE(motion);
+  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  REQUIRE(seq);
+  int recovery[2] = {0, 0};
+  double error_at_end[2] = {0, 0};
+  for (int again = 0; again < 2; ++again) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    run.induce_loss_frame = 25;
+    if (!again) run.fit_config.reinit_suspect_cost_ratio = 0;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    recovery[again] = result->recovery_frames;
+    error_at_end[again] = result->frames.back().error_mm;
+  }
+  INFO("frames to recover: " << recovery[0] << " without searching again (last frame " << error_at_end[0]
+                             << " mm), " << recovery[1] << " with (" << error_at_end[1] << " mm)");
+  CHECK(recovery[0] < 0);
+  CHECK(recovery[1] >= 0);
+  CHECK(recovery[1] <= 4);
+  CHECK(error_at_end[1] < 30);
 }

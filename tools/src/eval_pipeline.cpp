@@ -275,6 +275,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "init_arm_restarts") fc.init_arm_restarts = v != 0;
         else if (key == "init_robust_each_family") fc.init_robust_each_family = v != 0;
         else if (key == "init_robust_cost_ratio") fc.init_robust_cost_ratio = v;
+        else if (key == "reinit_suspect_cost_ratio") fc.reinit_suspect_cost_ratio = v;
+        else if (key == "reinit_suspect_frames") fc.reinit_suspect_frames = static_cast<int>(v);
         else if (key == "init_iterations") fc.init_iterations = static_cast<int>(v);
         else if (key == "init_iterations_per_frame") fc.init_iterations_per_frame = static_cast<int>(v);
         else if (key == "max_voxels") fc.max_voxels = static_cast<int>(v);

@@ -235,6 +235,15 @@ struct FitConfig {
   // ray threshold").
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
+  // After a re-initialisation by the one-frame search (init_iterations_per_frame
+  // = 0): while the pose's D per residual stays above this factor times the
+  // median of the good frames before the loss, the next frames (at most
+  // reinit_suspect_frames) search again, keeping the lower D. The loss test
+  // passes a body turned round 0.5 m off (the bend at 15 s, frame 25: D per
+  // residual 3.5 against 1.6 before the loss); 0: off. docs/fitting.md,
+  // sixth session.
+  double reinit_suspect_cost_ratio = 2.0;
+  int reinit_suspect_frames = 10;
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
@@ -469,6 +478,10 @@ class PostureTracker {
   bool have_velocity_ = false;
   int reseed_turn_ = 0;
   double previous_cost_per_residual_ = 0;
+  // A re-initialised pose that costs too much (FitConfig::reinit_suspect_cost_ratio):
+  // frames left to search again, against the reference of before the loss.
+  int suspect_frames_left_ = 0;
+  double suspect_reference_ = 0;
   // Budgeted (re)initialisation (init_iterations_per_frame > 0).
   Status search_frame(std::span<const Eigen::Vector3f> voxels, int budget, body::Pose& out, FitReport& report);
   InitSearchState search_;
