@@ -216,8 +216,8 @@ struct FitConfig {
   // whole-body) whose search cost is within init_robust_cost_ratio of the
   // best's, and the lowest on that objective wins. The search's own cost
   // (every voxel pulls, no rays in the first pass) preferred a crouch on
-  // the bow that the tracking objective scores 50 % above an upright bent
-  // pose (docs/fitting.md, sixth session). One-frame search only (as the
+  // the bow that the tracking objective scores 50 % above the standing
+  // starts' pose (docs/fitting.md, sixth session). One-frame search only (as the
   // wide starts); false: the best refined pose alone.
   bool init_robust_each_family = true;
   double init_robust_cost_ratio = 2.0;
