@@ -211,6 +211,16 @@ struct FitConfig {
   // budget of 40). The one-frame search (the eval, and the box's fallback
   // when a catch-up fails) always has them. docs/fitting.md.
   bool init_budget_wide_starts = false;
+  // The search's last phase (the tracking objective: robust, with the rays)
+  // runs on the lowest refined pose of each family (standing, crouched,
+  // whole-body) whose search cost is within init_robust_cost_ratio of the
+  // best's, and the lowest on that objective wins. The search's own cost
+  // (every voxel pulls, no rays in the first pass) preferred a crouch on
+  // the bow that the tracking objective scores 50 % above the standing
+  // starts' pose (docs/fitting.md, sixth session). One-frame search only (as the
+  // wide starts); false: the best refined pose alone.
+  bool init_robust_each_family = true;
+  double init_robust_cost_ratio = 2.0;
   // Loss detection: RMS of the outside distances (metres) and coverage =
   // share of voxels within coverage_radius_m of the model surface.
   // and share of model vertices farther than coverage_radius_m outside the hull.
@@ -225,6 +235,15 @@ struct FitConfig {
   // ray threshold").
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
+  // After a re-initialisation by the one-frame search (init_iterations_per_frame
+  // = 0): while the pose's D per residual stays above this factor times the
+  // median of the good frames before the loss, the next frames (at most
+  // reinit_suspect_frames) search again, keeping the lower D. The loss test
+  // passes a body turned round 0.5 m off (the bend at 15 s, frame 25: D per
+  // residual 3.5 against 1.6 before the loss); 0: off. docs/fitting.md,
+  // sixth session.
+  double reinit_suspect_cost_ratio = 2.0;
+  int reinit_suspect_frames = 10;
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
   double mesh_table_cell_m = 0.015;
@@ -325,6 +344,8 @@ struct InitSearchState {
   std::array<int, kKeepAll> keep_frame{};  // frame (of `frames`) the cost was computed on
   std::array<int, kLimbCandidates> limb_slot{};  // kept slots of the arm restarts' candidates (-1: none)
   std::uint32_t limb_improved = 0;      // bit i: candidate i was improved by a restart (then refined again)
+  std::array<body::Pose, kLimbCandidates> limb_before{};  // the candidates as refined, before the restarts
+  std::array<double, kLimbCandidates> limb_before_cost{};  // their search cost (1e300: none)
   body::Pose best = body::Pose::Zero();
   double best_cost = 0;
   int best_frame = 0;
@@ -457,6 +478,10 @@ class PostureTracker {
   bool have_velocity_ = false;
   int reseed_turn_ = 0;
   double previous_cost_per_residual_ = 0;
+  // A re-initialised pose that costs too much (FitConfig::reinit_suspect_cost_ratio):
+  // frames left to search again, against the reference of before the loss.
+  int suspect_frames_left_ = 0;
+  double suspect_reference_ = 0;
   // Budgeted (re)initialisation (init_iterations_per_frame > 0).
   Status search_frame(std::span<const Eigen::Vector3f> voxels, int budget, body::Pose& out, FitReport& report);
   InitSearchState search_;
