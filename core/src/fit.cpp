@@ -197,14 +197,23 @@ inline double robust_residual(const FitWorkspace& ws, Stage stage, int s, double
 
 bool silhouette_on(const FitWorkspace& ws) { return ws.sil.active_count > 0 && ws.config.silhouette_weight > 0; }
 
+// The mesh stage's rays test the meshes (FitConfig::silhouette_mesh_rays).
+inline bool mesh_rays_on(const FitWorkspace& ws, Stage stage) {
+  return stage == Stage::kMesh && ws.config.silhouette_mesh_rays && ws.sil.mesh_ready;
+}
+inline double ray_weight(const FitWorkspace& ws, Stage stage) {
+  return mesh_rays_on(ws, stage) && ws.config.silhouette_mesh_weight > 0 ? ws.config.silhouette_mesh_weight
+                                                                          : ws.config.silhouette_weight;
+}
+
 // Silhouette ray residual: sqrt(w) times the robust miss distance (0 when
 // the ray hits the model). Sets d r / d score.
-inline double ray_residual(const FitWorkspace& ws, double score, double& dr_ds) {
+inline double ray_residual(const FitWorkspace& ws, Stage stage, double score, double& dr_ds) {
   if (score <= 0) {
     dr_ds = 0;
     return 0;
   }
-  const double k = std::sqrt(ws.config.silhouette_weight);
+  const double k = std::sqrt(ray_weight(ws, stage));
   const double sigma = ws.robust_active ? ws.config.silhouette_robust_m : 0.0;
   if (sigma <= 0) {
     dr_ds = k;
@@ -214,6 +223,10 @@ inline double ray_residual(const FitWorkspace& ws, double score, double& dr_ds) 
   const double f = 1.0 / std::sqrt(1.0 + u * u);
   dr_ds = k * f * f * f;
   return k * score * f;
+}
+
+inline double stage_ray_score(const FitWorkspace& ws, Stage stage, int slot, int s, Vector3d* grad, Vector3d* point) {
+  return mesh_rays_on(ws, stage) ? mesh_ray_score(ws, slot, s, grad, point) : ray_score(ws, slot, s, grad, point);
 }
 
 // ---- the visual hull grid (model -> data term)
@@ -442,10 +455,49 @@ double ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const floa
     const double score = sil.scale[s] * (m - 1.0);
     out_score[i] = static_cast<float>(score);
     double unused;
-    const double r = ray_residual(ws, score, unused);
+    const double r = ray_residual(ws, Stage::kObe, score, unused);
     cost += r * r;
   }
   return cost;
+}
+
+// The silhouette term of D with the mesh-tight rays (mesh stage, in double):
+// each ray starts from its segment of the last pose (or, in a partial fit,
+// the best frozen one) and tests the others of `list` only when that misses.
+double mesh_ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const float* init_score,
+                     const std::uint8_t* init_segment, float* out_score, std::uint8_t* out_segment) {
+  SilhouetteRays& sil = ws.sil;
+  std::array<bool, kSegments> listed{};
+  for (int i = 0; i < count; ++i) listed[list[i]] = true;
+  double cost = 0;
+  for (int i = 0; i < sil.active_count; ++i) {
+    int start;
+    double start_score;
+    if (init_score) {
+      start = init_segment[i];
+      start_score = init_score[i];
+    } else {
+      start = listed[out_segment[i]] ? out_segment[i] : list[0];
+      start_score = mesh_ray_score(ws, i, start, nullptr, nullptr);
+    }
+    double best;
+    const int s = closest_segment_mesh_ray(ws, i, list, count, start, start_score, best);
+    out_score[i] = static_cast<float>(best);
+    out_segment[i] = static_cast<std::uint8_t>(s);
+    if (best <= 0) continue;
+    double unused;
+    const double r = ray_residual(ws, Stage::kMesh, best, unused);
+    cost += r * r;
+  }
+  return cost;
+}
+
+// Either ray term of D for the stage.
+double stage_ray_cost(FitWorkspace& ws, Stage stage, const std::int8_t* list, int count, const float* init_score,
+                      const std::uint8_t* init_segment, float* out_score, std::uint8_t* out_segment) {
+  if (mesh_rays_on(ws, stage))
+    return mesh_ray_cost(ws, list, count, init_score, init_segment, out_score, out_segment);
+  return ray_cost(ws, list, count, init_score, init_segment, out_score, out_segment);
 }
 
 // D at a pose, re-assigning every voxel; fills ws.assignment / ws.distance.
@@ -478,11 +530,11 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
   if (silhouette_on(ws)) {
     SilhouetteRays& sil = ws.sil;
     if (ws.partial) {
-      cost += ray_cost(ws, ws.moving_list.data(), ws.moving_count, sil.fixed_score.data(), sil.fixed_segment.data(),
-                       sil.score.data(), sil.assignment.data());
+      cost += stage_ray_cost(ws, stage, ws.moving_list.data(), ws.moving_count, sil.fixed_score.data(),
+                             sil.fixed_segment.data(), sil.score.data(), sil.assignment.data());
     } else {
-      cost += ray_cost(ws, ws.all_segments.data(), kSegments, nullptr, nullptr, sil.score.data(),
-                       sil.assignment.data());
+      cost += stage_ray_cost(ws, stage, ws.all_segments.data(), kSegments, nullptr, nullptr, sil.score.data(),
+                             sil.assignment.data());
     }
   }
   return cost;
@@ -580,9 +632,9 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
       const int s = sil.assignment[i];
       if (ws.partial && !ws.moving[s]) continue;
       Vector3d grad, x;
-      const double score = ray_score(ws, i, s, &grad, &x);
+      const double score = stage_ray_score(ws, stage, i, s, &grad, &x);
       double scale;
-      const double r = ray_residual(ws, score, scale);
+      const double r = ray_residual(ws, stage, score, scale);
       if (r <= 0) continue;
       Vec6 phi;
       phi.head<3>() = -scale * grad;
@@ -699,8 +751,8 @@ class PartialFit {
       ws.fixed_distance[i] = best_d;
     }
     if (silhouette_on(ws))
-      ray_cost(ws, ws.fixed_list.data(), ws.fixed_count, nullptr, nullptr, ws.sil.fixed_score.data(),
-               ws.sil.fixed_segment.data());
+      stage_ray_cost(ws, stage, ws.fixed_list.data(), ws.fixed_count, nullptr, nullptr, ws.sil.fixed_score.data(),
+                     ws.sil.fixed_segment.data());
     ws.partial = true;
   }
   ~PartialFit() { ws_.partial = false; }
@@ -873,11 +925,14 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
     if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))
       return make_error("fit", "silhouette_segment_scale", "every factor must be within 0.5 .. 2");
   if (!(config.silhouette_weight >= 0)) return make_error("fit", "silhouette_weight", "must not be negative");
+  if (!(config.silhouette_mesh_weight >= 0)) return make_error("fit", "silhouette_mesh_weight", "must not be negative");
   if (!(config.silhouette_axis_scale >= 0.3 && config.silhouette_axis_scale <= 3))
     return make_error("fit", "silhouette_axis_scale", "must be within 0.3 .. 3");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.segment_weights[s] > 0))
       return make_error("fit", "segment_weights", "every weight must be positive");
+  if (!(config.silhouette_mesh_step_m >= 5e-4 && config.silhouette_mesh_step_m <= 0.05))
+    return make_error("fit", "silhouette_mesh_step_m", "must be within 0.5 .. 50 mm");
   if (!(config.mesh_table_cell_m > 0.002) || !(config.mesh_table_margin_m >= 0))
     return make_error("fit", "mesh_table_cell_m", "must be above 2 mm");
   auto ws = std::make_unique<FitWorkspace>();
@@ -946,6 +1001,8 @@ Status PoseFitter::set_shape(const body::BodyShape& shape) {
       build_distance_table(*ws.mesh, s, ws.config.mesh_table_cell_m, ws.config.mesh_table_margin_m, ws.tables[s]);
     ws.tables_built = true;
   }
+  ws.sil.mesh_ready = false;
+  if (ws.config.silhouette_mesh_rays) silhouette_mesh_shape(ws);
   // The analytic twists encode body_model.hpp's rotation orders: check them
   // against forward kinematics once, fall back to numeric ones on mismatch.
   Pose probe;
@@ -1093,7 +1150,8 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
     residuals[n + v] = std::sqrt(ws.config.model_weight) * hull_distance(ws, ws.vertices[v], nullptr);
   for (int i = 0; i < rays; ++i) {
     double unused;
-    residuals[n + m + i] = ray_residual(ws, ray_score(ws, i, ws.sil.assignment[i], nullptr, nullptr), unused);
+    residuals[n + m + i] =
+        ray_residual(ws, stage, stage_ray_score(ws, stage, i, ws.sil.assignment[i], nullptr, nullptr), unused);
   }
   return n + m + rays;
 }
@@ -1141,7 +1199,7 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
     const int s = ws.sil.assignment[i];
     Vector3d grad, x;
     double scale;
-    residuals[n + m + i] = ray_residual(ws, ray_score(ws, i, s, &grad, &x), scale);
+    residuals[n + m + i] = ray_residual(ws, stage, stage_ray_score(ws, stage, i, s, &grad, &x), scale);
     if (residuals[n + m + i] <= 0) continue;
     const Vector3d xg = x.cross(grad);
     for (int a = 0; a < ws.chain_length[s]; ++a) {

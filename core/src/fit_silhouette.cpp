@@ -21,6 +21,7 @@
 
 namespace hullcap::fit {
 
+
 namespace {
 // Unit world direction of grid ray `ray` of camera c (not stored: memory).
 inline Eigen::Vector3d ray_direction(const SilhouetteRays& r, int ray, int c) {
@@ -123,8 +124,226 @@ void silhouette_prepare(FitWorkspace& ws) {
         for (int col = 0; col < 3; ++col) k.n[row * 3 + col] = static_cast<float>(n(row, col));
       for (int j = 0; j < 3; ++j) k.u0[j] = static_cast<float>(r.centre_local[c][s][j]);
       k.scale = static_cast<float>(r.scale[s]);
+      if (r.mesh_ready)
+        r.mesh_camera_local[c][s] = ws.segment_R_world[s] * (r.centre[c] - ws.segment_t[s]) - ws.obe[s].center_local;
     }
   }
+}
+
+void silhouette_mesh_shape(FitWorkspace& ws) {
+  SilhouetteRays& r = ws.sil;
+  r.mesh_ready = false;
+  if (!ws.tables_built || !ws.mesh) return;
+  // Directions on the unit sphere (Fibonacci lattice) for the inner scale.
+  constexpr int kDirections = 400;
+  const double golden = std::numbers::pi * (3.0 - std::sqrt(5.0));
+  for (int s = 0; s < body::kSegments; ++s) {
+    const Vector3d& a = ws.obe[s].semi_axes;
+    const Vector3d& centre = ws.obe[s].center_local;
+    // Bound: the OBE scaled to hold every vertex of the segment (so the mesh,
+    // in their convex hull), and the sphere around the centre that does.
+    double outer = 0, radius_out = 0;
+    for (int i = 0; i < ws.mesh->vertex_count; ++i) {
+      if (ws.mesh->vertex_segment[i] != s) continue;
+      outer = std::max(outer, (ws.mesh->vertex_local[i] - centre).cwiseQuotient(a).norm());
+      radius_out = std::max(radius_out, (ws.mesh->vertex_local[i] - centre).norm());
+    }
+    const Vector3d bound = a * std::max(outer, 1e-3);
+    r.mesh_bound_inv_axes[s] = bound.cwiseInverse();
+    r.mesh_bound_min_axis[s] = bound.minCoeff();
+    r.mesh_bound_radius[s] = radius_out;
+    // Inner: march out from the centre along each direction (in the OBE's
+    // normalised frame) to the table's zero; the smallest such radius, less
+    // 3 %, scales the OBE to an ellipsoid inside the mesh (as the table sees it).
+    const DistanceTable& table = ws.tables[s];
+    double inner = 0;
+    double d0;
+    if (table.sample(centre, d0, nullptr) && d0 < 0) {
+      inner = 1e300;
+      for (int k = 0; k < kDirections && inner > 0; ++k) {
+        const double z = 1.0 - 2.0 * (k + 0.5) / kDirections, rho = std::sqrt(1.0 - z * z);
+        const Vector3d u(rho * std::cos(golden * k), rho * std::sin(golden * k), z);
+        double radius = 0;
+        for (; radius < inner && radius < 2.0; radius += 0.01) {
+          double d;
+          if (!table.sample(centre + a.cwiseProduct(radius * u), d, nullptr) || d >= 0) break;
+        }
+        inner = std::min(inner, radius);
+      }
+      inner *= 0.97;
+    }
+    r.mesh_inner_inv_axes[s] = inner > 1e-3 ? Vector3d((a * inner).cwiseInverse()) : Vector3d::Constant(1e9);
+  }
+  r.mesh_ready = true;
+}
+
+double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector3d* point) {
+  const SilhouetteRays& r = ws.sil;
+  const int ray = r.active[slot];
+  const int c = r.camera[ray];
+  const Vector3d dir = ray_direction(r, ray, c);
+  const Matrix3d& segment_R_world = ws.segment_R_world[s];
+  const Vector3d d = segment_R_world * dir;  // unit, OBE frame
+  const Vector3d& p0 = r.mesh_camera_local[c][s];
+  {
+    // Through the inner ellipsoid: a hit (no gradient: hits have no residual).
+    const Vector3d u0 = p0.cwiseProduct(r.mesh_inner_inv_axes[s]), e = d.cwiseProduct(r.mesh_inner_inv_axes[s]);
+    const double t = -u0.dot(e) / e.squaredNorm();
+    if ((u0 + t * e).squaredNorm() < 1.0) {
+      if (grad) grad->setZero();
+      if (point) *point = r.centre[c] + t * dir;
+      return -kMeshRayInnerHit;
+    }
+  }
+  // The ray's span over the table's box (segment frame: base + t d).
+  const DistanceTable& table = ws.tables[s];
+  const Vector3d base = p0 + ws.obe[s].center_local;
+  const double off_table = ws.config.mesh_table_margin_m;
+  double t_lo = -1e300, t_hi = 1e300;
+  {
+    // (a thousandth of a cell inside, so that rounding never puts the ends off it)
+    const Vector3d box_lo = table.origin + Vector3d::Constant(1e-3 * table.cell);
+    const Vector3d box_hi = table.origin + table.cell * Vector3d(table.nx - 1.001, table.ny - 1.001, table.nz - 1.001);
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(d[k]) < 1e-12) {
+        if (base[k] < box_lo[k] || base[k] > box_hi[k]) t_lo = 1e300;
+        continue;
+      }
+      double t0 = (box_lo[k] - base[k]) / d[k], t1 = (box_hi[k] - base[k]) / d[k];
+      if (t0 > t1) std::swap(t0, t1);
+      t_lo = std::max(t_lo, t0);
+      t_hi = std::min(t_hi, t1);
+    }
+  }
+  // A ray farther than the table's margin from the mesh scores the margin,
+  // flat (no gradient): the minimum would sit at the table's edge, where
+  // it is not stationary. The OBE stage before pulls on such rays.
+  const auto far = [&]() {
+    if (grad) grad->setZero();
+    if (point) *point = r.centre[c] + std::max(0.0, -p0.dot(d)) * dir;
+    return off_table;
+  };
+  if (!(t_lo < t_hi) || t_hi <= 0) return far();
+  t_lo = std::max(t_lo, 0.0);
+  // f(t) = table(base + t d) is about 1-Lipschitz and, the segments being
+  // near convex, unimodal: first the point nearest the OBE centre (most rays
+  // that reach a segment hit it there), then sphere tracing from the entry
+  // (steps 0.9 f(t), at least silhouette_mesh_step_m: no value <= 0 is
+  // skipped), then a golden-section search between the best sample's
+  // neighbours.
+  const double h = ws.config.silhouette_mesh_step_m;
+  const auto f = [&](double t) {
+    double v;
+    return table.sample(base + t * d, v, nullptr) ? v : off_table;
+  };
+  const double t_near = std::clamp(-p0.dot(d), t_lo, t_hi);
+  double best = f(t_near), best_t = t_near;
+  if (best > 0) {
+    best = 1e300;  // the bracket comes from the march's samples alone
+    double before = t_lo, after = t_hi, previous = t_lo;
+    bool want_after = false;
+    for (double t = t_lo;;) {
+      const double v = f(t);
+      if (want_after) {
+        after = t;
+        want_after = false;
+      }
+      if (v < best) {
+        best = v;
+        best_t = t;
+        before = previous;
+        after = t_hi;
+        want_after = true;
+        if (best <= 0) break;
+      }
+      if (t >= t_hi) break;
+      previous = t;
+      t = std::min(t_hi, t + std::max(h, 0.9 * v));
+    }
+    if (best > 0) {
+      constexpr double kInvPhi = 0.6180339887498949;
+      double lo = before, hi = after;
+      double x1 = hi - kInvPhi * (hi - lo), x2 = lo + kInvPhi * (hi - lo);
+      double f1 = f(x1), f2 = f(x2);
+      for (int it = 0; it < 26 && std::min(f1, f2) > 0; ++it) {
+        if (f1 < f2) {
+          hi = x2;
+          x2 = x1;
+          f2 = f1;
+          x1 = hi - kInvPhi * (hi - lo);
+          f1 = f(x1);
+        } else {
+          lo = x1;
+          x1 = x2;
+          f1 = f2;
+          x2 = lo + kInvPhi * (hi - lo);
+          f2 = f(x2);
+        }
+      }
+      const double t_star = f1 < f2 ? x1 : x2;
+      const double v_star = std::min(f1, f2);
+      if (v_star < best) {
+        best = v_star;
+        best_t = t_star;
+      }
+    }
+  }
+  if (best >= off_table) return far();
+  if (grad) {
+    // The trilinear table is only C0 across cell faces, and the minimum often
+    // sits on a face (a kink: the slope along the ray changes sign there).
+    // Moving the segment keeps it on the face, so its derivative is the
+    // tangential gradient, shared by both sides: the mix of the two one-sided
+    // gradients with no slope along the ray. Away from a face both sides agree.
+    constexpr double kSide = 1e-4;
+    double v;
+    Vector3d g_before, g_after;
+    const bool ok_before = table.sample(base + (best_t - kSide) * d, v, &g_before);
+    const bool ok_after = table.sample(base + (best_t + kSide) * d, v, &g_after);
+    if (ok_before && ok_after) {
+      const double a_before = g_before.dot(d), a_after = g_after.dot(d);
+      const double mix = a_before < 0 && a_after > 0 ? a_before / (a_before - a_after) : 0.5;
+      *grad = segment_R_world.transpose() * (g_before + mix * (g_after - g_before));
+    } else if (table.sample(base + best_t * d, v, &g_before)) {
+      *grad = segment_R_world.transpose() * g_before;
+    } else {
+      grad->setZero();
+    }
+  }
+  if (point) *point = r.centre[c] + best_t * dir;
+  return best;
+}
+
+int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
+                             double start_score, double& best) {
+  const SilhouetteRays& r = ws.sil;
+  best = start_score;
+  int best_s = start_segment;
+  if (best <= 0) return best_s;
+  const int ray = r.active[slot];
+  const int c = r.camera[ray];
+  const Vector3d dir = ray_direction(r, ray, c);
+  for (int i = 0; i < count; ++i) {
+    const int s = list[i];
+    if (s == start_segment) continue;
+    // Pre-filters: the mesh lies in the sphere of radius mesh_bound_radius
+    // about the OBE centre and in the vertices' bounding ellipsoid, so the
+    // ray's distance from either bounds its score from below.
+    const Vector3d to_centre = ws.obe_centre_world[s] - r.centre[c];
+    if (to_centre.cross(dir).norm() - r.mesh_bound_radius[s] >= best) continue;
+    const Vector3d& inv_b = r.mesh_bound_inv_axes[s];
+    const Vector3d u0 = r.mesh_camera_local[c][s].cwiseProduct(inv_b);
+    const Vector3d e = (ws.segment_R_world[s] * dir).cwiseProduct(inv_b);
+    const double m = std::sqrt(u0.cross(e).squaredNorm() / e.squaredNorm());
+    if (r.mesh_bound_min_axis[s] * (m - 1.0) >= best) continue;
+    const double v = mesh_ray_score(ws, slot, s, nullptr, nullptr);
+    if (v < best) {
+      best = v;
+      best_s = s;
+      if (best <= 0) break;
+    }
+  }
+  return best_s;
 }
 
 double ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector3d* point) {

@@ -101,6 +101,17 @@ struct SilhouetteRays {
   // tilted along the slope of its centre line) and its centre (segment frame).
   std::array<Eigen::Matrix3d, body::kSegments> ellipsoid_R_segment{};
   std::array<Eigen::Vector3d, body::kSegments> centre_segment{};
+  // Mesh-tight rays (FitConfig::silhouette_mesh_rays, mesh stage), per shape,
+  // in the OBE's frame (segment axes, centred on the OBE): the bound
+  // ellipsoid (the OBE scaled to hold every mesh vertex) and sphere (radius
+  // about the OBE centre), which pre-filter the segments a ray is marched
+  // against, and the inner ellipsoid (inside the table's negative region: a
+  // ray through it hits without a march).
+  bool mesh_ready = false;
+  std::array<Eigen::Vector3d, body::kSegments> mesh_bound_inv_axes{}, mesh_inner_inv_axes{};
+  std::array<double, body::kSegments> mesh_bound_min_axis{}, mesh_bound_radius{};
+  // Per pose: camera centre c in segment s's OBE frame, R_s (o_c - t_s) - centre_s.
+  std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> mesh_camera_local{};
 };
 
 struct FitWorkspace {
@@ -199,6 +210,20 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad,
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.
 void silhouette_shape(FitWorkspace& ws);
+// Mesh-tight rays (FitConfig::silhouette_mesh_rays): per shape, once the
+// distance tables are built, the bound and inner ellipsoids.
+void silhouette_mesh_shape(FitWorkspace& ws);
+// Score of active ray `slot` against segment s's mesh: the smallest value of
+// its distance table along the ray (<= 0: the ray hits; a ray through the
+// inner ellipsoid scores -kMeshRayInnerHit without a march), at most the
+// table's margin (flat beyond). grad / point as for ray_score, at the
+// minimising point.
+double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point);
+// The segment of `list` with the lowest mesh score, from (start_segment,
+// start_score) (a ray that hits its start costs nothing: returned at once).
+int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t* list, int count,
+                             int start_segment, double start_score, double& best);
+constexpr double kMeshRayInnerHit = 1e-3;
 
 // Twists of every DOF at a pose: analytic (from the joint rotation orders of
 // body_model.hpp) or by central differences of forward_kinematics.

@@ -302,6 +302,119 @@ TEST_CASE("per-segment ray ellipsoid factors outside 0.5 .. 2 are refused") {
   CHECK(st.error().text().find("silhouette_segment_scale") != std::string::npos);
 }
 
+TEST_CASE("mesh-tight ray Jacobian matches numeric differentiation") {
+  // FitConfig::silhouette_mesh_rays, mesh stage: a ray's score is the minimum
+  // of the segment's distance table along it; by the envelope theorem its
+  // derivative is the table's gradient at the minimising point moved with the
+  // segment (the voxel rows' form), which central differences must confirm.
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  fit::FitConfig cfg;
+  cfg.voxel_size_m = 0.05;
+  cfg.mode = fit::FitMode::kFull;
+  cfg.silhouette_mesh_rays = true;
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  const int rays = fitter.set_silhouettes(scene.views, scene.all);
+  REQUIRE(rays > 300);
+  body::Pose q = truth;
+  for (int k = 3; k < body::kDofs; ++k) q[k] += 0.15 * std::sin(2.1 * k);
+  q[body::kRootX] += 0.04;
+  body::clamp_to_bounds(q);
+  Eigen::VectorXd r;
+  Eigen::MatrixXd j;
+  const int n = fitter.residuals_and_jacobian(Stage::kMesh, voxels, q, r, j);
+  REQUIRE(n == static_cast<int>(voxels.size()) + rays);
+  const Eigen::VectorXd ray_rows = r.tail(rays);
+  int missing = 0;
+  for (int i = 0; i < rays; ++i) missing += ray_rows[i] > 0 ? 1 : 0;
+  INFO(missing << " of " << rays << " rays miss the meshes");
+  CHECK(missing > 20);
+  for (int k = 0; k < body::kDofs; ++k) {
+    const double h = 1e-5;  // the minimum is found to ~1e-8 m along the ray: its value to ~1e-9
+    body::Pose qp = q, qm = q;
+    qp[k] += h;
+    qm[k] -= h;
+    Eigen::VectorXd rp, rm;
+    fitter.residuals_at(Stage::kMesh, voxels, q, qp, rp);
+    fitter.residuals_at(Stage::kMesh, voxels, q, qm, rm);
+    const Eigen::VectorXd num = (rp.tail(rays) - rm.tail(rays)) / (2 * h);
+    const Eigen::VectorXd ana = j.col(k).tail(rays);
+    const double scale = std::max(1e-9, num.norm());
+    INFO("DOF " << body::kDofTable[k].name << ": |numeric| " << num.norm() << ", |analytic - numeric| "
+                << (ana - num).norm());
+    CHECK((ana - num).norm() / scale < 2e-2);
+  }
+}
+
+TEST_CASE("mesh-tight rays miss less at the true pose and a fit from the truth stays nearer it") {
+  // Linear walk, exact masks, 35 mm, full mode, every 5th frame. The ray
+  // ellipsoids are not the mesh (loose on the limbs, tight on the trunk's
+  // boxy corners), so at the true pose ~150 rays a frame miss them by ~5 mm
+  // and a fit started there moves every joint by ~6.4 mm on average to cover
+  // them; against the meshes ~50 rays miss by ~1 mm (the masks' pixel
+  // edges), and the same fit with FitConfig::silhouette_mesh_rays (weight 64)
+  // moves the joints by ~4.4 mm (docs/fitting.md, "Mesh-tight silhouette rays").
+  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  Scene scene;
+  REQUIRE(scene.init(0.035, motion->shape));
+  fit::FitConfig ellipsoid_cfg;
+  ellipsoid_cfg.mode = fit::FitMode::kFull;
+  fit::FitConfig mesh_cfg = ellipsoid_cfg;
+  mesh_cfg.silhouette_mesh_rays = true;
+  mesh_cfg.silhouette_mesh_weight = 64;
+  fit::PoseFitter ellipsoid_fitter, mesh_fitter;
+  REQUIRE(ellipsoid_fitter.init(motion->shape, ellipsoid_cfg));
+  REQUIRE(mesh_fitter.init(motion->shape, mesh_cfg));
+  REQUIRE(ellipsoid_fitter.set_cameras(scene.rig.cameras));
+  REQUIRE(mesh_fitter.set_cameras(scene.rig.cameras));
+  const auto joint_error = [&](const body::Pose& a, const body::Pose& b) {
+    body::Skeleton sa, sb;
+    body::forward_kinematics(motion->shape, a, sa);
+    body::forward_kinematics(motion->shape, b, sb);
+    double sum = 0;
+    for (int s = 0; s < body::kSegments; ++s)
+      sum += (sa.world_T_segment[s].translation() - sb.world_T_segment[s].translation()).norm();
+    return sum / body::kSegments;
+  };
+  double missed_ellipsoid = 0, missed_mesh = 0, error_ellipsoid = 0, error_mesh = 0;
+  int frames = 0;
+  for (int f = 0; f < static_cast<int>(motion->poses.size()); f += 5, ++frames) {
+    const body::Pose& truth = motion->poses[f];
+    REQUIRE(scene.show(truth, f));
+    const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+    const int rays = ellipsoid_fitter.set_silhouettes(scene.views, scene.all);
+    REQUIRE(rays > 300);
+    REQUIRE(mesh_fitter.set_silhouettes(scene.views, scene.all) == rays);
+    Eigen::VectorXd re, rm;
+    ellipsoid_fitter.residuals_at(Stage::kMesh, voxels, truth, truth, re);
+    mesh_fitter.residuals_at(Stage::kMesh, voxels, truth, truth, rm);
+    for (int i = 0; i < rays; ++i) {
+      missed_ellipsoid += re.tail(rays)[i] > 0 ? 1 : 0;
+      missed_mesh += rm.tail(rays)[i] > 0 ? 1 : 0;
+    }
+    body::Pose out;
+    fit::FitReport report;
+    REQUIRE(ellipsoid_fitter.fit(voxels, truth, out, report));
+    error_ellipsoid += joint_error(out, truth);
+    REQUIRE(mesh_fitter.fit(voxels, truth, out, report));
+    error_mesh += joint_error(out, truth);
+  }
+  REQUIRE(frames >= 8);
+  INFO("per frame: rays missing at the truth: ellipsoids " << missed_ellipsoid / frames << ", meshes "
+                                                          << missed_mesh / frames << "; fit from the truth, mean joint error: "
+                                                          << 1000 * error_ellipsoid / frames << " mm (ellipsoid rays), "
+                                                          << 1000 * error_mesh / frames << " mm (mesh rays)");
+  CHECK(missed_mesh < 0.5 * missed_ellipsoid);
+  CHECK(error_mesh < 0.85 * error_ellipsoid);
+  CHECK(error_mesh / frames < 0.0052);
+}
+
 #else
 TEST_CASE("silhouette term tests need the studio") { SUCCEED("core-only build: skipped"); }
 #endif

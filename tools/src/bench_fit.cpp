@@ -57,10 +57,15 @@ int bench_fit(bench::Context& ctx) {
     fit::Optimizer optimizer;
     bool silhouettes;
     bool arm_reseed = true;  // false: FitConfig::arm_reseed_iterations = 0 (to show what the re-seeding costs)
+    int mesh_rays = -1;      // 0 / 1: FitConfig::silhouette_mesh_rays forced off / on (-1: the default)
   };
   const Variant variants[] = {
       {"fit obe + silhouettes (LM, 40 mm, warm)", "fit_obe_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, true},
       {"fit full + silhouettes (LM, 40 mm, warm)", "fit_full_ms", fit::FitMode::kFull, fit::Optimizer::kLevenbergMarquardt, true},
+      {"fit full + silhouettes, ellipsoid rays (LM, 40 mm, warm)", "fit_full_ellipsoid_rays_ms", fit::FitMode::kFull,
+       fit::Optimizer::kLevenbergMarquardt, true, true, 0},
+      {"fit full + silhouettes, mesh-tight rays (LM, 40 mm, warm)", "fit_full_mesh_rays_ms", fit::FitMode::kFull,
+       fit::Optimizer::kLevenbergMarquardt, true, true, 1},
       {"fit obe + silhouettes, no arm re-seeding (LM, 40 mm, warm)", "fit_obe_no_reseed_ms", fit::FitMode::kObe,
        fit::Optimizer::kLevenbergMarquardt, true, false},
       {"fit obe, voxels only (LM, 40 mm, warm)", "fit_obe_voxels_only_ms", fit::FitMode::kObe, fit::Optimizer::kLevenbergMarquardt, false},
@@ -81,6 +86,7 @@ int bench_fit(bench::Context& ctx) {
     cfg.mode = v.mode;
     cfg.optimizer = v.optimizer;
     if (!v.arm_reseed) cfg.arm_reseed_iterations = 0;
+    if (v.mesh_rays >= 0) cfg.silhouette_mesh_rays = v.mesh_rays == 1;
     fit::PostureTracker tracker;
     if (auto st = tracker.init(seq->shape, cfg); !st) return input_error(st.error().text());
     if (v.silhouettes)

@@ -263,6 +263,9 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_robust_m") fc.silhouette_robust_m = v;
         else if (key == "silhouette_axis_scale") fc.silhouette_axis_scale = v;
         else if (key == "silhouette_tilt") fc.silhouette_tilt = v != 0;
+        else if (key == "silhouette_mesh_rays") fc.silhouette_mesh_rays = v != 0;
+        else if (key == "silhouette_mesh_step_m") fc.silhouette_mesh_step_m = v;
+        else if (key == "silhouette_mesh_weight") fc.silhouette_mesh_weight = v;
         else if (key == "init_headings") fc.init_headings = static_cast<int>(v);
         else if (key == "init_seed_last_pose") fc.init_seed_last_pose = v != 0;
         else if (key == "init_seed_accept_ratio") fc.init_seed_accept_ratio = v;
