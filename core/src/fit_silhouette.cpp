@@ -297,7 +297,7 @@ double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, V
     // gradients with no slope along the ray. Away from a face both sides agree.
     constexpr double kSide = 1e-4;
     double v;
-    Vector3d g_before, g_after;
+    Vector3d g_before = Vector3d::Zero(), g_after = Vector3d::Zero();
     const bool ok_before = table.sample(base + (best_t - kSide) * d, v, &g_before);
     const bool ok_after = table.sample(base + (best_t + kSide) * d, v, &g_after);
     if (ok_before && ok_after) {

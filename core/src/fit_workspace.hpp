@@ -58,6 +58,35 @@ struct DistanceTable {
 void build_distance_table(const body::BodyMesh& mesh, int segment, double cell, double margin,
                           DistanceTable& out);
 
+// Inline: the mesh stage samples it for every voxel and along every ray.
+inline bool DistanceTable::sample(const Eigen::Vector3d& p, double& d, Eigen::Vector3d* grad) const {
+  if (nx < 2 || ny < 2 || nz < 2) return false;
+  const Eigen::Vector3d g = (p - origin) / cell;
+  if (!(g.x() >= 0 && g.y() >= 0 && g.z() >= 0)) return false;
+  const int ix = static_cast<int>(g.x()), iy = static_cast<int>(g.y()), iz = static_cast<int>(g.z());
+  if (ix >= nx - 1 || iy >= ny - 1 || iz >= nz - 1) return false;
+  const double fx = g.x() - ix, fy = g.y() - iy, fz = g.z() - iz;
+  const std::size_t sx = 1, sy = static_cast<std::size_t>(nx), sz = static_cast<std::size_t>(nx) * ny;
+  const std::size_t i0 = ix + sy * iy + sz * iz;
+  const double c000 = value[i0], c100 = value[i0 + sx], c010 = value[i0 + sy], c110 = value[i0 + sx + sy];
+  const double c001 = value[i0 + sz], c101 = value[i0 + sx + sz], c011 = value[i0 + sy + sz],
+               c111 = value[i0 + sx + sy + sz];
+  const double c00 = c000 + fx * (c100 - c000), c10 = c010 + fx * (c110 - c010);
+  const double c01 = c001 + fx * (c101 - c001), c11 = c011 + fx * (c111 - c011);
+  const double c0 = c00 + fy * (c10 - c00), c1 = c01 + fy * (c11 - c01);
+  d = c0 + fz * (c1 - c0);
+  if (grad) {
+    const double dz = c1 - c0;
+    const double dy = (1 - fz) * (c10 - c00) + fz * (c11 - c01);
+    const double dx0 = (1 - fy) * (c100 - c000) + fy * (c110 - c010);
+    const double dx1 = (1 - fy) * (c101 - c001) + fy * (c111 - c011);
+    const double dx = (1 - fz) * dx0 + fz * dx1;
+    *grad = Eigen::Vector3d(dx, dy, dz) / cell;
+  }
+  return true;
+}
+
+
 // The silhouette term's rays (sized by set_cameras(); per frame: the active
 // subset; per pose: the camera centres in each segment's normalised frame).
 struct SilhouetteRays {

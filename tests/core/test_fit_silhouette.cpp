@@ -179,6 +179,9 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   Scene scene;
   REQUIRE(scene.init(0.045));
   fit::FitConfig cfg;
+  // Both modes: the full mode's mesh stage marches the mesh-tight rays.
+  cfg.mode = GENERATE(fit::FitMode::kObe, fit::FitMode::kFull);
+  INFO("mode " << (cfg.mode == fit::FitMode::kFull ? "full" : "obe"));
   fit::PostureTracker tracker;
   REQUIRE(tracker.init(body::default_body_shape(), cfg));
   REQUIRE(tracker.set_cameras(scene.rig.cameras));
@@ -365,9 +368,12 @@ TEST_CASE("mesh-tight rays miss less at the true pose and a fit from the truth s
   REQUIRE(scene.init(0.035, motion->shape));
   fit::FitConfig ellipsoid_cfg;
   ellipsoid_cfg.mode = fit::FitMode::kFull;
+  ellipsoid_cfg.silhouette_mesh_rays = false;
   fit::FitConfig mesh_cfg = ellipsoid_cfg;
   mesh_cfg.silhouette_mesh_rays = true;
   mesh_cfg.silhouette_mesh_weight = 64;
+  CHECK(fit::FitConfig{}.silhouette_mesh_rays);  // the default (docs/fitting.md: scatter and wide check)
+  CHECK(fit::FitConfig{}.silhouette_mesh_weight == 64);
   fit::PoseFitter ellipsoid_fitter, mesh_fitter;
   REQUIRE(ellipsoid_fitter.init(motion->shape, ellipsoid_cfg));
   REQUIRE(mesh_fitter.init(motion->shape, mesh_cfg));

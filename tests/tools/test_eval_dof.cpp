@@ -134,12 +134,15 @@ TEST_CASE("one fit from the true pose keeps the ankle dorsiflexion (the foot's t
   ro.from_images = false;
   auto seq = tools::eval::render_sequence(*rig, *motion, ro, nullptr);
   REQUIRE(seq);
-  const auto ankle_bias = [&](bool tilt) {
+  // The ellipsoid rays in both stages (the mesh stage's mesh-tight rays,
+  // the default, follow the foot's mesh whatever the tilt: checked below).
+  const auto ankle_bias = [&](bool tilt, bool mesh_rays = false) {
     tools::eval::RunOptions run;
     run.voxel_m = 0.035;
     run.mode = fit::FitMode::kFull;
     run.start_at_truth = true;
     run.fit_config.silhouette_tilt = tilt;
+    run.fit_config.silhouette_mesh_rays = mesh_rays;
     auto r = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(r);
     return 0.5 * (r->dof[body::kAnkleLDorsiflexion].bias + r->dof[body::kAnkleRDorsiflexion].bias);
@@ -148,4 +151,7 @@ TEST_CASE("one fit from the true pose keeps the ankle dorsiflexion (the foot's t
   INFO("mean ankle dorsiflexion bias (fit - truth): tilted " << with_tilt << " deg, OBE axes " << without << " deg");
   CHECK(std::abs(with_tilt) < 1.2);
   CHECK(without < -2.0);  // the bias the tilt removes (the test would not show a regression without it)
+  const double mesh_rays = ankle_bias(true, true);
+  INFO("with the mesh-tight rays in the mesh stage: " << mesh_rays << " deg");
+  CHECK(std::abs(mesh_rays) < 1.2);
 }

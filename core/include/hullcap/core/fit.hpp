@@ -251,12 +251,12 @@ struct FitConfig {
   // minimum over the ray of the segment's mesh distance table (the voxel
   // term's), not its ray ellipsoid's; the OBE stage and the obe mode keep the
   // ellipsoids. docs/fitting.md, "Mesh-tight silhouette rays".
-  bool silhouette_mesh_rays = false;
+  bool silhouette_mesh_rays = true;
   double silhouette_mesh_step_m = 0.01;   // smallest step of the march along a ray
   // The mesh-tight rays' weight (0: silhouette_weight). The true pose misses
   // far fewer rays of the meshes than of the ellipsoids, so the term can weigh
   // more without pulling the fit off the truth.
-  double silhouette_mesh_weight = 0.0;
+  double silhouette_mesh_weight = 64.0;
 };
 
 // Constants of the silhouette term's capacity.
