@@ -428,6 +428,7 @@ double voxel_cost_obe(FitWorkspace& ws) {
 double ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const float* init_score,
                 const std::uint8_t* init_segment, float* out_score, std::uint8_t* out_segment) {
   SilhouetteRays& sil = ws.sil;
+  sil.mesh_cache_valid = false;
   kernels::RayCost p;
   p.list = list;
   p.count = count;
@@ -470,18 +471,26 @@ double mesh_ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const
   std::array<bool, kSegments> listed{};
   for (int i = 0; i < count; ++i) listed[list[i]] = true;
   double cost = 0;
+  // Only the full assignment of the rays fills the cache (a partial fit's
+  // frozen-segment pass and its moving-segment passes do not).
+  const bool cache = init_score == nullptr && count == kSegments;
+  sil.mesh_cache_valid = false;
   for (int i = 0; i < sil.active_count; ++i) {
     int start;
-    double start_score;
+    double start_score, t = 0;
     if (init_score) {
       start = init_segment[i];
       start_score = init_score[i];
     } else {
       start = listed[out_segment[i]] ? out_segment[i] : list[0];
-      start_score = mesh_ray_score(ws, i, start, nullptr, nullptr);
+      start_score = mesh_ray_score(ws, i, start, nullptr, nullptr, &t);
     }
     double best;
-    const int s = closest_segment_mesh_ray(ws, i, list, count, start, start_score, best);
+    const int s = closest_segment_mesh_ray(ws, i, list, count, start, start_score, best, &t);
+    if (cache) {
+      sil.mesh_score[i] = best;
+      sil.mesh_t[i] = t;
+    }
     out_score[i] = static_cast<float>(best);
     out_segment[i] = static_cast<std::uint8_t>(s);
     if (best <= 0) continue;
@@ -489,6 +498,7 @@ double mesh_ray_cost(FitWorkspace& ws, const std::int8_t* list, int count, const
     const double r = ray_residual(ws, Stage::kMesh, best, unused);
     cost += r * r;
   }
+  sil.mesh_cache_valid = cache;
   return cost;
 }
 
@@ -632,7 +642,15 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
       const int s = sil.assignment[i];
       if (ws.partial && !ws.moving[s]) continue;
       Vector3d grad, x;
-      const double score = stage_ray_score(ws, stage, i, s, &grad, &x);
+      double score;
+      if (mesh_rays_on(ws, stage) && sil.mesh_cache_valid && !ws.partial) {
+        // The cost at this pose marched the ray already (same score, same point).
+        score = sil.mesh_score[i];
+        if (score >= ws.config.mesh_table_margin_m) continue;  // flat: no gradient
+        mesh_ray_gradient(ws, i, s, sil.mesh_t[i], &grad, &x);
+      } else {
+        score = stage_ray_score(ws, stage, i, s, &grad, &x);
+      }
       double scale;
       const double r = ray_residual(ws, stage, score, scale);
       if (r <= 0) continue;
@@ -1257,6 +1275,9 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   r.fixed_segment.assign(padded, 0);
   r.ray_x.assign(padded, 0.0f);
   r.ray_y.assign(padded, 0.0f);
+  r.mesh_score.assign(padded, 0.0);
+  r.mesh_t.assign(padded, 0.0);
+  r.mesh_cache_valid = false;
   r.camera_begin.fill(0);
   return {};
 }
@@ -1312,6 +1333,7 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     n = cap;
   }
   r.active_count = n;
+  r.mesh_cache_valid = false;
   // The kernels' copy: directions in slot order, slots grouped by camera
   // (the scan above is camera by camera and the subset keeps the order).
   r.camera_begin.fill(n);

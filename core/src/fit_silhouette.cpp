@@ -177,7 +177,40 @@ void silhouette_mesh_shape(FitWorkspace& ws) {
   r.mesh_ready = true;
 }
 
-double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector3d* point) {
+void mesh_ray_gradient(const FitWorkspace& ws, int slot, int s, double t, Vector3d* grad, Vector3d* point) {
+  const SilhouetteRays& r = ws.sil;
+  const int ray = r.active[slot];
+  const int c = r.camera[ray];
+  const Vector3d dir = ray_direction(r, ray, c);
+  const Matrix3d& segment_R_world = ws.segment_R_world[s];
+  const Vector3d d = segment_R_world * dir;
+  const DistanceTable& table = ws.tables[s];
+  const Vector3d base = r.mesh_camera_local[c][s] + ws.obe[s].center_local;
+  if (grad) {
+    // The trilinear table is only C0 across cell faces, and the minimum often
+    // sits on a face (a kink: the slope along the ray changes sign there).
+    // Moving the segment keeps it on the face, so its derivative is the
+    // tangential gradient, shared by both sides: the mix of the two one-sided
+    // gradients with no slope along the ray. Away from a face both sides agree.
+    constexpr double kSide = 1e-4;
+    double v;
+    Vector3d g_before = Vector3d::Zero(), g_after = Vector3d::Zero();
+    const bool ok_before = table.sample(base + (t - kSide) * d, v, &g_before);
+    const bool ok_after = table.sample(base + (t + kSide) * d, v, &g_after);
+    if (ok_before && ok_after) {
+      const double a_before = g_before.dot(d), a_after = g_after.dot(d);
+      const double mix = a_before < 0 && a_after > 0 ? a_before / (a_before - a_after) : 0.5;
+      *grad = segment_R_world.transpose() * (g_before + mix * (g_after - g_before));
+    } else if (table.sample(base + t * d, v, &g_before)) {
+      *grad = segment_R_world.transpose() * g_before;
+    } else {
+      grad->setZero();
+    }
+  }
+  if (point) *point = r.centre[c] + t * dir;
+}
+
+double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, Vector3d* point, double* t_out) {
   const SilhouetteRays& r = ws.sil;
   const int ray = r.active[slot];
   const int c = r.camera[ray];
@@ -289,33 +322,13 @@ double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Vector3d* grad, V
     }
   }
   if (best >= off_table) return far();
-  if (grad) {
-    // The trilinear table is only C0 across cell faces, and the minimum often
-    // sits on a face (a kink: the slope along the ray changes sign there).
-    // Moving the segment keeps it on the face, so its derivative is the
-    // tangential gradient, shared by both sides: the mix of the two one-sided
-    // gradients with no slope along the ray. Away from a face both sides agree.
-    constexpr double kSide = 1e-4;
-    double v;
-    Vector3d g_before = Vector3d::Zero(), g_after = Vector3d::Zero();
-    const bool ok_before = table.sample(base + (best_t - kSide) * d, v, &g_before);
-    const bool ok_after = table.sample(base + (best_t + kSide) * d, v, &g_after);
-    if (ok_before && ok_after) {
-      const double a_before = g_before.dot(d), a_after = g_after.dot(d);
-      const double mix = a_before < 0 && a_after > 0 ? a_before / (a_before - a_after) : 0.5;
-      *grad = segment_R_world.transpose() * (g_before + mix * (g_after - g_before));
-    } else if (table.sample(base + best_t * d, v, &g_before)) {
-      *grad = segment_R_world.transpose() * g_before;
-    } else {
-      grad->setZero();
-    }
-  }
-  if (point) *point = r.centre[c] + best_t * dir;
+  if (t_out) *t_out = best_t;
+  if (grad || point) mesh_ray_gradient(ws, slot, s, best_t, grad, point);
   return best;
 }
 
 int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t* list, int count, int start_segment,
-                             double start_score, double& best) {
+                             double start_score, double& best, double* best_t) {
   const SilhouetteRays& r = ws.sil;
   best = start_score;
   int best_s = start_segment;
@@ -336,10 +349,12 @@ int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t
     const Vector3d e = (ws.segment_R_world[s] * dir).cwiseProduct(inv_b);
     const double m = std::sqrt(u0.cross(e).squaredNorm() / e.squaredNorm());
     if (r.mesh_bound_min_axis[s] * (m - 1.0) >= best) continue;
-    const double v = mesh_ray_score(ws, slot, s, nullptr, nullptr);
+    double t = 0;
+    const double v = mesh_ray_score(ws, slot, s, nullptr, nullptr, &t);
     if (v < best) {
       best = v;
       best_s = s;
+      if (best_t) *best_t = t;
       if (best <= 0) break;
     }
   }

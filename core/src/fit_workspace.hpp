@@ -141,6 +141,11 @@ struct SilhouetteRays {
   std::array<double, body::kSegments> mesh_bound_min_axis{}, mesh_bound_radius{};
   // Per pose: camera centre c in segment s's OBE frame, R_s (o_c - t_s) - centre_s.
   std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> mesh_camera_local{};
+  // Per active ray, from the last full (not partial) mesh-ray cost: its score
+  // in double and the minimising point's t along it, so that the normal
+  // equations at that pose need not march the missing rays again.
+  std::vector<double> mesh_score, mesh_t;
+  bool mesh_cache_valid = false;
 };
 
 struct FitWorkspace {
@@ -247,11 +252,16 @@ void silhouette_mesh_shape(FitWorkspace& ws);
 // inner ellipsoid scores -kMeshRayInnerHit without a march), at most the
 // table's margin (flat beyond). grad / point as for ray_score, at the
 // minimising point.
-double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point);
+// `t_out`: the minimising point's distance along the ray (marched rays only).
+double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point,
+                      double* t_out = nullptr);
+// grad / point of mesh_ray_score at the point t along the ray (its t_out).
+void mesh_ray_gradient(const FitWorkspace& ws, int slot, int s, double t, Eigen::Vector3d* grad,
+                       Eigen::Vector3d* point);
 // The segment of `list` with the lowest mesh score, from (start_segment,
 // start_score) (a ray that hits its start costs nothing: returned at once).
 int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t* list, int count,
-                             int start_segment, double start_score, double& best);
+                             int start_segment, double start_score, double& best, double* best_t);
 constexpr double kMeshRayInnerHit = 1e-3;
 
 // Twists of every DOF at a pose: analytic (from the joint rotation orders of
