@@ -29,7 +29,9 @@
 // Silhouette consistency: the viewing rays through a grid of foreground
 // pixels of every mask (every silhouette_grid_px pixels) must hit the
 // model; a ray that misses every segment's OBE costs silhouette_weight *
-// r^2, r = its distance to the nearest OBE (robust like the voxel term).
+// r^2, r = its distance to the nearest OBE (robust like the voxel term);
+// in the full mode's mesh stage the segments' meshes instead, weight
+// silhouette_mesh_weight (silhouette_mesh_rays).
 //
 // The distance function (section 4): every voxel centre C_i is assigned to
 // the closest segment j; d_j(C_i) is the signed distance from C_i to the
