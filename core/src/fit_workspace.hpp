@@ -58,6 +58,35 @@ struct DistanceTable {
 void build_distance_table(const body::BodyMesh& mesh, int segment, double cell, double margin,
                           DistanceTable& out);
 
+// Inline: the mesh stage samples it for every voxel and along every ray.
+inline bool DistanceTable::sample(const Eigen::Vector3d& p, double& d, Eigen::Vector3d* grad) const {
+  if (nx < 2 || ny < 2 || nz < 2) return false;
+  const Eigen::Vector3d g = (p - origin) / cell;
+  if (!(g.x() >= 0 && g.y() >= 0 && g.z() >= 0)) return false;
+  const int ix = static_cast<int>(g.x()), iy = static_cast<int>(g.y()), iz = static_cast<int>(g.z());
+  if (ix >= nx - 1 || iy >= ny - 1 || iz >= nz - 1) return false;
+  const double fx = g.x() - ix, fy = g.y() - iy, fz = g.z() - iz;
+  const std::size_t sx = 1, sy = static_cast<std::size_t>(nx), sz = static_cast<std::size_t>(nx) * ny;
+  const std::size_t i0 = ix + sy * iy + sz * iz;
+  const double c000 = value[i0], c100 = value[i0 + sx], c010 = value[i0 + sy], c110 = value[i0 + sx + sy];
+  const double c001 = value[i0 + sz], c101 = value[i0 + sx + sz], c011 = value[i0 + sy + sz],
+               c111 = value[i0 + sx + sy + sz];
+  const double c00 = c000 + fx * (c100 - c000), c10 = c010 + fx * (c110 - c010);
+  const double c01 = c001 + fx * (c101 - c001), c11 = c011 + fx * (c111 - c011);
+  const double c0 = c00 + fy * (c10 - c00), c1 = c01 + fy * (c11 - c01);
+  d = c0 + fz * (c1 - c0);
+  if (grad) {
+    const double dz = c1 - c0;
+    const double dy = (1 - fz) * (c10 - c00) + fz * (c11 - c01);
+    const double dx0 = (1 - fy) * (c100 - c000) + fy * (c110 - c010);
+    const double dx1 = (1 - fy) * (c101 - c001) + fy * (c111 - c011);
+    const double dx = (1 - fz) * dx0 + fz * dx1;
+    *grad = Eigen::Vector3d(dx, dy, dz) / cell;
+  }
+  return true;
+}
+
+
 // The silhouette term's rays (sized by set_cameras(); per frame: the active
 // subset; per pose: the camera centres in each segment's normalised frame).
 struct SilhouetteRays {
@@ -101,6 +130,22 @@ struct SilhouetteRays {
   // tilted along the slope of its centre line) and its centre (segment frame).
   std::array<Eigen::Matrix3d, body::kSegments> ellipsoid_R_segment{};
   std::array<Eigen::Vector3d, body::kSegments> centre_segment{};
+  // Mesh-tight rays (FitConfig::silhouette_mesh_rays, mesh stage), per shape,
+  // in the OBE's frame (segment axes, centred on the OBE): the bound
+  // ellipsoid (the OBE scaled to hold every mesh vertex) and sphere (radius
+  // about the OBE centre), which pre-filter the segments a ray is marched
+  // against, and the inner ellipsoid (inside the table's negative region: a
+  // ray through it hits without a march).
+  bool mesh_ready = false;
+  std::array<Eigen::Vector3d, body::kSegments> mesh_bound_inv_axes{}, mesh_inner_inv_axes{};
+  std::array<double, body::kSegments> mesh_bound_min_axis{}, mesh_bound_radius{};
+  // Per pose: camera centre c in segment s's OBE frame, R_s (o_c - t_s) - centre_s.
+  std::array<std::array<Eigen::Vector3d, body::kSegments>, kMaxFitCameras> mesh_camera_local{};
+  // Per active ray, from the last full (not partial) mesh-ray cost: its score
+  // in double and the minimising point's t along it, so that the normal
+  // equations at that pose need not march the missing rays again.
+  std::vector<double> mesh_score, mesh_t;
+  bool mesh_cache_valid = false;
 };
 
 struct FitWorkspace {
@@ -199,6 +244,25 @@ double ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad,
 int closest_segment_ray_reference(const FitWorkspace& ws, int slot, int guess, double& best);
 // Per-shape constants (scale, max_axis) from the OBEs.
 void silhouette_shape(FitWorkspace& ws);
+// Mesh-tight rays (FitConfig::silhouette_mesh_rays): per shape, once the
+// distance tables are built, the bound and inner ellipsoids.
+void silhouette_mesh_shape(FitWorkspace& ws);
+// Score of active ray `slot` against segment s's mesh: the smallest value of
+// its distance table along the ray (<= 0: the ray hits; a ray through the
+// inner ellipsoid scores -kMeshRayInnerHit without a march), at most the
+// table's margin (flat beyond). grad / point as for ray_score, at the
+// minimising point.
+// `t_out`: the minimising point's distance along the ray (marched rays only).
+double mesh_ray_score(const FitWorkspace& ws, int slot, int s, Eigen::Vector3d* grad, Eigen::Vector3d* point,
+                      double* t_out = nullptr);
+// grad / point of mesh_ray_score at the point t along the ray (its t_out).
+void mesh_ray_gradient(const FitWorkspace& ws, int slot, int s, double t, Eigen::Vector3d* grad,
+                       Eigen::Vector3d* point);
+// The segment of `list` with the lowest mesh score, from (start_segment,
+// start_score) (a ray that hits its start costs nothing: returned at once).
+int closest_segment_mesh_ray(const FitWorkspace& ws, int slot, const std::int8_t* list, int count,
+                             int start_segment, double start_score, double& best, double* best_t);
+constexpr double kMeshRayInnerHit = 1e-3;
 
 // Twists of every DOF at a pose: analytic (from the joint rotation orders of
 // body_model.hpp) or by central differences of forward_kinematics.

@@ -29,7 +29,9 @@
 // Silhouette consistency: the viewing rays through a grid of foreground
 // pixels of every mask (every silhouette_grid_px pixels) must hit the
 // model; a ray that misses every segment's OBE costs silhouette_weight *
-// r^2, r = its distance to the nearest OBE (robust like the voxel term).
+// r^2, r = its distance to the nearest OBE (robust like the voxel term);
+// in the full mode's mesh stage the segments' meshes instead, weight
+// silhouette_mesh_weight (silhouette_mesh_rays).
 //
 // The distance function (section 4): every voxel centre C_i is assigned to
 // the closest segment j; d_j(C_i) is the signed distance from C_i to the
@@ -266,6 +268,16 @@ struct FitConfig {
   // where that slopes in the segment frame (the foot): docs/fitting.md,
   // "Angle errors per DOF". false: the OBE's own axes.
   bool silhouette_tilt = true;
+  // Full mode's mesh stage: a ray's miss distance from a segment is the
+  // minimum over the ray of the segment's mesh distance table (the voxel
+  // term's), not its ray ellipsoid's; the OBE stage and the obe mode keep the
+  // ellipsoids. docs/fitting.md, "Mesh-tight silhouette rays".
+  bool silhouette_mesh_rays = true;
+  double silhouette_mesh_step_m = 0.01;   // smallest step of the march along a ray
+  // The mesh-tight rays' weight (0: silhouette_weight). The true pose misses
+  // far fewer rays of the meshes than of the ellipsoids, so the term can weigh
+  // more without pulling the fit off the truth.
+  double silhouette_mesh_weight = 64.0;
 };
 
 // Constants of the silhouette term's capacity.
