@@ -15,6 +15,8 @@ namespace {
 
 constexpr const char* kSource = "carve";
 constexpr int kTile = 8;  // pixels per tile edge (tile summaries for the block test)
+constexpr int kSubpixel = 16;  // surface points: vertex projections in 1/16 pixel
+constexpr std::int16_t kNoSubpixel = INT16_MIN;
 
 // Vertex bit order inside a voxel: bit (dx + 2 dy + 4 dz).
 constexpr std::uint8_t kFaceBits[6] = {
@@ -54,6 +56,7 @@ Status VoxelSet::init(std::size_t capacity) {
   if (capacity == 0 || capacity > (std::size_t{1} << 26))
     return make_error(kSource, "voxel set", "capacity must be in [1, 67108864], got " + std::to_string(capacity));
   centers_.assign(capacity, Eigen::Vector3f::Zero());
+  points_.assign(capacity, Eigen::Vector3f::Zero());
   indices_.assign(capacity, GridIndex{});
   kinds_.assign(capacity, 0);
   parts_.assign(capacity, 0);
@@ -68,6 +71,7 @@ void VoxelSet::clear() {
   boundary_count_ = 0;
   internal_count_ = 0;
   overflowed_ = false;
+  has_surface_points_ = false;
 }
 
 bool VoxelSet::push(const Eigen::Vector3f& center, GridIndex index, std::uint8_t kind) {
@@ -129,6 +133,8 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
     return make_error(kSource, "block_voxels", "must be in [2, 32], got " + std::to_string(config.block_voxels));
   if (config.min_views < 1 || config.min_views > static_cast<int>(cameras.size()))
     return make_error(kSource, "min_views", "must be in [1, cameras], got " + std::to_string(config.min_views));
+  if (config.surface_steps < 0 || config.surface_steps > 12)
+    return make_error(kSource, "surface_steps", "must be in [0, 12], got " + std::to_string(config.surface_steps));
   if (config.max_voxels < 16 || config.max_voxels > (std::size_t{1} << 26))
     return make_error(kSource, "max_voxels", "must be in [16, 67108864], got " + std::to_string(config.max_voxels));
   const int nx = grid_cells(e.x(), config.voxel_size_m), ny = grid_cells(e.y(), config.voxel_size_m),
@@ -138,7 +144,10 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
                                                    std::to_string(nz) + " voxels is too large");
   const std::size_t need = estimate_bytes(config.volume, config.voxel_size_m, static_cast<int>(cameras.size()),
                                           config.block_voxels) +
-                           config.max_voxels * 12;
+                           config.max_voxels * 12 +
+                           (config.surface_steps > 0 ? static_cast<std::size_t>(nx + 1) * (ny + 1) * (nz + 1) * 4 *
+                                                             cameras.size()
+                                                     : 0);
   if (need > config.memory_budget_bytes)
     return make_error(kSource, "voxel_size_m",
                       "voxels of " + num(config.voxel_size_m * 1000) + " mm over the volume need " + mb(need) +
@@ -146,6 +155,8 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
 
   config_ = config;
   cameras_.assign(cameras.begin(), cameras.end());
+  camera_T_world_.clear();
+  for (const Camera& cam : cameras_) camera_T_world_.push_back(cam.camera_T_world().matrix().topRows<3>());
   voxel_ = config.voxel_size_m;
   origin_ = config.volume.min;
   nx_ = nx;
@@ -169,6 +180,8 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
     t.tiles_x = (t.width + kTile - 1) / kTile;
     t.tiles_y = (t.height + kTile - 1) / kTile;
     t.pixel.assign(static_cast<std::size_t>(vertices), -1);
+    if (config.surface_steps > 0) t.subpixel.assign(static_cast<std::size_t>(vertices), {kNoSubpixel, kNoSubpixel});
+    else t.subpixel.clear();
     t.any_sat.assign(static_cast<std::size_t>(t.tiles_x + 1) * (t.tiles_y + 1), 0);
     t.all_sat.assign(t.any_sat.size(), 0);
     long v = 0;
@@ -178,6 +191,9 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
           const Eigen::Vector3d p = origin_ + voxel_ * Eigen::Vector3d(x, y, z);
           Eigen::Vector2d px;
           if (!cam.project(p, px) || !px.allFinite()) continue;
+          if (!t.subpixel.empty() && std::abs(px.x()) < 2047 && std::abs(px.y()) < 2047)
+            t.subpixel[v] = {static_cast<std::int16_t>(std::lround(px.x() * kSubpixel)),
+                             static_cast<std::int16_t>(std::lround(px.y() * kSubpixel))};
           const double u = std::round(px.x()), w = std::round(px.y());
           if (u < 0 || w < 0 || u >= t.width || w >= t.height) continue;
           t.pixel[v] = static_cast<std::int32_t>(w) * t.width + static_cast<std::int32_t>(u);
@@ -673,11 +689,145 @@ Status Carver::carve_with(CarveAlgorithm algorithm, std::span<const ConstMaskVie
     case CarveAlgorithm::kBruteForce: carve_brute(masks, enabled, out, stats); break;
   }
   label_parts(out);
+  if (config_.surface_steps > 0) surface_points(masks, enabled, out, stats);
   stats.boundary_voxels = out.boundary_count();
   stats.internal_voxels = out.internal_count();
   stats.parts = out.part_count();
   if (stats_out) *stats_out = stats;
   return {};
+}
+
+// The same test as a grid vertex's (rounded pixel, out-of-image policy), for
+// any point: the bisection below must agree with the vertices it starts from.
+bool Carver::inside_point(const Eigen::Vector3d& p_world, std::span<const ConstMaskView> masks,
+                          std::uint32_t enabled) const {
+  int views = 0;
+  const bool abstain = config_.out_of_image == OutOfImagePolicy::kAbstain;
+  for (int c = 0; c < camera_count(); ++c) {
+    if (!(enabled & (1u << c))) continue;
+    const Eigen::Vector3d p_camera = camera_T_world_[static_cast<std::size_t>(c)] * p_world.homogeneous();
+    Eigen::Vector2d px;
+    bool seen = cameras_[static_cast<std::size_t>(c)].project_camera(p_camera, px) && px.allFinite();
+    int u = 0, w = 0;
+    if (seen) {
+      const double ur = std::round(px.x()), wr = std::round(px.y());
+      seen = ur >= 0 && wr >= 0 && ur < tables_[c].width && wr < tables_[c].height;
+      u = static_cast<int>(ur);
+      w = static_cast<int>(wr);
+    }
+    if (!seen) {
+      if (!abstain) return false;
+      continue;
+    }
+    ++views;
+    if (masks[c].data[static_cast<std::size_t>(w) * tables_[c].width + u] == 0) return false;
+  }
+  return abstain ? views >= config_.min_views : true;
+}
+
+// Where the hull's surface crosses the edge from an internal vertex a to a
+// vertex b that is not (fraction of the way from a to b). Fast path (outside
+// policy): only the cameras that reject b can end the inside run, and along a
+// 1-voxel edge each camera's silhouette is crossed once, so each of them is
+// bisected on its own in the image, between the two vertices' sub-pixel
+// projections (a voxel edge projects to a few pixels, on which projection and
+// lens distortion are linear to well under a pixel); the crossing is the
+// first camera's. Otherwise (abstain policy, huge images) the 3-D point is
+// bisected against every camera.
+double Carver::edge_crossing(long va, long vb, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                             std::span<const ConstMaskView> masks, std::uint32_t enabled) const {
+  const int steps = config_.surface_steps;
+  bool fast = config_.out_of_image == OutOfImagePolicy::kOutside;
+  for (int c = 0; c < camera_count() && fast; ++c)
+    if (enabled & (1u << c))
+      fast = tables_[c].subpixel[static_cast<std::size_t>(va)][0] != kNoSubpixel &&
+             tables_[c].subpixel[static_cast<std::size_t>(vb)][0] != kNoSubpixel;
+  if (!fast) {
+    double lo = 0, hi = 1;
+    for (int s = 0; s < steps; ++s) {
+      const double mid = 0.5 * (lo + hi);
+      if (inside_point(a + mid * (b - a), masks, enabled)) lo = mid; else hi = mid;
+    }
+    return 0.5 * (lo + hi);
+  }
+  double best_lo = 0, best_hi = 1;
+  for (int c = 0; c < camera_count(); ++c) {
+    if (!(enabled & (1u << c))) continue;
+    const CameraTable& t = tables_[c];
+    const std::int32_t pix_b = t.pixel[static_cast<std::size_t>(vb)];
+    if (pix_b >= 0 && masks[c].data[pix_b] != 0) continue;  // b is inside this silhouette
+    const auto& sa = t.subpixel[static_cast<std::size_t>(va)];
+    const auto& sb = t.subpixel[static_cast<std::size_t>(vb)];
+    const double ax = sa[0], ay = sa[1], dx = sb[0] - ax, dy = sb[1] - ay;
+    const std::uint8_t* mask = masks[c].data;
+    auto inside_at = [&](double f) {
+      const double x = (ax + f * dx) / kSubpixel, y = (ay + f * dy) / kSubpixel;
+      const double u = std::round(x), w = std::round(y);
+      if (u < 0 || w < 0 || u >= t.width || w >= t.height) return false;
+      return mask[static_cast<std::size_t>(w) * t.width + static_cast<std::size_t>(u)] != 0;
+    };
+    // A camera whose silhouette still holds at the best crossing so far
+    // leaves later: it cannot end the inside run first.
+    if (best_hi < 1 && inside_at(best_hi)) continue;
+    double lo = 0, hi = best_hi;
+    for (int s = 0; s < steps; ++s) {
+      const double mid = 0.5 * (lo + hi);
+      if (inside_at(mid)) lo = mid; else hi = mid;
+    }
+    best_lo = lo;
+    best_hi = hi;
+  }
+  return 0.5 * (best_lo + best_hi);
+}
+
+// Each boundary voxel's point: of the crossings of its mixed edges (each
+// bisected surface_steps times), the one nearest their mean. The mean itself
+// (surface nets) lies on a plane but cuts inside a curved surface: on a
+// 5 cm sphere at 35 mm it sat 5.6 mm inside (the crossing: 1.8 mm), and the
+// fit's floor was 0.3-0.4 mm worse with it (docs/fitting.md). The vertex
+// states come from this frame's cache (every output voxel's 8 vertices were
+// evaluated).
+void Carver::surface_points(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out,
+                            CarveStats& stats) {
+  // The 12 edges as vertex-bit pairs (bit dx + 2 dy + 4 dz).
+  static constexpr std::uint8_t kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                                                 {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
+  auto indices = out.indices();
+  auto kinds = out.kinds();
+  auto centers = out.centers();
+  std::span<Eigen::Vector3f> points = out.mutable_points();
+  long edges = 0;
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    points[i] = centers[i];
+    if (kinds[i] != VoxelSet::kBoundaryVoxel) continue;
+    const GridIndex g = indices[i];
+    const std::uint8_t m = voxel_mask(g.x, g.y, g.z);
+    const Eigen::Vector3d corner0 = origin_ + voxel_ * Eigen::Vector3d(g.x, g.y, g.z);
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3d crossing[12];
+    int n = 0;
+    for (const auto& e : kEdges) {
+      const bool in_a = (m >> e[0]) & 1u, in_b = (m >> e[1]) & 1u;
+      if (in_a == in_b) continue;
+      const int a = in_a ? e[0] : e[1], b = in_a ? e[1] : e[0];
+      const Eigen::Vector3d pa = corner0 + voxel_ * Eigen::Vector3d(a & 1, (a >> 1) & 1, (a >> 2) & 1);
+      const Eigen::Vector3d pb = corner0 + voxel_ * Eigen::Vector3d(b & 1, (b >> 1) & 1, (b >> 2) & 1);
+      const long va = vertex_index(g.x + (a & 1), g.y + ((a >> 1) & 1), g.z + ((a >> 2) & 1));
+      const long vb = vertex_index(g.x + (b & 1), g.y + ((b >> 1) & 1), g.z + ((b >> 2) & 1));
+      crossing[n] = pa + edge_crossing(va, vb, pa, pb, masks, enabled) * (pb - pa);
+      sum += crossing[n];
+      ++n;
+    }
+    edges += n;
+    if (n == 0) continue;
+    const Eigen::Vector3d mean = sum / n;
+    int best = 0;
+    for (int k = 1; k < n; ++k)
+      if ((crossing[k] - mean).squaredNorm() < (crossing[best] - mean).squaredNorm()) best = k;
+    points[i] = crossing[best].cast<float>();
+  }
+  stats.surface_edges = edges;
+  out.set_has_surface_points(true);
 }
 
 bool Carver::point_internal(const Eigen::Vector3d& p, std::span<const ConstMaskView> masks, std::uint32_t enabled) const {

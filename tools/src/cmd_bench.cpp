@@ -299,6 +299,7 @@ Status plot_carve(const std::string& path, const std::vector<int>& sizes, const 
 }
 
 std::string g_plot_path;
+int g_surface_steps = 4;  // --surface-steps: bisections per edge for the surface-point timing
 
 int bench_carve(bench::Context& ctx) {
   auto rec = recording(ctx);
@@ -307,7 +308,8 @@ int bench_carve(bench::Context& ctx) {
   const std::vector<int> sizes = ctx.quick ? std::vector<int>{40, 60} : std::vector<int>{25, 30, 35, 40, 45, 50, 55, 60};
   JsonValue carve_ms = JsonValue::new_object(), carve_p99 = JsonValue::new_object(),
             tracking_ms = JsonValue::new_object(), voxels = JsonValue::new_object(),
-            init_ms = JsonValue::new_object(), memory = JsonValue::new_object();
+            init_ms = JsonValue::new_object(), memory = JsonValue::new_object(),
+            surface_ms = JsonValue::new_object();
   std::vector<double> med_blocks, med_tracking;
   std::vector<std::vector<ConstMaskView>> views(r.truth.size());
   for (std::size_t f = 0; f < r.truth.size(); ++f)
@@ -324,10 +326,22 @@ int bench_carve(bench::Context& ctx) {
     const double init = init_sw.elapsed_ms();
     VoxelSet out;
     if (auto st = out.init(carver.recommended_capacity()); !st) return input_error(st.error().text());
-    std::vector<double> ms_b, ms_t;
+    // Sub-voxel surface points (CarveConfig::surface_steps), timed frame by
+    // frame beside the plain carve at the sizes the eval and the box use.
+    const bool with_surface = mm == 35 || mm == 40;
+    Carver surface_carver;
+    VoxelSet surface_out;
+    if (with_surface) {
+      CarveConfig sc = cc;
+      sc.surface_steps = g_surface_steps;
+      if (auto st = surface_carver.init(r.rig, sc); !st) return input_error(st.error().text());
+      if (auto st = surface_out.init(surface_carver.recommended_capacity()); !st) return input_error(st.error().text());
+    }
+    std::vector<double> ms_b, ms_t, ms_s;
     ms_b.reserve(ctx.frames);
     ms_t.reserve(ctx.frames);
-    double nvox = 0;
+    ms_s.reserve(ctx.frames);
+    double nvox = 0, nedges = 0;
     alloc::Scope scope;
     for (int f = 0; f < ctx.frames; ++f) {
       const auto& v = views[f % views.size()];
@@ -335,6 +349,14 @@ int bench_carve(bench::Context& ctx) {
       if (auto st = carver.carve_with(CarveAlgorithm::kBlocks, v, enabled, out); !st) return input_error(st.error().text());
       ms_b.push_back(sw.elapsed_ms());
       nvox += static_cast<double>(out.size());
+      if (with_surface) {
+        CarveStats cs;
+        bench::Stopwatch ssw;
+        if (auto st = surface_carver.carve_with(CarveAlgorithm::kBlocks, v, enabled, surface_out, &cs); !st)
+          return input_error(st.error().text());
+        ms_s.push_back(ssw.elapsed_ms());
+        nedges += static_cast<double>(cs.surface_edges);
+      }
     }
     const int tframes = std::max(1, ctx.frames / 4);
     for (int f = 0; f < tframes; ++f) {
@@ -350,6 +372,15 @@ int bench_carve(bench::Context& ctx) {
     ctx.print("carve " + std::to_string(mm) + " mm, blocks", sb);
     ctx.print("carve " + std::to_string(mm) + " mm, boundary tracking", st);
     const std::string key = std::to_string(mm);
+    if (with_surface) {
+      const auto ss = bench::summarize(ms_s);
+      ctx.print("carve " + std::to_string(mm) + " mm, blocks + surface points (" + std::to_string(g_surface_steps) +
+                    " steps)",
+                ss);
+      std::printf("    %.0f mixed edges bisected per frame; surface points / plain carve %.2f (medians, same frames)\n",
+                  nedges / ctx.frames, ss.median_ms / std::max(1e-9, sb.median_ms));
+      surface_ms.set(key, ss.median_ms);
+    }
     carve_ms.set(key, sb.median_ms);
     carve_p99.set(key, sb.p99_ms);
     tracking_ms.set(key, st.median_ms);
@@ -364,6 +395,8 @@ int bench_carve(bench::Context& ctx) {
   ctx.json.set("carve_ms", std::move(carve_ms));
   ctx.json.set("carve_p99_ms", std::move(carve_p99));
   ctx.json.set("carve_tracking_ms", std::move(tracking_ms));
+  ctx.json.set("carve_surface_ms", std::move(surface_ms));
+  ctx.json.set("carve_surface_steps", static_cast<double>(g_surface_steps));
   ctx.json.set("carve_boundary_voxels", std::move(voxels));
   ctx.json.set("carve_init_ms", std::move(init_ms));
   ctx.json.set("carve_memory_mib", std::move(memory));
@@ -385,6 +418,7 @@ int run_bench(Args& args) {
   if (args.help_requested()) {
     std::printf(
         "usage: hullcap bench [--json OUT] [--frames N] [--stage NAME[,NAME]] [--quick] [--plot OUT.png]\n"
+        "                    [--surface-steps N]  (carve: bisections per edge of the surface-point timing, 4)\n"
         "Per-stage time per frame (median, p99 over N frames, default 200) on one core\n"
         "for the paper rig (5 cameras, 640 x 480). --plot draws carve time vs voxel size.\n"
         "stages:\n");
@@ -395,6 +429,7 @@ int run_bench(Args& args) {
   const auto plot_out = args.value("plot");
   const auto only = args.value("stage");
   const bool quick = args.flag("quick");
+  g_surface_steps = static_cast<int>(args.integer("surface-steps", 1, 12).value_or(4));
   const int frames = static_cast<int>(args.integer("frames", 1, 100000).value_or(quick ? 10 : 200));
   if (!args.finish()) return usage_error(args, args.error());
   std::vector<std::string> wanted;

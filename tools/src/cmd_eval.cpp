@@ -31,6 +31,8 @@ const char* kUsage =
     "                    [--noise SHARE] [--drop-camera C --drop-start F --drop-frames N]\n"
     "                    [--induce-loss FRAME] [--learn-frames N] [--no-silhouettes]\n"
     "                    [--json OUT] [--csv OUT] [--dof-csv OUT] [--plot OUT.png] [--start-at-truth]\n"
+    "                    [--surface-steps N]  (sub-voxel surface points, N bisections per edge:\n"
+    "                                          default 4 in full mode, 0 (voxel centres) in obe mode)\n"
     "       hullcap eval --paper-tables [--out DIR] [--input images|masks] [--quick]\n";
 
 struct PaperRow {
@@ -116,6 +118,7 @@ int run_single(Args& args) {
   const auto csv_out = args.value("csv");
   const auto dof_csv_out = args.value("dof-csv");
   const bool start_at_truth = args.flag("start-at-truth");
+  const int surface_steps = static_cast<int>(args.integer("surface-steps", 0, 12).value_or(-1));
   const auto plot_out = args.value("plot");
   const bool no_silhouettes = args.flag("no-silhouettes");
   if (!args.finish()) return usage_error(args, args.error());
@@ -162,6 +165,7 @@ int run_single(Args& args) {
   run.drop_frames = drop_frames;
   run.induce_loss_frame = induce;
   run.start_at_truth = start_at_truth;
+  run.surface_steps = surface_steps;
   ProgressBar fit_bar("eval: carve + fit", static_cast<long>(seq->truth.size()));
   auto result = eval::run_fit(*rig, *seq, run, &fit_bar);
   fit_bar.finish();

@@ -212,10 +212,9 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   const int cams = static_cast<int>(seq.masks[0].size());
   CarveConfig cc;
   cc.voxel_size_m = options.voxel_m;
-  Carver carver;
-  if (auto st = carver.init(rig, cc); !st) return st.error();
-  VoxelSet voxels;
-  if (auto st = voxels.init(carver.recommended_capacity()); !st) return st.error();
+  cc.surface_steps = options.surface_steps >= 0 ? options.surface_steps
+                     : options.mode == fit::FitMode::kFull ? kDefaultFullSurfaceSteps
+                                                            : 0;
   fit::FitConfig fc = options.fit_config;
   fc.mode = options.mode;
   if (const char* tweak = std::getenv("HULLCAP_FIT_TWEAK")) {
@@ -231,6 +230,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         const std::string key = item.substr(0, eq);
         const double v = std::atof(item.c_str() + eq + 1);
         if (key == "inside_weight") fc.inside_weight = v;
+        else if (key == "surface_steps") cc.surface_steps = static_cast<int>(v);  // the carver's, not FitConfig's
         else if (key == "mesh_inside_weight") fc.mesh_inside_weight = v;
         else if (key.rfind("silhouette_scale_", 0) == 0 && body::segment_index(key.substr(17)) >= 0)
           fc.silhouette_segment_scale[body::segment_index(key.substr(17))] = v;
@@ -291,6 +291,13 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       pos = end + 1;
     }
   }
+  // After the tweaks (they may switch the points on or off, or set the
+  // mesh-stage pair themselves: use_surface_points() fills unset fields only).
+  if (cc.surface_steps > 0) fit::use_surface_points(fc);
+  Carver carver;
+  if (auto st = carver.init(rig, cc); !st) return st.error();
+  VoxelSet voxels;
+  if (auto st = voxels.init(carver.recommended_capacity()); !st) return st.error();
   fit::PostureTracker tracker;
   if (auto st = tracker.init(seq.shape, fc); !st) return st.error();
   const bool use_silhouettes = options.silhouettes && !std::getenv("HULLCAP_EVAL_NO_SILHOUETTES");
@@ -381,7 +388,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     fit::FitReport report;
     auto t1 = Clock::now();
     fit::FitInput input;
-    input.voxels = voxels.centers();
+    input.voxels = voxels.points();
     if (use_silhouettes) input.masks = views;
     input.cameras = enabled;
     const double cpu0 = thread_cpu_ms();
@@ -403,12 +410,12 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       ++segment_vertices[mesh.vertex_segment[i]];
     }
     if (const char* dump = std::getenv("HULLCAP_EVAL_DUMP")) {
-      // Developer aid: voxel centres and the true pose of every frame.
+      // Developer aid: the fitted points (voxel centres or surface points) and the true pose of every frame.
       std::string bytes;
       const int count = static_cast<int>(voxels.size());
       bytes.append(reinterpret_cast<const char*>(&count), sizeof count);
       bytes.append(reinterpret_cast<const char*>(seq.truth[f].data()), sizeof(double) * body::kDofs);
-      bytes.append(reinterpret_cast<const char*>(voxels.centers().data()), sizeof(Eigen::Vector3f) * count);
+      bytes.append(reinterpret_cast<const char*>(voxels.points().data()), sizeof(Eigen::Vector3f) * count);
       (void)hal::write_file_atomic(std::string(dump) + "/" + seq.name + "_" + std::to_string(f) + ".bin", bytes);
     }
     FrameResult fr;
@@ -441,7 +448,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     {
       fit::FitReport truth_report;
       const auto stage = options.mode == fit::FitMode::kFull ? fit::PoseFitter::Stage::kMesh : fit::PoseFitter::Stage::kObe;
-      tracker.fitter().evaluate(stage, voxels.centers(), seq.truth[f], truth_report);
+      tracker.fitter().evaluate(stage, voxels.points(), seq.truth[f], truth_report);
       fr.truth_rms_mm = 1000.0 * truth_report.rms_m;
       fr.truth_coverage = truth_report.coverage;
       fr.truth_cost = truth_report.cost;
@@ -469,13 +476,13 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         body::Pose q = seq.truth[f], q_out;
         fit::FitReport rep;
         for (int k = 0; k < n; ++k) {
-          if (auto st = tracker.fitter().fit(voxels.centers(), q, q_out, rep); !st) return st.error();
+          if (auto st = tracker.fitter().fit(voxels.points(), q, q_out, rep); !st) return st.error();
           q = q_out;
         }
         body::Pose t = pose, t_out;
         fit::FitReport trep;
         for (int k = 0; k < n; ++k) {
-          if (auto st = tracker.fitter().fit(voxels.centers(), t, t_out, trep); !st) return st.error();
+          if (auto st = tracker.fitter().fit(voxels.points(), t, t_out, trep); !st) return st.error();
           t = t_out;
         }
         std::fprintf(stderr, "frame %d: tracked %.1f mm D %.4f | truth D %.4f | from truth %.1f mm D %.4f | from tracked %.1f mm D %.4f |", f,
@@ -495,11 +502,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         {
           const auto stage = options.mode == fit::FitMode::kFull ? fit::PoseFitter::Stage::kMesh : fit::PoseFitter::Stage::kObe;
           auto& fitter = tracker.fitter();
-          const double dt = fitter.cost(stage, voxels.centers(), seq.truth[f]), dp = fitter.cost(stage, voxels.centers(), pose),
-                       dq = fitter.cost(stage, voxels.centers(), q);
+          const double dt = fitter.cost(stage, voxels.points(), seq.truth[f]), dp = fitter.cost(stage, voxels.points(), pose),
+                       dq = fitter.cost(stage, voxels.points(), q);
           fitter.clear_silhouettes();
-          const double vt = fitter.cost(stage, voxels.centers(), seq.truth[f]), vp = fitter.cost(stage, voxels.centers(), pose),
-                       vq = fitter.cost(stage, voxels.centers(), q);
+          const double vt = fitter.cost(stage, voxels.points(), seq.truth[f]), vp = fitter.cost(stage, voxels.points(), pose),
+                       vq = fitter.cost(stage, voxels.points(), q);
           if (use_silhouettes) fitter.set_silhouettes(views, enabled);
           std::fprintf(stderr, " vox/ray truth %.3f/%.3f tracked %.3f/%.3f fromtruth %.3f/%.3f |", vt, dt - vt, vp, dp - vp, vq, dq - vq);
         }

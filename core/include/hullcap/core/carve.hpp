@@ -37,11 +37,24 @@
 // camera does not vote; a point must still be seen by >= min_views enabled
 // cameras). Any subset of >= 2 cameras can be enabled per frame.
 //
+// Sub-voxel surface points (CarveConfig::surface_steps > 0, default off):
+// a boundary voxel's centre lies anywhere within half a voxel diagonal of the
+// hull's surface, and on a limb of a voxel's radius more of the shell lies
+// outside than inside (a bias the fit pays for). With surface_steps = N every
+// mixed edge of a boundary voxel (one vertex internal, one not) is bisected
+// N times against every enabled mask (in the image, between the vertices'
+// sub-pixel projections), and the voxel's point is the crossing nearest the
+// mean of its edges' crossings: a point of the hull's surface, central in the
+// voxel. VoxelSet::points() gives them (centres for internal voxels,
+// and everything when off); centers() keeps the grid centres. Fixed memory:
+// the points live in the VoxelSet; nothing is allocated per frame.
+//
 // Parts: output voxels are grouped into connected parts (face neighbours
 // sharing an internal vertex); parts are sorted by size, largest first;
 // phantom volumes show up as extra parts.
 
 #include <Eigen/Core>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -71,6 +84,9 @@ struct CarveConfig {
   int block_voxels = 8;           // kBlocks / seeding block edge, voxels
   std::size_t memory_budget_bytes = std::size_t{256} << 20;  // tables + scratch
   std::size_t max_voxels = 262144;  // capacity of parts labelling / tracking queue
+  // Sub-voxel surface points: bisection steps per mixed edge (0: off, 1..12;
+  // 4: 1/16 of a voxel). docs/silhouettes-carving.md, "Sub-voxel surface points".
+  int surface_steps = 0;
 };
 
 // A read-only view of a mask (Image<uint8_t>::view() gives a writable one).
@@ -94,6 +110,12 @@ class VoxelSet {
   bool overflowed() const { return overflowed_; }  // voxels were dropped (capacity)
 
   std::span<const Eigen::Vector3f> centers() const { return {centers_.data(), count_}; }
+  // The points to fit: the sub-voxel surface points when the carver computed
+  // them (CarveConfig::surface_steps > 0), else the centres.
+  std::span<const Eigen::Vector3f> points() const {
+    return has_surface_points_ ? std::span<const Eigen::Vector3f>{points_.data(), count_} : centers();
+  }
+  bool has_surface_points() const { return has_surface_points_; }
   std::span<const GridIndex> indices() const { return {indices_.data(), count_}; }
   std::span<const std::uint8_t> kinds() const { return {kinds_.data(), count_}; }
   std::span<const std::uint16_t> parts() const { return {parts_.data(), count_}; }  // part of each voxel
@@ -108,9 +130,12 @@ class VoxelSet {
   std::vector<std::uint16_t>& mutable_parts() { return parts_; }
   std::vector<std::int32_t>& mutable_part_sizes() { return part_sizes_; }
   void set_part_count(int n) { part_count_ = n; }
+  std::span<Eigen::Vector3f> mutable_points() { return {points_.data(), count_}; }
+  void set_has_surface_points(bool on) { has_surface_points_ = on; }
 
  private:
   std::vector<Eigen::Vector3f> centers_;
+  std::vector<Eigen::Vector3f> points_;  // surface points (surface_steps > 0)
   std::vector<GridIndex> indices_;
   std::vector<std::uint8_t> kinds_;
   std::vector<std::uint16_t> parts_;
@@ -120,6 +145,7 @@ class VoxelSet {
   int boundary_count_ = 0;
   int internal_count_ = 0;
   bool overflowed_ = false;
+  bool has_surface_points_ = false;
 };
 
 // What carve() did (for benchmarks and diagnostics).
@@ -130,6 +156,7 @@ struct CarveStats {
   int boundary_voxels = 0;
   int internal_voxels = 0;
   int parts = 0;
+  long surface_edges = 0;        // mixed edges bisected (surface_steps > 0)
 };
 
 class Carver {
@@ -175,6 +202,9 @@ class Carver {
     int width = 0, height = 0;
     int tiles_x = 0, tiles_y = 0;
     std::vector<std::int32_t> pixel;  // per vertex: y * width + x, or -1 outside the image
+    // surface_steps > 0: per vertex the projection in 1/16 pixel (x, y), or
+    // kNoSubpixel when it is not in [-2047, 2047] px.
+    std::vector<std::array<std::int16_t, 2>> subpixel;
     // Per frame: summed-area tables of tiles with any / all foreground.
     std::vector<std::int32_t> any_sat, all_sat;
   };
@@ -198,12 +228,17 @@ class Carver {
   void carve_tracking(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
   void carve_brute(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
   void label_parts(VoxelSet& out);
+  void surface_points(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
+  bool inside_point(const Eigen::Vector3d& p_world, std::span<const ConstMaskView> masks, std::uint32_t enabled) const;
+  double edge_crossing(long inside_vertex, long outside_vertex, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                       std::span<const ConstMaskView> masks, std::uint32_t enabled) const;
   long vertex_index(int x, int y, int z) const { return (static_cast<long>(z) * (ny_ + 1) + y) * (nx_ + 1) + x; }
   long voxel_index(int x, int y, int z) const { return (static_cast<long>(z) * ny_ + y) * nx_ + x; }
   std::uint8_t voxel_mask(int x, int y, int z) const;  // 8 bits from the vertex cache
 
   CarveConfig config_{};
   std::vector<Camera> cameras_;
+  std::vector<Eigen::Matrix<double, 3, 4>> camera_T_world_;  // per camera (surface points)
   std::vector<CameraTable> tables_;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
   double voxel_ = 0;

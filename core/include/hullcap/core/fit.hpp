@@ -250,6 +250,20 @@ struct FitConfig {
 };
 
 // Constants of the silhouette term's capacity.
+// The mesh stage's settings for sub-voxel surface points (the voxels given
+// to the fit are VoxelSet::points() with CarveConfig::surface_steps > 0):
+// the points lie on the hull's surface instead of anywhere within half a
+// voxel of it, so the mesh stage can take a narrower robust scale and weigh
+// inside and outside alike (with the centres the same pair lost the cartwheel
+// and the 4-camera runs). Sets mesh_inside_weight and mesh_robust_scale_m
+// where they are unset (0). docs/fitting.md, "Sub-voxel surface points".
+inline constexpr double kSurfacePointMeshInsideWeight = 1.0;
+inline constexpr double kSurfacePointMeshRobustScale = 0.02;
+inline void use_surface_points(FitConfig& config) {
+  if (config.mesh_inside_weight == 0.0) config.mesh_inside_weight = kSurfacePointMeshInsideWeight;
+  if (config.mesh_robust_scale_m == 0.0) config.mesh_robust_scale_m = kSurfacePointMeshRobustScale;
+}
+
 inline constexpr int kMaxFitCameras = 16;
 
 // One frame's input: the voxel centres and, optionally, the silhouettes.
