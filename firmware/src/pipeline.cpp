@@ -190,6 +190,8 @@ fit::FitConfig box_fit_config(const PipelineConfig& config, int max_voxels) {
   // loop point; a person turns round): without it the box lost the person
   // once per pass of the walk (docs/firmware.md, fourth session).
   fc.retry_overshoot = 0.5;
+  // Full mode fits the carver's sub-voxel surface points (Pipeline::init).
+  if (fc.mode == fit::FitMode::kFull) fit::use_surface_points(fc);
   return fc;
 }
 
@@ -250,6 +252,9 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   // Stages, sized once.
   CarveConfig cc;
   cc.voxel_size_m = config.voxel_mm / 1000.0;
+  // Sub-voxel surface points in full mode only: there they lower the error
+  // (docs/fitting.md, sixth session); carving costs about 1 ms more at 40 mm.
+  cc.surface_steps = config.fit_mode == fit::FitMode::kFull ? kFullModeSurfaceSteps : 0;
   if (auto st = carver_.init(rig_, cc); !st.ok()) return fail(st.error());
   if (auto st = voxels_.init(carver_.recommended_capacity()); !st.ok()) return fail(st.error());
   const fit::FitConfig fc = box_fit_config(config, int(std::min<std::size_t>(carver_.recommended_capacity(), 65536)));
@@ -863,7 +868,7 @@ void Pipeline::process_set(const FrameSet& set) {
     t_carve = hal::monotonic_ns();
     if (carved.ok() && voxels_.size() > 0) {
       fit::FitInput input;
-      input.voxels = voxels_.centers();
+      input.voxels = voxels_.points();  // the centres, or the surface points (full mode)
       if (config_.fit_silhouettes) {
         input.masks = std::span<const ConstMaskView>(mask_views_.data(), std::size_t(camera_count_));
         input.cameras = usable;

@@ -218,6 +218,7 @@ struct OfflineChain {
   OfflineChain(const sim::VirtualFeed& f, const fw::PipelineConfig& c) : feed(f), cfg(c), cams(f.camera_count()) {
     CarveConfig cc;
     cc.voxel_size_m = cfg.voxel_mm / 1000.0;
+    cc.surface_steps = cfg.fit_mode == fit::FitMode::kFull ? kFullModeSurfaceSteps : 0;
     REQUIRE(carver.init(feed.rig(), cc).ok());
     REQUIRE(voxels.init(carver.recommended_capacity()).ok());
     const fit::FitConfig fc = fw::box_fit_config(cfg, int(std::min<std::size_t>(carver.recommended_capacity(), 65536)));
@@ -259,7 +260,7 @@ struct OfflineChain {
       return false;
     fit::FitReport report;
     fit::FitInput input;
-    input.voxels = voxels.centers();
+    input.voxels = voxels.points();
     if (cfg.fit_silhouettes) {
       input.masks = std::span<const ConstMaskView>(views.data(), views.size());
       input.cameras = usable;

@@ -213,7 +213,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   CarveConfig cc;
   cc.voxel_size_m = options.voxel_m;
   cc.surface_steps = options.surface_steps >= 0 ? options.surface_steps
-                     : options.mode == fit::FitMode::kFull ? kDefaultFullSurfaceSteps
+                     : options.mode == fit::FitMode::kFull ? kFullModeSurfaceSteps
                                                             : 0;
   fit::FitConfig fc = options.fit_config;
   fc.mode = options.mode;

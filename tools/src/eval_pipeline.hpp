@@ -48,10 +48,6 @@ struct RenderedSequence {
 Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthMotion& motion,
                                          const RenderOptions& options, ProgressBar* progress);
 
-// Bisections per mixed edge for the sub-voxel surface points in full mode
-// (docs/fitting.md, "Sub-voxel surface points, sixth session").
-inline constexpr int kDefaultFullSurfaceSteps = 4;
-
 struct RunOptions {
   double voxel_m = 0.035;
   fit::FitMode mode = fit::FitMode::kFull;
@@ -76,7 +72,7 @@ struct RunOptions {
   // not accumulated drift or a wrong basin.
   bool start_at_truth = false;
   // Sub-voxel surface points for the fit (CarveConfig::surface_steps; 0:
-  // the voxel centres; -1: the default of the mode, kDefaultFullSurfaceSteps in
+  // the voxel centres; -1: the default of the mode, kFullModeSurfaceSteps (carve.hpp) in
   // full mode, off in obe mode). With surface points the fit's mesh stage
   // takes fit::use_surface_points(). HULLCAP_FIT_TWEAK's surface_steps
   // overrides both modes.

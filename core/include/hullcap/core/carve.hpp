@@ -74,6 +74,11 @@ enum class VoxelOutput : std::uint8_t {
   kBoundaryAndInternal,  // every voxel with an internal vertex (boundary + internal)
 };
 
+// surface_steps of the full mode in the eval and the box (the mesh stage
+// with fit::use_surface_points()); the OBE mode keeps the centres
+// (docs/fitting.md, "Sub-voxel surface points, sixth session").
+inline constexpr int kFullModeSurfaceSteps = 4;
+
 struct CarveConfig {
   Box3 volume;                    // empty (min == max): the rig's active volume
   double voxel_size_m = 0.040;    // 0.025 .. 0.060 typical; 0.005 .. 0.5 accepted
