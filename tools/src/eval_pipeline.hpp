@@ -71,6 +71,12 @@ struct RunOptions {
   // the truth: what is left is the objective's own pull away from the truth,
   // not accumulated drift or a wrong basin.
   bool start_at_truth = false;
+  // Sub-voxel surface points for the fit (CarveConfig::surface_steps; 0:
+  // the voxel centres; -1: the default of the mode, kFullModeSurfaceSteps (carve.hpp) in
+  // full mode, off in obe mode). With surface points the fit's mesh stage
+  // takes fit::use_surface_points(). HULLCAP_FIT_TWEAK's surface_steps
+  // overrides both modes.
+  int surface_steps = -1;
 };
 
 // Per-DOF errors over the frames of a run, fit minus truth: angles wrapped
