@@ -280,7 +280,6 @@ struct FitConfig {
   double silhouette_mesh_weight = 64.0;
 };
 
-// Constants of the silhouette term's capacity.
 // The mesh stage's settings for sub-voxel surface points (the voxels given
 // to the fit are VoxelSet::points() with CarveConfig::surface_steps > 0):
 // the points lie on the hull's surface instead of anywhere within half a
@@ -295,6 +294,7 @@ inline void use_surface_points(FitConfig& config) {
   if (config.mesh_robust_scale_m == 0.0) config.mesh_robust_scale_m = kSurfacePointMeshRobustScale;
 }
 
+// Constants of the silhouette term's capacity.
 inline constexpr int kMaxFitCameras = 16;
 
 // One frame's input: the voxel centres and, optionally, the silhouettes.
