@@ -144,6 +144,11 @@ struct FitConfig {
   int arm_reseed_iterations = 4;
   bool arm_reseed_alternate = false;     // one arm per frame, in turn
   double arm_reseed_skip_rad = 0.3;      // skip an arm whose DOFs are all this close to the restart
+  // ... in full mode (its mesh stage has the time: 20 ms per frame): a
+  // walking arm hangs near the restart, and on the linear walk a left arm
+  // stuck within 0.3 rad of it dragged the pelvis 73 mm off (frames 27-28,
+  // D 2.2 x the truth's). docs/fitting.md, "Coordinator, sixth session".
+  double full_mode_arm_reseed_skip_rad = 0.1;
   double arm_reseed_margin = 0.02;        // the restart must lower D by this fraction (docs/fitting.md)
   // ... and when the lowest arm restart lowered D (fitted alone) by more
   // than arm_reseed_refit_margin, a whole-body fit from it (the rest of the
