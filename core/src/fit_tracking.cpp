@@ -793,7 +793,8 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
     double away = 0;
     for (int k : arm) away = std::max(away, std::abs(std::remainder(out[k] - q[k], 2 * kPi)));
     if (away < (cfg.mode == FitMode::kFull ? cfg.full_mode_arm_reseed_skip_rad : cfg.arm_reseed_skip_rad)) continue;
-    it += fitter_.fit_stage(stage, voxels, q, cfg.arm_reseed_iterations, &mask);
+    const int iterations = cfg.mode == FitMode::kFull ? cfg.full_mode_arm_reseed_iterations : cfg.arm_reseed_iterations;
+    it += fitter_.fit_stage(stage, voxels, q, iterations, &mask);
     // D at q as the fit left it (what cost() would recompute).
     double c = fitter_.last_stage_cost();
     if (!std::isfinite(c)) c = fitter_.cost(stage, voxels, q);

@@ -41,3 +41,32 @@ TEST_CASE("full mode re-seeds an arm stuck near its hanging restart (the linear 
   CHECK(worst[0] > 25);
   CHECK(worst[1] < 20);
 }
+
+TEST_CASE("full mode fits a restarted arm 6 iterations (the circular walk's frames 34-36)") {
+  // `hullcap eval --sequence circular_walk --voxel-mm 35 --mode full`: on
+  // frames 34-36 the right arm swung into a wrong place (hand 76-180 mm off,
+  // frame error up to 26.8 mm) at a D within 5 % of the truth's; the arm's
+  // restart fitted for 4 iterations did not get back under the 2 % margin,
+  // for 6 it does (measured 2026-12-12: the sequence's max 26.8 -> 13 mm).
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_benchmark_sequence("circular_walk", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  motion->poses.resize(38);
+  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  REQUIRE(seq);
+  double worst[2] = {0, 0};
+  for (int longer = 0; longer < 2; ++longer) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    if (!longer) run.fit_config.full_mode_arm_reseed_iterations = 4;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    REQUIRE(result->frames.size() == 38);
+    for (int f = 30; f < 38; ++f) worst[longer] = std::max(worst[longer], result->frames[std::size_t(f)].error_mm);
+  }
+  INFO("worst error on frames 30-37: " << worst[0] << " mm with 4 iterations, " << worst[1] << " mm with 6");
+  CHECK(worst[0] > 25);
+  CHECK(worst[1] < 18);
+}

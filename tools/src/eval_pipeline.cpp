@@ -257,6 +257,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "arm_reseed_alternate") fc.arm_reseed_alternate = v != 0;
         else if (key == "arm_reseed_skip_rad") fc.arm_reseed_skip_rad = v;
         else if (key == "full_mode_arm_reseed_skip_rad") fc.full_mode_arm_reseed_skip_rad = v;
+        else if (key == "full_mode_arm_reseed_iterations") fc.full_mode_arm_reseed_iterations = static_cast<int>(v);
         else if (key == "mesh_table_margin_m") fc.mesh_table_margin_m = v;
         else if (key == "silhouette_weight") fc.silhouette_weight = v;
         else if (key == "silhouette_grid_px") fc.silhouette_grid_px = static_cast<int>(v);

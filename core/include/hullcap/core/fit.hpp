@@ -149,6 +149,9 @@ struct FitConfig {
   // stuck within 0.3 rad of it dragged the pelvis 73 mm off (frames 27-28,
   // D 2.2 x the truth's). docs/fitting.md, "Coordinator, sixth session".
   double full_mode_arm_reseed_skip_rad = 0.1;
+  // ... and fits a restarted arm this long in full mode (arm_reseed_iterations
+  // 0 still turns the re-seed off in both modes).
+  int full_mode_arm_reseed_iterations = 6;
   double arm_reseed_margin = 0.02;        // the restart must lower D by this fraction (docs/fitting.md)
   // ... and when the lowest arm restart lowered D (fitted alone) by more
   // than arm_reseed_refit_margin, a whole-body fit from it (the rest of the
