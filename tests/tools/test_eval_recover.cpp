@@ -53,6 +53,11 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
   // it to the end of the window. Searching again while D stays above twice
   // the good frames' median (FitConfig::reinit_suspect_cost_ratio) finds it
   // on frame 28, as a loss detected there would (measured: never -> 3).
+  // The window is run with the fifth session's objective (ellipsoid rays,
+  // voxel centres, the obe mode's arm re-seed): with the sixth session's
+  // full-mode objective the search finds the right pose on frame 25 with or
+  // without searching again (measured 2026-12-12, 21:33 UTC), so the case
+  // that needs the rule no longer arises there.
   auto rig = hal::load_rig_file(hal::default_rig_path());
   REQUIRE(rig);
   auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30);
@@ -66,6 +71,10 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
     run.voxel_m = 0.035;
     run.mode = fit::FitMode::kFull;
     run.induce_loss_frame = 25;
+    run.surface_steps = 0;
+    run.fit_config.silhouette_mesh_rays = false;
+    run.fit_config.full_mode_arm_reseed_skip_rad = run.fit_config.arm_reseed_skip_rad;
+    run.fit_config.full_mode_arm_reseed_iterations = run.fit_config.arm_reseed_iterations;
     if (!again) run.fit_config.reinit_suspect_cost_ratio = 0;
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);
