@@ -513,6 +513,7 @@ void Pipeline::capture_loop() {
       continue;
     }
     bool any = false;
+    bool camera_changed = false;  // publish the status now (below), not up to 100 ms later
     int pollable = 0, streaming = 0, ended = 0;
     for (int k = 0; k < camera_count_; ++k) {
       auto& cam = *cameras_[std::size_t(k)];
@@ -575,6 +576,7 @@ void Pipeline::capture_loop() {
       if (now_state != camera_state_[ki].load()) {
         camera_state_[ki] = now_state;
         camera_event_pending_[ki] = true;
+        camera_changed = true;
       }
       if (now_state == hal::CameraState::kStreaming) {
         ++streaming;
@@ -597,7 +599,10 @@ void Pipeline::capture_loop() {
       signal_sets_ready();
       notified = published;
     }
-    if (now - last_status_ns > 100'000'000) {
+    // A camera's state change is published at once: a technician who reads
+    // "streaming again" in the log and asks for the status must see the
+    // reconnect counted (the periodic copy lagged it by up to 100 ms).
+    if (camera_changed || now - last_status_ns > 100'000'000) {
       last_status_ns = now;
       const GrouperStats& gs = grouper_.stats();
       std::lock_guard<std::mutex> lock(status_mutex_);
