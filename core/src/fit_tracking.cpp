@@ -52,6 +52,10 @@ constexpr double kPi = std::numbers::pi;
 
 namespace {
 
+// D per residual of a fit (voxels and rays): comparable across frames with
+// different voxel and ray counts.
+double cost_per_residual(const FitReport& r) { return r.cost / std::max(1, r.voxels_used + r.silhouette_rays); }
+
 enum SearchPhase : std::uint8_t { kPhaseSeed, kPhaseScreen, kPhaseRefine, kPhaseLimbs, kPhaseRobust, kPhaseDone };
 constexpr int kLegConfigs = 3;
 constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
@@ -430,7 +434,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     set_mode(true, true);
     FitReport r;
     evaluate_built(final_stage, voxels, q, r);
-    per_residual = r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
+    per_residual = cost_per_residual(r);
     return !r.lost && (max_cost_per_residual <= 0 || per_residual <= max_cost_per_residual);
   };
 
@@ -767,7 +771,10 @@ Status PoseFitter::initialize(std::span<const Eigen::Vector3f> voxels, Pose& out
 
 void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
   const FitConfig& cfg = fitter_.config();
-  const Stage stage = cfg.mode == FitMode::kFull ? Stage::kMesh : Stage::kObe;
+  const bool full = cfg.mode == FitMode::kFull;
+  const Stage stage = full ? Stage::kMesh : Stage::kObe;
+  const double skip_rad = full ? cfg.full_mode_arm_reseed_skip_rad : cfg.arm_reseed_skip_rad;
+  const int iterations = full ? cfg.full_mode_arm_reseed_iterations : cfg.arm_reseed_iterations;
   const auto& arms = kArmDofs;
   const double warm_cost = report.cost;
   double best = report.cost;
@@ -792,8 +799,7 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
     // An arm already near the restart would only converge to the same place.
     double away = 0;
     for (int k : arm) away = std::max(away, std::abs(std::remainder(out[k] - q[k], 2 * kPi)));
-    if (away < (cfg.mode == FitMode::kFull ? cfg.full_mode_arm_reseed_skip_rad : cfg.arm_reseed_skip_rad)) continue;
-    const int iterations = cfg.mode == FitMode::kFull ? cfg.full_mode_arm_reseed_iterations : cfg.arm_reseed_iterations;
+    if (away < skip_rad) continue;
     it += fitter_.fit_stage(stage, voxels, q, iterations, &mask);
     // D at q as the fit left it (what cost() would recompute).
     double c = fitter_.last_stage_cost();
@@ -989,7 +995,7 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
     // one-frame search (fall_back).
     frozen_ = false;
     use_live_silhouettes();
-    const double result_cost = report.cost / std::max(1, report.voxels_used + report.silhouette_rays);
+    const double result_cost = cost_per_residual(report);
     const int spent = report.iterations;
     fitter_.search_begin(search_, nullptr);
     search_.seed = candidate;
@@ -1078,9 +1084,6 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       start += cfg.prediction_gain * (std::min(pending_step_, kMaxPredictedFrames) / previous_step_) * velocity;
     }
     if (auto st = fitter_.fit(voxels, start, out, report); !st) return st;
-    const auto cost_per_residual = [](const FitReport& r) {
-      return r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
-    };
     const bool cost_jumped = cfg.retry_cost_ratio > 0 && previous_cost_per_residual_ > 0 &&
                              cost_per_residual(report) > cfg.retry_cost_ratio * previous_cost_per_residual_;
     // The fit pulled the root back against the predicted step: the motion
@@ -1142,15 +1145,12 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       have_previous_ = true;
       return {};
     }
-    const auto cost_per_residual_of = [](const FitReport& r) {
-      return r.cost / std::max(1, r.voxels_used + r.silhouette_rays);
-    };
     // The pose a re-initialisation left costs far more than the frames before
     // the loss did: search again (a body turned round passes the loss test).
     bool suspect = false;
     if (budget == 0 && !report.lost && suspect_frames_left_ > 0) {
       --suspect_frames_left_;
-      suspect = cost_per_residual_of(report) > cfg.reinit_suspect_cost_ratio * suspect_reference_;
+      suspect = cost_per_residual(report) > cfg.reinit_suspect_cost_ratio * suspect_reference_;
       if (!suspect) suspect_frames_left_ = 0;
     }
     if (report.lost || suspect) {
@@ -1171,7 +1171,7 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       report.iterations = it;
       report.initialized = true;
       report.lost = true;  // a loss was detected on this frame
-      if (suspect_frames_left_ > 0 && cost_per_residual_of(report) <= cfg.reinit_suspect_cost_ratio * suspect_reference_)
+      if (suspect_frames_left_ > 0 && cost_per_residual(report) <= cfg.reinit_suspect_cost_ratio * suspect_reference_)
         suspect_frames_left_ = 0;  // this one costs what the frames before the loss did
       have_velocity_ = false;
       before_previous_ = out;
@@ -1182,7 +1182,7 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
   }
   before_previous_ = have_previous_ ? previous_ : out;
   have_velocity_ = have_previous_;
-  previous_cost_per_residual_ = report.cost / std::max(1, report.voxels_used + report.silhouette_rays);
+  previous_cost_per_residual_ = cost_per_residual(report);
   previous_ = out;
   have_previous_ = true;
   if (report.initialized) have_velocity_ = false;

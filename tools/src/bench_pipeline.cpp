@@ -219,16 +219,26 @@ void spin_record(SpinGaps* g, std::int64_t t_end) {
   g->involuntary = r1.ru_nivcsw - r0.ru_nivcsw;
 }
 
-// Total length of the intersection of two sorted, disjoint interval lists.
-std::int64_t overlap_ns(const std::vector<std::int64_t>& b0, const std::vector<std::int64_t>& e0,
-                        const std::vector<std::int64_t>& b1, const std::vector<std::int64_t>& e1) {
-  std::int64_t total = 0;
+// The intersection of two sorted lists of disjoint intervals [b, e).
+void intersect(const std::vector<std::int64_t>& b0, const std::vector<std::int64_t>& e0,
+               const std::vector<std::int64_t>& b1, const std::vector<std::int64_t>& e1, std::vector<std::int64_t>& b,
+               std::vector<std::int64_t>& e) {
+  b.clear();
+  e.clear();
   std::size_t i = 0, j = 0;
   while (i < b0.size() && j < b1.size()) {
     const std::int64_t lo = std::max(b0[i], b1[j]), hi = std::min(e0[i], e1[j]);
-    if (hi > lo) total += hi - lo;
+    if (hi > lo) {
+      b.push_back(lo);
+      e.push_back(hi);
+    }
     if (e0[i] < e1[j]) ++i; else ++j;
   }
+}
+
+std::int64_t total_ns(const std::vector<std::int64_t>& b, const std::vector<std::int64_t>& e) {
+  std::int64_t total = 0;
+  for (std::size_t k = 0; k < b.size(); ++k) total += e[k] - b[k];
   return total;
 }
 
@@ -256,20 +266,13 @@ int bench_vcpu_overlap(tools::bench::Context& ctx) {
   for (auto& t : threads) pthread_join(t, nullptr);
   // The intervals every CPU was stalled in together (intersection over all).
   std::vector<std::int64_t> all_b = gaps[0].begin_ns, all_e = gaps[0].end_ns;
+  std::vector<std::int64_t> b, e;
   for (int c = 1; c < cpus; ++c) {
-    std::vector<std::int64_t> b, e;
-    const auto& g = gaps[std::size_t(c)];
-    std::size_t i = 0, j = 0;
-    while (i < all_b.size() && j < g.begin_ns.size()) {
-      const std::int64_t lo = std::max(all_b[i], g.begin_ns[j]), hi = std::min(all_e[i], g.end_ns[j]);
-      if (hi > lo) { b.push_back(lo); e.push_back(hi); }
-      if (all_e[i] < g.end_ns[j]) ++i; else ++j;
-    }
+    intersect(all_b, all_e, gaps[std::size_t(c)].begin_ns, gaps[std::size_t(c)].end_ns, b, e);
     all_b.swap(b);
     all_e.swap(e);
   }
-  std::int64_t together = 0;
-  for (std::size_t k = 0; k < all_b.size(); ++k) together += all_e[k] - all_b[k];
+  const std::int64_t together = total_ns(all_b, all_e);
   JsonValue j = JsonValue::new_object();
   JsonValue per = JsonValue::new_array();
   long big = 0, big_shared = 0;
@@ -282,8 +285,8 @@ int bench_vcpu_overlap(tools::bench::Context& ctx) {
       if (len <= 5'000'000) continue;
       ++big;
       // Shared: every CPU's stall covers at least half of this gap.
-      const std::vector<std::int64_t> b1{g.begin_ns[k]}, e1{g.end_ns[k]};
-      const std::int64_t shared = overlap_ns(all_b, all_e, b1, e1);
+      intersect(all_b, all_e, {g.begin_ns[k]}, {g.end_ns[k]}, b, e);
+      const std::int64_t shared = total_ns(b, e);
       if (2 * shared >= len) ++big_shared;
     }
     std::printf("  vcpu-overlap  CPU %d: %zu gaps > 1 ms totalling %.1f ms (%.2f %% of %.0f s), longest %.1f ms, "
