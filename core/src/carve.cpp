@@ -155,8 +155,6 @@ Status Carver::init(std::span<const Camera> cameras, const CarveConfig& config) 
 
   config_ = config;
   cameras_.assign(cameras.begin(), cameras.end());
-  camera_T_world_.clear();
-  for (const Camera& cam : cameras_) camera_T_world_.push_back(cam.camera_T_world().matrix().topRows<3>());
   voxel_ = config.voxel_size_m;
   origin_ = config.volume.min;
   nx_ = nx;
@@ -697,34 +695,6 @@ Status Carver::carve_with(CarveAlgorithm algorithm, std::span<const ConstMaskVie
   return {};
 }
 
-// The same test as a grid vertex's (rounded pixel, out-of-image policy), for
-// any point: the bisection below must agree with the vertices it starts from.
-bool Carver::inside_point(const Eigen::Vector3d& p_world, std::span<const ConstMaskView> masks,
-                          std::uint32_t enabled) const {
-  int views = 0;
-  const bool abstain = config_.out_of_image == OutOfImagePolicy::kAbstain;
-  for (int c = 0; c < camera_count(); ++c) {
-    if (!(enabled & (1u << c))) continue;
-    const Eigen::Vector3d p_camera = camera_T_world_[static_cast<std::size_t>(c)] * p_world.homogeneous();
-    Eigen::Vector2d px;
-    bool seen = cameras_[static_cast<std::size_t>(c)].project_camera(p_camera, px) && px.allFinite();
-    int u = 0, w = 0;
-    if (seen) {
-      const double ur = std::round(px.x()), wr = std::round(px.y());
-      seen = ur >= 0 && wr >= 0 && ur < tables_[c].width && wr < tables_[c].height;
-      u = static_cast<int>(ur);
-      w = static_cast<int>(wr);
-    }
-    if (!seen) {
-      if (!abstain) return false;
-      continue;
-    }
-    ++views;
-    if (masks[c].data[static_cast<std::size_t>(w) * tables_[c].width + u] == 0) return false;
-  }
-  return abstain ? views >= config_.min_views : true;
-}
-
 // Where the hull's surface crosses the edge from an internal vertex a to a
 // vertex b that is not (fraction of the way from a to b). Fast path (outside
 // policy): only the cameras that reject b can end the inside run, and along a
@@ -746,7 +716,7 @@ double Carver::edge_crossing(long va, long vb, const Eigen::Vector3d& a, const E
     double lo = 0, hi = 1;
     for (int s = 0; s < steps; ++s) {
       const double mid = 0.5 * (lo + hi);
-      if (inside_point(a + mid * (b - a), masks, enabled)) lo = mid; else hi = mid;
+      if (point_internal(a + mid * (b - a), masks, enabled)) lo = mid; else hi = mid;
     }
     return 0.5 * (lo + hi);
   }

@@ -183,7 +183,8 @@ class Carver {
   Status carve_with(CarveAlgorithm algorithm, std::span<const ConstMaskView> masks,
                     std::uint32_t enabled_cameras, VoxelSet& out, CarveStats* stats = nullptr);
 
-  // Is world point p internal for these masks (same policy)? For tests.
+  // Is world point p internal for these masks (same policy)? Tests, and the
+  // surface points' bisection off the fast path.
   bool point_internal(const Eigen::Vector3d& p_world, std::span<const ConstMaskView> masks,
                       std::uint32_t enabled_cameras) const;
 
@@ -234,7 +235,6 @@ class Carver {
   void carve_brute(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
   void label_parts(VoxelSet& out);
   void surface_points(std::span<const ConstMaskView> masks, std::uint32_t enabled, VoxelSet& out, CarveStats& stats);
-  bool inside_point(const Eigen::Vector3d& p_world, std::span<const ConstMaskView> masks, std::uint32_t enabled) const;
   double edge_crossing(long inside_vertex, long outside_vertex, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                        std::span<const ConstMaskView> masks, std::uint32_t enabled) const;
   long vertex_index(int x, int y, int z) const { return (static_cast<long>(z) * (ny_ + 1) + y) * (nx_ + 1) + x; }
@@ -243,7 +243,6 @@ class Carver {
 
   CarveConfig config_{};
   std::vector<Camera> cameras_;
-  std::vector<Eigen::Matrix<double, 3, 4>> camera_T_world_;  // per camera (surface points)
   std::vector<CameraTable> tables_;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
   double voxel_ = 0;
