@@ -174,6 +174,15 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
   seq.masks.resize(frames);
   double render_ms = 0, silhouette_ms = 0;
   long agree = 0, total = 0;
+  // Developer aids (images input), for where the masks' errors lie:
+  // HULLCAP_EVAL_MASK_HIST: false foreground / misses by their distance to
+  // the true silhouette's edge (1 = adjacent), summed over the sequence
+  // (stderr); HULLCAP_EVAL_MASK_PNG=DIR: frame 10 of each camera, image and
+  // image with misses green, false foreground red (cropped, x3);
+  // HULLCAP_EVAL_MASK_ERRORS=fp|fn: keep only that kind of error (the
+  // other taken from the truth). docs/fitting.md, "Mask errors, seventh session".
+  const bool mask_hist = std::getenv("HULLCAP_EVAL_MASK_HIST") != nullptr;
+  long hist_fp[8] = {}, hist_fn[8] = {};
   for (int f = 0; f < frames; ++f) {
     seq.masks[f].resize(cams);
     for (int c = 0; c < cams; ++c) {
@@ -192,11 +201,57 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
         const std::uint8_t* b = seq.masks[f][c].data();
         for (long i = 0; i < static_cast<long>(w) * h; ++i) agree += (a[i] != 0) == (b[i] != 0) ? 1 : 0;
         total += static_cast<long>(w) * h;
+        if (mask_hist) {
+          cv::Mat t(h, w, CV_8U, const_cast<std::uint8_t*>(a)), inv, din, dout;
+          cv::compare(t, 0, inv, cv::CMP_EQ);
+          cv::distanceTransform(t, din, cv::DIST_C, 3);    // inside: distance to background
+          cv::distanceTransform(inv, dout, cv::DIST_C, 3); // outside: distance to foreground
+          for (int y = 0; y < h; ++y)
+            for (int x = 0; x < w; ++x) {
+              const long i = static_cast<long>(y) * w + x;
+              if (a[i] && !b[i]) ++hist_fn[std::min(7, static_cast<int>(din.at<float>(y, x)))];
+              if (!a[i] && b[i]) ++hist_fp[std::min(7, static_cast<int>(dout.at<float>(y, x)))];
+            }
+        }
+        if (const char* dir = std::getenv("HULLCAP_EVAL_MASK_PNG"); dir && f == 10) {
+          cv::Mat yuyv_m(h, w, CV_8UC2, yuyv[c].data()), bgr;
+          cv::cvtColor(yuyv_m, bgr, cv::COLOR_YUV2BGR_YUYV);
+          cv::Mat over = bgr.clone();
+          int x0 = w, y0 = h, x1 = 0, y1 = 0;
+          for (int y = 0; y < h; ++y)
+            for (int x = 0; x < w; ++x) {
+              const long i = static_cast<long>(y) * w + x;
+              if (a[i]) { x0 = std::min(x0, x); x1 = std::max(x1, x); y0 = std::min(y0, y); y1 = std::max(y1, y); }
+              if (a[i] && !b[i]) over.at<cv::Vec3b>(y, x) = {0, 255, 0};
+              if (!a[i] && b[i]) over.at<cv::Vec3b>(y, x) = {0, 0, 255};
+            }
+          if (x1 >= x0) {  // a silhouette in this view
+            const int rx = std::max(0, x0 - 10), ry = std::max(0, y0 - 10);
+            const cv::Rect roi(rx, ry, std::min(w, x1 + 10) - rx, std::min(h, y1 + 10) - ry);
+            cv::Mat both;
+            cv::hconcat(bgr(roi), over(roi), both);
+            cv::resize(both, both, {}, 3, 3, cv::INTER_NEAREST);
+            cv::imwrite(std::string(dir) + "/cam" + std::to_string(c) + ".png", both);
+          }
+        }
+        if (const char* mix = std::getenv("HULLCAP_EVAL_MASK_ERRORS")) {
+          const bool keep_fp = std::string(mix) == "fp";
+          std::uint8_t* m = seq.masks[f][c].data();
+          for (long i = 0; i < static_cast<long>(w) * h; ++i)
+            m[i] = keep_fp ? ((a[i] || m[i]) ? kForeground : kBackground) : ((a[i] && m[i]) ? kForeground : kBackground);
+        }
       } else {
         seq.masks[f][c] = std::move(truth_mask);
       }
     }
     if (progress) progress->update(f + 1);
+  }
+  if (mask_hist) {
+    std::fprintf(stderr, "%s: mask errors by distance to the true edge (px 1..7+):\n  false foreground", seq.name.c_str());
+    for (int k = 1; k < 8; ++k) std::fprintf(stderr, " %ld", hist_fp[k]);
+    std::fprintf(stderr, "\n  misses          ");
+    for (int k = 1; k < 8; ++k) std::fprintf(stderr, " %ld", hist_fn[k]);
+    std::fprintf(stderr, "\n");
   }
   seq.ms_render_per_frame = render_ms / frames;
   seq.ms_silhouette_per_frame = silhouette_ms / frames;
@@ -234,6 +289,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "mesh_inside_weight") fc.mesh_inside_weight = v;
         else if (key.rfind("silhouette_scale_", 0) == 0 && body::segment_index(key.substr(17)) >= 0)
           fc.silhouette_segment_scale[body::segment_index(key.substr(17))] = v;
+        else if (key.rfind("segment_weight_", 0) == 0 && body::segment_index(key.substr(15)) >= 0)
+          fc.segment_weights[body::segment_index(key.substr(15))] = v;
         else if (key == "robust_scale_m") fc.robust_scale_m = v;
         else if (key == "mesh_robust_scale_m") fc.mesh_robust_scale_m = v;
         else if (key == "mesh_wide_iterations") fc.mesh_wide_iterations = static_cast<int>(v);
