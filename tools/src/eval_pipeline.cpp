@@ -160,6 +160,29 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
     if (options.from_images) {
       BackgroundConfig bc;
       bc.learning_frames = options.learn_frames;
+      if (const char* tweak = std::getenv("HULLCAP_BG_TWEAK")) {
+        // Developer aid for sweeps: "name=value,..." overrides of BackgroundConfig.
+        std::string t(tweak);
+        for (std::size_t pos = 0; pos < t.size();) {
+          std::size_t end = t.find(',', pos);
+          if (end == std::string::npos) end = t.size();
+          const std::string item = t.substr(pos, end - pos);
+          const std::size_t eq = item.find('=');
+          const std::string key = item.substr(0, eq);
+          const double v = eq == std::string::npos ? 0.0 : std::atof(item.c_str() + eq + 1);
+          if (key == "alpha_tol") bc.alpha_tol = v;
+          else if (key == "alpha_shadow") bc.alpha_shadow = v;
+          else if (key == "luma_only_factor") bc.luma_only_factor = v;
+          else if (key == "shadow_min_ratio") bc.shadow_min_ratio = v;
+          else if (key == "shadow_max_ratio") bc.shadow_max_ratio = v;
+          else if (key == "shadow_chroma_slack") bc.shadow_chroma_slack = v;
+          else if (key == "min_blob_area") bc.min_blob_area = static_cast<int>(v);
+          else if (key == "max_hole_area") bc.max_hole_area = static_cast<int>(v);
+          else if (key == "reference_frames") bc.reference_frames = static_cast<int>(v);
+          else if (c == 0) std::fprintf(stderr, "HULLCAP_BG_TWEAK: unknown key '%s' ignored\n", key.c_str());
+          pos = end + 1;
+        }
+      }
       if (auto st = models[c].init(studio.width(c), studio.height(c), bc); !st) return st.error();
       models[c].begin_learning();
       for (int i = 0; i < options.learn_frames; ++i) {
@@ -180,7 +203,8 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
   // (stderr); HULLCAP_EVAL_MASK_PNG=DIR: frame 10 of each camera, image and
   // image with misses green, false foreground red (cropped, x3);
   // HULLCAP_EVAL_MASK_ERRORS=fp|fn: keep only that kind of error (the
-  // other taken from the truth). docs/fitting.md, "Mask errors, seventh session".
+  // other taken from the truth); HULLCAP_BG_TWEAK="name=value,...": the
+  // background model's settings. docs/fitting.md, "Mask errors, seventh session".
   const bool mask_hist = std::getenv("HULLCAP_EVAL_MASK_HIST") != nullptr;
   long hist_fp[8] = {}, hist_fn[8] = {};
   for (int f = 0; f < frames; ++f) {
