@@ -438,6 +438,7 @@ Status BackgroundModel::init(int width, int height, const BackgroundConfig& conf
   max_.assign(bytes, 0);
   flags_.assign(static_cast<std::size_t>(width) * 2, 0);
   shadow_.assign(static_cast<std::size_t>(width) * height, 0);
+  shadow_region_.assign(static_cast<std::size_t>(width) * height, 1);
   shadow_rows_.assign(static_cast<std::size_t>(height), 0);
   alpha_shadow_q4_ = static_cast<std::uint16_t>(std::lround(config.alpha_shadow * 16.0));
   luma_factor_q4_ = static_cast<std::uint16_t>(std::lround(config.luma_only_factor * 16.0));
@@ -596,6 +597,7 @@ void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::u
   // Branch-free per pair (the outcome is data-dependent, mispredicted
   // branches cost more than computing both pixels' tests).
   const bool chromatic = rule == ShadowRule::kChromatic;
+  const std::uint8_t* region = shadow_region_.data() + static_cast<std::size_t>(y) * width_;
   int found = 0;
   auto resolve_pair = [&](int j) {
     std::uint8_t* mp2 = mrow + 2 * j;
@@ -612,8 +614,10 @@ void BackgroundModel::resolve_shadows(int y, const std::uint8_t* p, const std::u
     // Paper: similar colour = U and V within alpha_shadow * T; then the T_s
     // test on Y.
     const bool chroma_close = !fails_widened(1) & !fails_widened(3);
-    const bool s0 = dark0 & ((chroma_close & !fails_widened(0)) | (chromatic & chromatic_shadow(pp, mp, tp, 0)));
-    const bool s1 = dark1 & ((chroma_close & !fails_widened(2)) | (chromatic & chromatic_shadow(pp, mp, tp, 2)));
+    const bool s0 = dark0 & (region[2 * j] != 0) &
+                    ((chroma_close & !fails_widened(0)) | (chromatic & chromatic_shadow(pp, mp, tp, 0)));
+    const bool s1 = dark1 & (region[2 * j + 1] != 0) &
+                    ((chroma_close & !fails_widened(2)) | (chromatic & chromatic_shadow(pp, mp, tp, 2)));
     if (dark0) mp2[0] = s0 ? kBackground : kForeground;
     if (dark1) mp2[1] = s1 ? kBackground : kForeground;
     sh[2 * j] = static_cast<std::uint8_t>(sh[2 * j] | s0);
@@ -742,6 +746,49 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   ++frame_counter_;
   if (stats_out) *stats_out = stats;
   return {};
+}
+
+Status BackgroundModel::set_shadow_region(ConstMaskView region) {
+  if (region.data == nullptr || region.width != width_ || region.height != height_)
+    return make_error(kSource, "shadow region",
+                      "region " + std::to_string(region.width) + "x" + std::to_string(region.height) +
+                          " differs from the model's " + std::to_string(width_) + "x" + std::to_string(height_));
+  for (int y = 0; y < height_; ++y) {
+    const std::uint8_t* r = region.row(y);
+    std::uint8_t* out = shadow_region_.data() + static_cast<std::size_t>(y) * width_;
+    for (int x = 0; x < width_; ++x) out[x] = r[x] != 0 ? 1 : 0;
+  }
+  return {};
+}
+
+Status floor_shadow_region(const Camera& camera, const Box3& area, double margin_m, MaskView out) {
+  const int w = camera.intrinsics.width, h = camera.intrinsics.height;
+  if (out.data == nullptr || out.width != w || out.height != h)
+    return make_error(kSource, "shadow region",
+                      "output " + std::to_string(out.width) + "x" + std::to_string(out.height) + " differs from camera " +
+                          camera.name + "'s " + std::to_string(w) + "x" + std::to_string(h));
+  const double floor_z = area.min.z();
+  for (int y = 0; y < h; ++y) {
+    std::uint8_t* row = out.row(y);
+    for (int x = 0; x < w; ++x) {
+      const Ray r = camera.ray(Eigen::Vector2d(x, y));
+      bool on_floor = false;
+      if (r.direction.z() < -1e-9) {
+        const double t = (floor_z - r.origin.z()) / r.direction.z();
+        const Eigen::Vector3d p = r.origin + t * r.direction;
+        on_floor = t > 0 && p.x() >= area.min.x() - margin_m && p.x() <= area.max.x() + margin_m &&
+                   p.y() >= area.min.y() - margin_m && p.y() <= area.max.y() + margin_m;
+      }
+      row[x] = on_floor ? 1 : 0;
+    }
+  }
+  return {};
+}
+
+Status use_floor_shadow_region(BackgroundModel& model, const Camera& camera, const Box3& area, double margin_m) {
+  Image<std::uint8_t> region(camera.intrinsics.width, camera.intrinsics.height);
+  if (auto st = floor_shadow_region(camera, area, margin_m, region.view()); !st) return st;
+  return model.set_shadow_region(ConstMaskView{region.data(), region.width(), region.height(), region.width()});
 }
 
 const char* BackgroundModel::kernel_name() const { return kernel_name_; }

@@ -259,6 +259,7 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
             shadow = ok;
           }
         }
+        if (shadow && !shadow_region_[static_cast<std::size_t>(y) * width_ + 2 * j + k]) shadow = false;  // no shadow here
         if (shadow) {
           mrow[2 * j + k] = kBackground;
           sh[2 * j + k] = 1;

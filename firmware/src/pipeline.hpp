@@ -96,6 +96,10 @@ struct PipelineConfig {
   int learn_frames = 50;                  // empty frame sets for the background
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
+  // Cast shadows fall on the floor within this margin of the calibration's
+  // active area, and nowhere else (BackgroundModel::set_shadow_region;
+  // docs/silhouettes-carving.md); < 0: anywhere in the image.
+  double shadow_floor_margin_m = kShadowFloorMarginM;
   int ring_depth = 2;                     // queued frame sets between capture and processing
   // When processing fell behind and several sets are queued: take the
   // newest and skip the older ones (counted as dropped), for latency; false

@@ -273,3 +273,63 @@ TEST_CASE("bad input: sizes, strides, order of calls, parameters") {
   CHECK_FALSE(BackgroundModel::check_format("MJPG", 640, 480, 640, 480).ok());
   CHECK_FALSE(BackgroundModel::check_format("YUYV", 320, 240, 640, 480).ok());
 }
+
+TEST_CASE("shadow region: the shadow rule applies where a shadow can fall, and only there") {
+  Synth s, s2;
+  BackgroundConfig cfg;
+  cfg.min_blob_area = 0;
+  cfg.max_hole_area = 0;
+  BackgroundModel everywhere = learned(s, cfg);
+  BackgroundModel regional = learned(s2, cfg);
+  // The shadow patch is x 36..55, y 30..43: its left half may hold a shadow.
+  Image<std::uint8_t> region(s.w, s.h);
+  for (int y = 0; y < s.h; ++y)
+    for (int x = 0; x < s.w; ++x) region.at(x, y) = x < 46 ? 1 : 0;
+  REQUIRE(regional.set_shadow_region(ConstMaskView{region.data(), s.w, s.h, s.w}).ok());
+  Image<std::uint8_t> m_all(s.w, s.h), m_reg(s.w, s.h), m_ref(s.w, s.h);
+  auto dark = s.frame(false, true, 0.65);
+  REQUIRE(everywhere.classify(s.view(dark), m_all.view()).ok());
+  REQUIRE(regional.classify(s.view(dark), m_reg.view()).ok());
+  CHECK(count(m_all, 36, 56, 30, 44) <= 14);   // all shadow (as in the test above)
+  CHECK(count(m_reg, 36, 46, 30, 44) <= 7);    // inside the region: still shadow
+  CHECK(count(m_reg, 46, 56, 30, 44) >= 130);  // outside: darker, similar colour, but foreground (of 140)
+  // The reference implementation honours the region bit for bit.
+  Synth s3;
+  BackgroundModel reference = learned(s3, cfg);
+  REQUIRE(reference.set_shadow_region(ConstMaskView{region.data(), s.w, s.h, s.w}).ok());
+  REQUIRE(reference.classify_reference(s.view(dark), m_ref.view()).ok());
+  for (int i = 0; i < s.w * s.h; ++i) REQUIRE(m_ref.data()[i] == m_reg.data()[i]);
+  // A region of the wrong size is an error naming both sizes.
+  Image<std::uint8_t> small(8, 8);
+  auto bad = regional.set_shadow_region(ConstMaskView{small.data(), 8, 8, 8});
+  REQUIRE_FALSE(bad.ok());
+  CHECK(bad.error().text().find("8x8") != std::string::npos);
+}
+
+TEST_CASE("floor shadow region: the floor around the active area, not the walls or the sky") {
+  Camera cam;
+  cam.name = "side";
+  cam.intrinsics = {64, 48, 40, 40, 31.5, 23.5, 0, 0};
+  cam.world_T_camera = look_at({5.0, 0.0, 1.5}, {0.0, 0.0, 1.0}, {0, 0, 1});
+  Box3 area;
+  area.min = {-2, -2, 0};
+  area.max = {2, 2, 2.2};
+  Image<std::uint8_t> region(64, 48);
+  REQUIRE(floor_shadow_region(cam, area, 1.0, region.view()).ok());
+  // The top row looks above the horizon (the wall behind): no shadow there.
+  for (int x = 0; x < 64; ++x) CHECK(region.at(x, 0) == 0);
+  // The bottom row's centre looks at the floor about 2.5 m in front of the
+  // camera (x ~ 2.5, inside the area grown by 1 m).
+  CHECK(region.at(32, 47) == 1);
+  // The pixel that sees the area's centre at floor level is in the region.
+  Eigen::Vector2d px;
+  REQUIRE(cam.project({0.0, 0.0, 0.0}, px));
+  CHECK(region.at(static_cast<int>(std::lround(px.x())), static_cast<int>(std::lround(px.y()))) == 1);
+  // With no margin, a floor point 2.5 m beyond the area's far edge is out.
+  Eigen::Vector2d far_px;
+  REQUIRE(cam.project({-4.5, 0.0, 0.0}, far_px));
+  REQUIRE(floor_shadow_region(cam, area, 0.0, region.view()).ok());
+  if (far_px.y() >= 0 && far_px.y() < 48) CHECK(region.at(32, static_cast<int>(std::lround(far_px.y()))) == 0);
+  Image<std::uint8_t> wrong(10, 10);
+  CHECK_FALSE(floor_shadow_region(cam, area, 1.0, wrong.view()).ok());
+}

@@ -16,6 +16,17 @@ using namespace hullcap;
 
 namespace {
 
+// The windows were chosen where the failure happened with the sixth
+// session's silhouettes (the shadow rule anywhere in the image); the
+// seventh session's floor shadow region changes the masks and with them
+// where the tracker fails, so these cases keep the earlier masks.
+tools::eval::RenderOptions sixth_session_masks() {
+  tools::eval::RenderOptions o;
+  o.shadow_floor_margin_m = -1;
+  return o;
+}
+
+
 // The worst frame error over frames [from, frames) of a paper sequence's
 // first `frames` frames, tracked in full mode at 35 mm, for each of two
 // fit configurations (the change off, then the defaults).
@@ -27,7 +38,7 @@ std::array<double, 2> worst_errors(const std::string& sequence, int frames, int 
   auto motion = sim::load_benchmark_sequence(sequence, HULLCAP_SHARED_DIR);
   REQUIRE(motion);
   motion->poses.resize(std::size_t(frames));
-  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  auto seq = tools::eval::render_sequence(*rig, *motion, sixth_session_masks(), nullptr);
   REQUIRE(seq);
   for (int with = 0; with < 2; ++with) {
     tools::eval::RunOptions run;

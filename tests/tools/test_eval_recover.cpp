@@ -12,6 +12,16 @@
 
 using namespace hullcap;
 
+// The windows were chosen where the failure happened with the sixth
+// session's silhouettes (the shadow rule anywhere in the image); the
+// seventh session's floor shadow region changes the masks and with them
+// where the tracker fails, so these cases keep the earlier masks.
+static tools::eval::RenderOptions sixth_session_masks() {
+  tools::eval::RenderOptions o;
+  o.shadow_floor_margin_m = -1;
+  return o;
+}
+
 TEST_CASE("the bow's induced loss is recovered at once: the search's families compared on the tracking objective") {
   // `hullcap eval --sequence bow --voxel-mm 40 --mode obe --induce-loss 10`:
   // the search's own cost (every voxel pulls, no rays on its first pass)
@@ -25,7 +35,7 @@ TEST_CASE("the bow's induced loss is recovered at once: the search's families co
   auto motion = sim::load_benchmark_sequence("bow", HULLCAP_SHARED_DIR);
   REQUIRE(motion);
   motion->poses.resize(22);
-  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  auto seq = tools::eval::render_sequence(*rig, *motion, sixth_session_masks(), nullptr);
   REQUIRE(seq);
   int recovery[2] = {0, 0};
   for (int each = 0; each < 2; ++each) {
@@ -62,7 +72,7 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
   REQUIRE(rig);
   auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30);
   REQUIRE(motion);
-  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  auto seq = tools::eval::render_sequence(*rig, *motion, sixth_session_masks(), nullptr);
   REQUIRE(seq);
   int recovery[2] = {0, 0};
   double error_at_end[2] = {0, 0};

@@ -73,6 +73,8 @@ int run_eval_silhouettes(Args& args) {
         "         [--alpha-tol X] [--alpha-shadow X] [--shadow-rule off|paper|chromatic]\n"
         "         [--min-blob N] [--max-hole N] [--noise SIGMA] [--drift]\n"
         "         [--luma-factor X] [--shadow-min-ratio R] [--shadow-max-ratio R] [--shadow-slack L]\n"
+        "         [--shadow-floor-margin M]  (shadows only on the floor within M metres of the\n"
+        "                                     rig's active area, the box's default 1; -1: anywhere)\n"
         "Renders the sequence in the studio (N empty frames to learn, then the\n"
         "sequence with cast shadows and sensor noise), classifies every frame with\n"
         "the paper's background model and with OpenCV's MOG2 (shadow detection on,\n"
@@ -102,6 +104,9 @@ int run_eval_silhouettes(Args& args) {
   bc.shadow_chroma_slack = args.number("shadow-slack", 0, 64).value_or(bc.shadow_chroma_slack);
   bc.luma_only_factor = args.number("luma-factor", 0, 64).value_or(bc.luma_only_factor);
   const std::string rule = args.value_or("shadow-rule", "chromatic");
+  // Shadows on the floor within this margin of the rig's active area (the
+  // box's default); < 0: anywhere in the image.
+  const double shadow_margin = args.number("shadow-floor-margin", -1, 100).value_or(kShadowFloorMarginM);
   sim::StudioOptions so;
   so.noise_sigma = args.number("noise", 0, 50).value_or(so.noise_sigma);
   so.illumination_drift = args.flag("drift");
@@ -137,6 +142,9 @@ int run_eval_silhouettes(Args& args) {
   for (int c = 0; c < cams; ++c) {
     const int w = studio.width(c), h = studio.height(c);
     if (auto st = models[c].init(w, h, bc); !st) return input_error(st.error().text());
+    if (shadow_margin >= 0)
+      if (auto st = use_floor_shadow_region(models[c], rig->cameras[c], rig->active_volume, shadow_margin); !st)
+        return input_error(st.error().text());
     if (!no_mog2) mog[c] = cv::createBackgroundSubtractorMOG2(learn, 16.0, true);
     std::vector<std::uint8_t> yuyv(studio.frame_bytes(c));
     const YuyvView view{yuyv.data(), w, h, 2 * static_cast<std::ptrdiff_t>(w)};

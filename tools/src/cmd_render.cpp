@@ -311,6 +311,8 @@ int run_render(Args& args) {
         return tools::input_error((dir / k.name / "empty.yuyv").string() + ": size is not a whole number of frames");
       if (auto st = models[c].init(k.intrinsics.width, k.intrinsics.height, {}); !st)
         return tools::input_error(st.error().text());
+      if (auto st = use_floor_shadow_region(models[c], k, rig->active_volume, kShadowFloorMarginM); !st)
+        return tools::input_error(st.error().text());
       models[c].begin_learning();
       for (std::size_t off = 0; off < empty->size(); off += bytes) {
         const YuyvView view{reinterpret_cast<const std::uint8_t*>(empty->data() + off), k.intrinsics.width,

@@ -24,6 +24,7 @@
 #include "hullcap/core/json.hpp"
 #include "hullcap/core/result.hpp"
 #include "hullcap/core/rig.hpp"
+#include "hullcap/core/silhouette.hpp"
 #include "hullcap/sim/motion_source.hpp"
 
 namespace hullcap::tools::eval {
@@ -32,6 +33,9 @@ struct RenderOptions {
   bool from_images = true;  // false: the studio's ground-truth masks
   int learn_frames = 60;    // empty frames for the background model
   std::uint64_t seed = 1;
+  // The box's shadow region: the floor within this margin of the rig's
+  // active area (BackgroundModel::set_shadow_region); < 0: anywhere.
+  double shadow_floor_margin_m = kShadowFloorMarginM;
 };
 
 struct RenderedSequence {

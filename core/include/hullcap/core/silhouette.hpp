@@ -51,8 +51,10 @@
 #include <string_view>
 #include <vector>
 
+#include "hullcap/core/camera.hpp"
 #include "hullcap/core/image.hpp"
 #include "hullcap/core/result.hpp"
+#include "hullcap/core/rig.hpp"
 
 namespace hullcap {
 
@@ -158,6 +160,21 @@ class MaskPostProcessor {
   MaskView mask_{};
 };
 
+// The pixels of `camera` whose viewing ray meets the floor (z = area.min.z)
+// within area's footprint grown by margin_m on every side: where the
+// performer's cast shadows fall (BackgroundModel::set_shadow_region). out is
+// 1 there, 0 elsewhere. Errors: out not the camera's image size.
+Status floor_shadow_region(const Camera& camera, const Box3& area, double margin_m, MaskView out);
+// Both at once, for start-up code (allocates the region's scratch image).
+class BackgroundModel;
+Status use_floor_shadow_region(BackgroundModel& model, const Camera& camera, const Box3& area, double margin_m);
+// The margin the box and the eval use around the rig's active area: the
+// cast shadow of a performer inside the area reaches a body height times
+// the key light's slope past the feet; beyond 1 m the floor is far from the
+// body in every view (docs/silhouettes-carving.md, "Shadows on the floor
+// only").
+inline constexpr double kShadowFloorMarginM = 1.0;
+
 class BackgroundModel {
  public:
   // Sizes every buffer for width x height frames (width even). Errors: odd or
@@ -187,6 +204,14 @@ class BackgroundModel {
   // as the reference: same model state, bit-identical results, slower. For
   // tests and `hullcap bench`.
   Status classify_reference(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
+  // Where a cast shadow can fall (non-zero) in this camera's image: the
+  // shadow rule turns a darker pixel of similar colour to background only
+  // there, and leaves it foreground elsewhere. Default (after init): every
+  // pixel. A body part close to the background's colour and darker (grey
+  // sleeves in front of a grey wall) then stays foreground where the
+  // background is a wall; floor_shadow_region() gives the floor around the
+  // performer. Errors: a region of the wrong size. Copies it (no allocation).
+  Status set_shadow_region(ConstMaskView region);
   // "avx512", "avx2" or "baseline": the row kernels init() chose (config().simd).
   const char* kernel_name() const;
 
@@ -213,6 +238,7 @@ class BackgroundModel {
   // Per row scratch: per YUYV byte bit0 = (1) fails, bit1 = darker than mu.
   std::vector<std::uint8_t> flags_;
   std::vector<std::uint8_t> shadow_;  // per pixel: the shadow rule made it background
+  std::vector<std::uint8_t> shadow_region_;  // per pixel: 1 = a shadow may fall here
   std::vector<std::uint8_t> shadow_rows_;  // per row: shadow_ has marks to clear
   std::vector<std::uint8_t> update_;  // per row scratch: YUYV bytes to adapt
   std::vector<std::uint8_t> cand_;    // per row scratch: pairs to test for shadow
