@@ -21,6 +21,21 @@ namespace hullcap::tools::eval {
 
 namespace {
 
+// The developer aids' "name=value,name=value" lists: f(name, value) for
+// each item with an '=' (the value as std::atof reads it).
+template <class F>
+void for_each_setting(const char* text, F&& f) {
+  const std::string t(text);
+  for (std::size_t pos = 0; pos < t.size();) {
+    std::size_t end = t.find(',', pos);
+    if (end == std::string::npos) end = t.size();
+    const std::string item = t.substr(pos, end - pos);
+    const std::size_t eq = item.find('=');
+    if (eq != std::string::npos) f(item.substr(0, eq), std::atof(item.c_str() + eq + 1));
+    pos = end + 1;
+  }
+}
+
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 // CPU time of this thread (ms): on a loaded machine, less inflated by
@@ -162,14 +177,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
       bc.learning_frames = options.learn_frames;
       if (const char* tweak = std::getenv("HULLCAP_BG_TWEAK")) {
         // Developer aid for sweeps: "name=value,..." overrides of BackgroundConfig.
-        std::string t(tweak);
-        for (std::size_t pos = 0; pos < t.size();) {
-          std::size_t end = t.find(',', pos);
-          if (end == std::string::npos) end = t.size();
-          const std::string item = t.substr(pos, end - pos);
-          const std::size_t eq = item.find('=');
-          const std::string key = item.substr(0, eq);
-          const double v = eq == std::string::npos ? 0.0 : std::atof(item.c_str() + eq + 1);
+        for_each_setting(tweak, [&](const std::string& key, double v) {
           if (key == "alpha_tol") bc.alpha_tol = v;
           else if (key == "alpha_shadow") bc.alpha_shadow = v;
           else if (key == "luma_only_factor") bc.luma_only_factor = v;
@@ -180,8 +188,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
           else if (key == "max_hole_area") bc.max_hole_area = static_cast<int>(v);
           else if (key == "reference_frames") bc.reference_frames = static_cast<int>(v);
           else if (c == 0) std::fprintf(stderr, "HULLCAP_BG_TWEAK: unknown key '%s' ignored\n", key.c_str());
-          pos = end + 1;
-        }
+        });
       }
       if (auto st = models[c].init(studio.width(c), studio.height(c), bc); !st) return st.error();
       if (options.shadow_floor_margin_m >= 0)
@@ -302,16 +309,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   fc.mode = options.mode;
   if (const char* tweak = std::getenv("HULLCAP_FIT_TWEAK")) {
     // Developer aid for sweeps: "name=value,name=value" overrides of FitConfig.
-    std::string t(tweak);
-    std::size_t pos = 0;
-    while (pos < t.size()) {
-      std::size_t end = t.find(',', pos);
-      if (end == std::string::npos) end = t.size();
-      const std::string item = t.substr(pos, end - pos);
-      const std::size_t eq = item.find('=');
-      if (eq != std::string::npos) {
-        const std::string key = item.substr(0, eq);
-        const double v = std::atof(item.c_str() + eq + 1);
+    for_each_setting(tweak, [&](const std::string& key, double v) {
         if (key == "inside_weight") fc.inside_weight = v;
         else if (key == "surface_steps") cc.surface_steps = static_cast<int>(v);  // the carver's, not FitConfig's
         else if (key == "mesh_inside_weight") fc.mesh_inside_weight = v;
@@ -381,9 +379,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "leg_reseed_margin") fc.leg_reseed_margin = v;
         else if (key == "leg_reseed_skip_rad") fc.leg_reseed_skip_rad = v;
         else std::fprintf(stderr, "HULLCAP_FIT_TWEAK: unknown key '%s' ignored\n", key.c_str());
-      }
-      pos = end + 1;
-    }
+    });
   }
   // After the tweaks (they may switch the points on or off, or set the
   // mesh-stage pair themselves: use_surface_points() fills unset fields only).
@@ -450,20 +446,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         // Developer aid (observability): "dof=deg,dof=deg" moves the start
         // away from the truth; how much of it one fit takes back is what the
         // data shows of that DOF (mm for root_x/y/z).
-        std::string t(offsets);
-        for (std::size_t pos = 0; pos < t.size();) {
-          std::size_t end = t.find(',', pos);
-          if (end == std::string::npos) end = t.size();
-          const std::string item = t.substr(pos, end - pos);
-          const std::size_t eq = item.find('=');
-          if (eq != std::string::npos) {
-            const int k = body::dof_index(item.substr(0, eq));
-            const double v = std::atof(item.c_str() + eq + 1);
-            if (k >= 0) start[k] += k < 3 ? v / 1000.0 : v * std::numbers::pi / 180.0;
-            else std::fprintf(stderr, "HULLCAP_EVAL_TRUTH_OFFSET: unknown DOF '%s' ignored\n", item.substr(0, eq).c_str());
-          }
-          pos = end + 1;
-        }
+        for_each_setting(offsets, [&](const std::string& dof, double v) {
+          const int k = body::dof_index(dof);
+          if (k >= 0) start[k] += k < 3 ? v / 1000.0 : v * std::numbers::pi / 180.0;
+          else std::fprintf(stderr, "HULLCAP_EVAL_TRUTH_OFFSET: unknown DOF '%s' ignored\n", dof.c_str());
+        });
         body::clamp_to_bounds(start);
       }
       tracker.inject_pose(start);
