@@ -714,6 +714,7 @@ void set_priors(FitWorkspace& ws, const Pose* temporal_target) {
   for (int k : {body::kLumbarRotation, body::kNeckRotation, body::kShoulderLRotation, body::kShoulderRRotation,
                 body::kHipLRotation, body::kHipRRotation})
     ws.axial_weight[k] = ws.config.axial_prior_weight;
+  if (ws.config.neck_axial_prior_weight >= 0) ws.axial_weight[body::kNeckRotation] = ws.config.neck_axial_prior_weight;
 }
 
 // A fit with a DOF mask that freezes whole segments (the arm re-seeding:

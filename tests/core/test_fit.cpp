@@ -467,3 +467,33 @@ TEST_CASE("vectorised OBE kernels agree with the double-precision distances, gra
   }
   CHECK(levels >= 1);
 }
+
+TEST_CASE("the neck's rotation prior is weaker than the other axial rotations': a turned head is followed further") {
+  // The axial prior pulls the lumbar, neck, shoulder and hip rotations
+  // (which the volume barely shows) towards 0. At 0.1 it held the linear
+  // walk's truly turned head (+15 deg) at a -9 deg bias; with the neck's
+  // own weight (0.03) the head's elliptic section holds more of the turn.
+  const body::BodyShape shape = body::default_body_shape();
+  body::Pose truth = fit_test::walking_pose();
+  truth[body::kNeckRotation] = 0.35;  // 20 deg
+  const auto voxels = fit_test::exact_volume(shape, truth, 0.025);
+  const body::Pose start = truth;  // the fit starts at the truth: where does the prior leave the head?
+  auto fitted_turn = [&](double neck_weight) {
+    fit::FitConfig cfg;
+    cfg.mode = fit::FitMode::kFull;
+    cfg.mesh_iterations = 15;
+    cfg.neck_axial_prior_weight = neck_weight;
+    fit::PoseFitter fitter;
+    REQUIRE(fitter.init(shape, cfg));
+    body::Pose out;
+    fit::FitReport report;
+    REQUIRE(fitter.fit(voxels, start, out, report));
+    return out[body::kNeckRotation];
+  };
+  const double with_default = fitted_turn(fit::FitConfig{}.neck_axial_prior_weight);
+  const double with_axial = fitted_turn(-1.0);  // < 0: the other rotations' weight (0.1)
+  INFO("neck rotation fitted " << with_default * 180 / 3.14159265 << " deg with the neck's weight, "
+                               << with_axial * 180 / 3.14159265 << " deg with the axial one; truth 20 deg");
+  CHECK(fit::FitConfig{}.neck_axial_prior_weight < fit::FitConfig{}.axial_prior_weight);
+  CHECK(with_default > with_axial + 0.01);  // held nearer the truth by more than half a degree
+}

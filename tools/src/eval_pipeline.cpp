@@ -322,6 +322,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "mesh_wide_iterations") fc.mesh_wide_iterations = static_cast<int>(v);
         else if (key == "model_weight") fc.model_weight = v;
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
+        else if (key == "neck_axial_prior_weight") fc.neck_axial_prior_weight = v;
         else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;
         else if (key == "obe_iterations") fc.obe_iterations = static_cast<int>(v);
         else if (key == "mesh_iterations") fc.mesh_iterations = static_cast<int>(v);

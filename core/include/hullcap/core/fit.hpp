@@ -112,6 +112,14 @@ struct FitConfig {
   // hip rotation), which the volume barely shows, are pulled weakly to 0;
   // every angle weakly to the frame's start (prediction) when tracking.
   double axial_prior_weight = 0.1;
+  // ... but the neck's rotation this (< 0: axial_prior_weight). The head's
+  // elliptic cross-section shows its turn a little, and at 0.1 the prior
+  // held a truly turned head (the linear walk's +15 deg) at a -9 deg bias.
+  // 0.03 with the floor shadow region's masks: the paper sequences' angles
+  // 1.70 / 1.61 / 1.28 / 1.51 -> 1.61 / 1.62 / 1.25 / 1.36 deg (scatter
+  // medians), held-out clips as good or better (docs/fitting.md, seventh
+  // session). 0.01 helps the linear walk more and the circular walk less.
+  double neck_axial_prior_weight = 0.03;
   double temporal_prior_weight = 0.1;
   double voxel_size_m = 0.04;             // voxel spacing; estimated from the data when possible
   int max_grid_cells = 1 << 20;           // hull distance grid capacity (sized at init)
