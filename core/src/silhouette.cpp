@@ -786,6 +786,7 @@ Status floor_shadow_region(const Camera& camera, const Box3& area, double margin
 }
 
 Status use_floor_shadow_region(BackgroundModel& model, const Camera& camera, const Box3& area, double margin_m) {
+  if (margin_m < 0) return {};
   Image<std::uint8_t> region(camera.intrinsics.width, camera.intrinsics.height);
   if (auto st = floor_shadow_region(camera, area, margin_m, region.view()); !st) return st;
   return model.set_shadow_region(ConstMaskView{region.data(), region.width(), region.height(), region.width()});

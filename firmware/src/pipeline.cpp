@@ -270,12 +270,10 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
     auto [w, h] = sizes[std::size_t(k)];
     if (auto st = backgrounds_[std::size_t(k)].init(w, h, config.background); !st.ok()) return fail(st.error());
     masks_[std::size_t(k)].reset(w, h, 0);
-    if (config.shadow_floor_margin_m >= 0) {
-      if (auto st = use_floor_shadow_region(backgrounds_[std::size_t(k)], rig_.cameras[std::size_t(k)],
-                                            rig_.active_volume, config.shadow_floor_margin_m);
-          !st.ok())
-        return fail(st.error());
-    }
+    if (auto st = use_floor_shadow_region(backgrounds_[std::size_t(k)], rig_.cameras[std::size_t(k)], rig_.active_volume,
+                                          config.shadow_floor_margin_m);
+        !st.ok())
+      return fail(st.error());
     mask_views_[std::size_t(k)] = ConstMaskView{masks_[std::size_t(k)].data(), w, h, w};
   }
   // Lossless: the capture thread keeps two sets of room (a pass may close

@@ -332,4 +332,18 @@ TEST_CASE("floor shadow region: the floor around the active area, not the walls 
   if (far_px.y() >= 0 && far_px.y() < 48) CHECK(region.at(32, static_cast<int>(std::lround(far_px.y()))) == 0);
   Image<std::uint8_t> wrong(10, 10);
   CHECK_FALSE(floor_shadow_region(cam, area, 1.0, wrong.view()).ok());
+  // use_floor_shadow_region with a negative margin leaves the model's region
+  // as init() made it (every pixel): a shadow stays background anywhere.
+  Synth s;
+  s.w = 64;
+  s.h = 48;
+  BackgroundConfig cfg;
+  cfg.min_blob_area = 0;
+  cfg.max_hole_area = 0;
+  BackgroundModel bg = learned(s, cfg);
+  REQUIRE(use_floor_shadow_region(bg, cam, area, -1.0).ok());
+  Image<std::uint8_t> mask(s.w, s.h);
+  auto dark = s.frame(false, true, 0.65);
+  REQUIRE(bg.classify(s.view(dark), mask.view()).ok());
+  CHECK(count(mask, 36, 56, 30, 44) <= 14);
 }

@@ -229,10 +229,9 @@ struct OfflineChain {
     views.resize(std::size_t(cams));
     for (int k = 0; k < cams; ++k) {
       REQUIRE(bg[std::size_t(k)].init(feed.width(k), feed.height(k), cfg.background).ok());
-      if (cfg.shadow_floor_margin_m >= 0)
-        REQUIRE(use_floor_shadow_region(bg[std::size_t(k)], feed.rig().cameras[std::size_t(k)], feed.rig().active_volume,
-                                        cfg.shadow_floor_margin_m)
-                    .ok());
+      REQUIRE(use_floor_shadow_region(bg[std::size_t(k)], feed.rig().cameras[std::size_t(k)], feed.rig().active_volume,
+                                      cfg.shadow_floor_margin_m)
+                  .ok());
       bg[std::size_t(k)].begin_learning();
       masks[std::size_t(k)].reset(feed.width(k), feed.height(k), 0);
       views[std::size_t(k)] = ConstMaskView{masks[std::size_t(k)].data(), feed.width(k), feed.height(k), feed.width(k)};

@@ -142,9 +142,8 @@ int run_eval_silhouettes(Args& args) {
   for (int c = 0; c < cams; ++c) {
     const int w = studio.width(c), h = studio.height(c);
     if (auto st = models[c].init(w, h, bc); !st) return input_error(st.error().text());
-    if (shadow_margin >= 0)
-      if (auto st = use_floor_shadow_region(models[c], rig->cameras[c], rig->active_volume, shadow_margin); !st)
-        return input_error(st.error().text());
+    if (auto st = use_floor_shadow_region(models[c], rig->cameras[c], rig->active_volume, shadow_margin); !st)
+      return input_error(st.error().text());
     if (!no_mog2) mog[c] = cv::createBackgroundSubtractorMOG2(learn, 16.0, true);
     std::vector<std::uint8_t> yuyv(studio.frame_bytes(c));
     const YuyvView view{yuyv.data(), w, h, 2 * static_cast<std::ptrdiff_t>(w)};

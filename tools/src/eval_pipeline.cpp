@@ -191,10 +191,9 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
         });
       }
       if (auto st = models[c].init(studio.width(c), studio.height(c), bc); !st) return st.error();
-      if (options.shadow_floor_margin_m >= 0)
-        if (auto st = use_floor_shadow_region(models[c], rig.cameras[c], rig.active_volume, options.shadow_floor_margin_m);
-            !st)
-          return st.error();
+      if (auto st = use_floor_shadow_region(models[c], rig.cameras[c], rig.active_volume, options.shadow_floor_margin_m);
+          !st)
+        return st.error();
       models[c].begin_learning();
       for (int i = 0; i < options.learn_frames; ++i) {
         studio.render_empty(c, i, yuyv[c].data());

@@ -165,14 +165,11 @@ class MaskPostProcessor {
 // performer's cast shadows fall (BackgroundModel::set_shadow_region). out is
 // 1 there, 0 elsewhere. Errors: out not the camera's image size.
 Status floor_shadow_region(const Camera& camera, const Box3& area, double margin_m, MaskView out);
-// Both at once, for start-up code (allocates the region's scratch image).
-class BackgroundModel;
-Status use_floor_shadow_region(BackgroundModel& model, const Camera& camera, const Box3& area, double margin_m);
-// The margin the box and the eval use around the rig's active area: the
-// cast shadow of a performer inside the area reaches a body height times
-// the key light's slope past the feet; beyond 1 m the floor is far from the
-// body in every view (docs/silhouettes-carving.md, "Shadows on the floor
-// only").
+// The margin the box and the eval use around the rig's active area: a cast
+// shadow reaches a body height times the key light's slope past the feet
+// (the studio's light: 1.8 m x 0.54, about 1 m); margins of 0.5-2 m gave
+// the fit the same figures (docs/silhouettes-carving.md, "Shadows on the
+// floor only").
 inline constexpr double kShadowFloorMarginM = 1.0;
 
 class BackgroundModel {
@@ -269,5 +266,10 @@ class BackgroundModel {
   std::int32_t max_ratio_q8_ = 256;
   std::int32_t slack_q8_ = 0;
 };
+
+// floor_shadow_region() then set_shadow_region(), for start-up code (it
+// allocates the region's scratch image). margin_m < 0: the model keeps its
+// region (after init(): every pixel), as when shadows may fall anywhere.
+Status use_floor_shadow_region(BackgroundModel& model, const Camera& camera, const Box3& area, double margin_m);
 
 }  // namespace hullcap
