@@ -1294,8 +1294,12 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     if (m.empty() || m.width != r.width[c] || m.height != r.height[c]) continue;  // not this camera's image
     const int band = ws_->config.silhouette_band_px;
     const int interior_step = ws_->config.silhouette_interior_step * ws_->config.silhouette_grid_px;
+    // A filled hole (kFilledHole) is not foreground here: no ray through it,
+    // and its edge is a contour with rays along it (docs/fitting.md, "Filled
+    // holes cast no rays").
+    const std::uint8_t lowest = ws_->config.silhouette_rays_in_filled_holes ? 1 : kForeground;
     const auto fg = [&](int x, int y) {
-      return x >= 0 && y >= 0 && x < m.width && y < m.height && m.at(x, y) != 0;
+      return x >= 0 && y >= 0 && x < m.width && y < m.height && m.at(x, y) >= lowest;
     };
     // Row by row over the grid (the order of set_cameras), skipping 8
     // background bytes at a time: most of an image is background.
@@ -1317,7 +1321,7 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
           }
         }
         ++j;
-        if (row[x] == 0) continue;
+        if (row[x] < lowest) continue;
         // Dense near the contour (limbs are thin: all of a limb is near it),
         // sparse inside, where the trunk covers everything anyway.
         if (band > 0 && (interior_step <= 0 || x % interior_step != x0 || y % interior_step != y0) &&

@@ -1124,6 +1124,10 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
         report.iterations = again_report.iterations;
       }
     }
+    if (!report.lost && cfg.loss_cost_ratio > 0) {
+      const double reference = reference_cost_per_residual();
+      if (reference > 0 && cost_per_residual(report) > cfg.loss_cost_ratio * reference) report.lost = true;
+    }
     if (cfg.arm_reseed_iterations > 0 && !report.lost) reseed_arms(voxels, out, report);
     if (cfg.leg_reseed_iterations > 0 && !report.lost) reseed_legs(voxels, out, report);
     if (report.lost && budget > 0) {

@@ -361,7 +361,7 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
     for (int i = 0; i < m; ++i) {
       const int r = bg[i].parent;
       if (!touches_border_[r] && area_[r] <= max_hole_area) {
-        std::memset(mask.row(bg[i].y) + bg[i].x0, kForeground, static_cast<std::size_t>(bg[i].x1 - bg[i].x0));
+        std::memset(mask.row(bg[i].y) + bg[i].x0, kFilledHole, static_cast<std::size_t>(bg[i].x1 - bg[i].x0));
         if (r == base + i) ++stats.holes_filled;
       }
     }

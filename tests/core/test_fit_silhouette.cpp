@@ -66,6 +66,26 @@ bool init_scene_and_fitter(double voxel_m, const body::BodyShape& shape, Scene& 
   return scene.init(voxel_m, shape) && fitter.init(shape, fit::FitConfig{}) && fitter.set_cameras(scene.rig.cameras);
 }
 
+// Mean distance between the 15 segment origins of two poses (metres).
+double mean_joint_error(const body::BodyShape& shape, const body::Pose& a, const body::Pose& b) {
+  body::Skeleton sa, sb;
+  body::forward_kinematics(shape, a, sa);
+  body::forward_kinematics(shape, b, sb);
+  double sum = 0;
+  for (int s = 0; s < body::kSegments; ++s)
+    sum += (sa.world_T_segment[s].translation() - sb.world_T_segment[s].translation()).norm();
+  return sum / body::kSegments;
+}
+
+// Two fitters with configurations a and b on the paper rig's cameras.
+void init_two_fitters(const body::BodyShape& shape, const Scene& scene, const fit::FitConfig& a, const fit::FitConfig& b,
+                      fit::PoseFitter& fa, fit::PoseFitter& fb) {
+  REQUIRE(fa.init(shape, a));
+  REQUIRE(fb.init(shape, b));
+  REQUIRE(fa.set_cameras(scene.rig.cameras));
+  REQUIRE(fb.set_cameras(scene.rig.cameras));
+}
+
 }  // namespace
 
 TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
@@ -375,19 +395,8 @@ TEST_CASE("mesh-tight rays miss less at the true pose and a fit from the truth s
   CHECK(fit::FitConfig{}.silhouette_mesh_rays);  // the default (docs/fitting.md: scatter and wide check)
   CHECK(fit::FitConfig{}.silhouette_mesh_weight == 64);
   fit::PoseFitter ellipsoid_fitter, mesh_fitter;
-  REQUIRE(ellipsoid_fitter.init(motion->shape, ellipsoid_cfg));
-  REQUIRE(mesh_fitter.init(motion->shape, mesh_cfg));
-  REQUIRE(ellipsoid_fitter.set_cameras(scene.rig.cameras));
-  REQUIRE(mesh_fitter.set_cameras(scene.rig.cameras));
-  const auto joint_error = [&](const body::Pose& a, const body::Pose& b) {
-    body::Skeleton sa, sb;
-    body::forward_kinematics(motion->shape, a, sa);
-    body::forward_kinematics(motion->shape, b, sb);
-    double sum = 0;
-    for (int s = 0; s < body::kSegments; ++s)
-      sum += (sa.world_T_segment[s].translation() - sb.world_T_segment[s].translation()).norm();
-    return sum / body::kSegments;
-  };
+  init_two_fitters(motion->shape, scene, ellipsoid_cfg, mesh_cfg, ellipsoid_fitter, mesh_fitter);
+  const auto joint_error = [&](const body::Pose& a, const body::Pose& b) { return mean_joint_error(motion->shape, a, b); };
   double missed_ellipsoid = 0, missed_mesh = 0, error_ellipsoid = 0, error_mesh = 0;
   int frames = 0;
   for (int f = 0; f < static_cast<int>(motion->poses.size()); f += 5, ++frames) {
@@ -419,6 +428,79 @@ TEST_CASE("mesh-tight rays miss less at the true pose and a fit from the truth s
   CHECK(missed_mesh < 0.5 * missed_ellipsoid);
   CHECK(error_mesh < 0.85 * error_ellipsoid);
   CHECK(error_mesh / frames < 0.0052);
+}
+
+TEST_CASE("filled holes cast no rays: a ring of filled pixels round the body pulls the fit only when it casts rays") {
+  // The silhouette's post-processing fills enclosed background holes up to
+  // max_hole_area and marks them kFilledHole: on the circular walk two
+  // thirds of the masks' false foreground are such holes in real gaps
+  // (between an arm and the trunk, between the legs), and their rays pulled
+  // the limbs into the gaps (docs/fitting.md, "Filled holes cast no rays").
+  // Here every exact mask gets a 2-pixel ring of kFilledHole round the body
+  // (the carving keeps the exact masks): with the default the fitter selects
+  // the exact masks' rays, one for one, and a fit from the truth lands where
+  // it lands on the exact masks (6.0 mm mean joint error); with rays in
+  // filled holes the ring's rays pull the model outward (25 mm).
+  auto motion = sim::load_benchmark_sequence("circular_walk", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  Scene scene;
+  REQUIRE(scene.init(0.035, motion->shape));
+  fit::FitConfig skip_cfg;
+  skip_cfg.mode = fit::FitMode::kFull;
+  CHECK_FALSE(skip_cfg.silhouette_rays_in_filled_holes);  // the default
+  fit::FitConfig ring_cfg = skip_cfg;
+  ring_cfg.silhouette_rays_in_filled_holes = true;
+  fit::PoseFitter skip_fitter, ring_fitter;
+  init_two_fitters(motion->shape, scene, skip_cfg, ring_cfg, skip_fitter, ring_fitter);
+  std::vector<Image<std::uint8_t>> ringed;
+  std::vector<ConstMaskView> ringed_views;
+  for (const auto& m : scene.masks) ringed.emplace_back(m.width(), m.height());
+  for (auto& m : ringed) ringed_views.push_back(const_view(m.view()));
+  const auto joint_error = [&](const body::Pose& a, const body::Pose& b) { return mean_joint_error(motion->shape, a, b); };
+  double exact_error = 0, skip_error = 0, ring_error = 0;
+  int frames = 0;
+  for (int f = 0; f < static_cast<int>(motion->poses.size()); f += 10, ++frames) {
+    const body::Pose& truth = motion->poses[f];
+    REQUIRE(scene.show(truth, f));
+    int ring_pixels = 0;
+    for (std::size_t c = 0; c < scene.masks.size(); ++c) {
+      const auto& exact = scene.masks[c];
+      auto& out = ringed[c];
+      for (int y = 0; y < exact.height(); ++y)
+        for (int x = 0; x < exact.width(); ++x) {
+          bool near = false;
+          for (int dy = -2; dy <= 2 && !near; ++dy)
+            for (int dx = -2; dx <= 2 && !near; ++dx) {
+              const int u = x + dx, v = y + dy;
+              near = u >= 0 && v >= 0 && u < exact.width() && v < exact.height() && exact.at(u, v) != 0;
+            }
+          out.at(x, y) = exact.at(x, y) ? kForeground : (near ? kFilledHole : kBackground);
+          ring_pixels += out.at(x, y) == kFilledHole;
+        }
+    }
+    REQUIRE(ring_pixels > 1000);
+    const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+    body::Pose out;
+    fit::FitReport report;
+    const int exact_rays = skip_fitter.set_silhouettes(scene.views, scene.all);
+    REQUIRE(exact_rays > 300);
+    REQUIRE(skip_fitter.fit(voxels, truth, out, report));
+    exact_error += joint_error(out, truth);
+    CHECK(skip_fitter.set_silhouettes(ringed_views, scene.all) == exact_rays);
+    REQUIRE(skip_fitter.fit(voxels, truth, out, report));
+    skip_error += joint_error(out, truth);
+    CHECK(ring_fitter.set_silhouettes(ringed_views, scene.all) > exact_rays);
+    REQUIRE(ring_fitter.fit(voxels, truth, out, report));
+    ring_error += joint_error(out, truth);
+  }
+  REQUIRE(frames >= 8);
+  INFO("fit from the truth, mean joint error: exact masks " << 1000 * exact_error / frames << " mm, ring skipped "
+                                                             << 1000 * skip_error / frames << " mm, ring with rays "
+                                                             << 1000 * ring_error / frames << " mm");
+  // The same rays; the fitter's state carried from fit to fit (its cost
+  // history) moves the result by a few micrometres.
+  CHECK(std::abs(skip_error - exact_error) < 0.01 * exact_error);
+  CHECK(ring_error > 2 * skip_error);
 }
 
 #else

@@ -233,7 +233,9 @@ TEST_CASE("post-processing removes specks, fills small holes, keeps the rest") {
   CHECK(m.at(32, 3) == 0);
   CHECK(m.at(33, 4) == 0);
   CHECK(st.specks_removed == 1);
-  CHECK(m.at(10, 10) == 255);
+  CHECK(m.at(10, 10) == kFilledHole);  // foreground to the carving, no ray for the fit
+  CHECK(m.at(11, 11) == kFilledHole);
+  CHECK(m.at(9, 10) == kForeground);
   CHECK(m.at(15, 15) == 0);
   CHECK(st.holes_filled == 1);
   CHECK(m.at(35, 28) == 255);

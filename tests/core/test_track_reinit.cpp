@@ -246,3 +246,59 @@ TEST_CASE("the person search finds an arm raised forward and up (arm restarts) f
     CHECK(after < 0.03);
   }
 }
+
+TEST_CASE("a fit that costs far more than the good frames before it is a loss (FitConfig::loss_cost_ratio)") {
+  // The loss test's shares (RMS, coverage, rays missed) pass some wrong
+  // poses: the cartwheel landed with its arms and legs tangled after a
+  // re-initialisation and was tracked 150-230 mm off to the end of the clip,
+  // its D per residual 2-7 x what the frames before the loss cost. Here the
+  // shares are switched off, so only the cost ratio can see the loss: a body
+  // turned and moved 0.6 m off on frame 8 is taken for lost and found again
+  // with the ratio, and tracked off without it.
+  const body::BodyShape shape = body::default_body_shape();
+  std::vector<std::vector<Eigen::Vector3f>> volumes;
+  std::vector<body::Pose> truth;
+  for (int k = 0; k < 14; ++k) {
+    truth.push_back(fit_test::walk_frame(k));
+    volumes.push_back(fit_test::exact_volume(shape, truth.back(), 0.045));
+  }
+  fit::FitConfig cfg;
+  CHECK(cfg.loss_cost_ratio == 2.5);  // the default (docs/fitting.md)
+  cfg.loss_rms_m = 10;
+  cfg.loss_min_coverage = 0;
+  cfg.loss_max_outside = 1;
+  cfg.loss_max_silhouette_missed = 1;
+  const auto run = [&](double ratio, double& error_after, bool& lost_at_injection) {
+    fit::FitConfig c = cfg;
+    c.loss_cost_ratio = ratio;
+    fit::PostureTracker tracker;
+    REQUIRE(tracker.init(shape, c));
+    error_after = 0;
+    lost_at_injection = false;
+    for (int k = 0; k < 14; ++k) {
+      if (k == 8) {
+        body::Pose wrong = truth[8];
+        wrong[body::kRootX] += 0.6;
+        wrong[body::kPelvisRotation] += 2.0;
+        body::clamp_to_bounds(wrong);
+        tracker.inject_pose(wrong);
+      }
+      body::Pose out;
+      fit::FitReport report;
+      REQUIRE(tracker.track(volumes[std::size_t(k)], out, report));
+      if (k < 8) CHECK_FALSE(report.lost);
+      if (k == 8) lost_at_injection = report.lost;
+      if (k >= 8) error_after = std::max(error_after, fit_test::posture_error(shape, truth[std::size_t(k)], out));
+    }
+  };
+  double with_ratio = 0, without = 0;
+  bool lost_with = false, lost_without = true;
+  run(2.5, with_ratio, lost_with);
+  run(0.0, without, lost_without);
+  INFO("worst posture error from the injected frame on: " << 1000 * with_ratio << " mm with the cost ratio, "
+                                                          << 1000 * without << " mm without");
+  CHECK(lost_with);
+  CHECK_FALSE(lost_without);
+  CHECK(with_ratio < 0.02);
+  CHECK(without > 0.1);
+}

@@ -18,8 +18,9 @@ namespace {
 
 // The windows were chosen where the failure happened with the sixth
 // session's silhouettes (the shadow rule anywhere in the image) and
-// objective; the seventh session's floor shadow region and neck prior
-// change where the tracker fails, so these cases keep the earlier ones.
+// objective; the seventh session's floor shadow region and neck prior and
+// the eighth's filled-hole rays change where the tracker fails, so these
+// cases keep the earlier ones.
 tools::eval::RenderOptions sixth_session_masks() {
   tools::eval::RenderOptions o;
   o.shadow_floor_margin_m = -1;
@@ -44,9 +45,11 @@ std::array<double, 2> worst_errors(const std::string& sequence, int frames, int 
     tools::eval::RunOptions run;
     run.voxel_m = 0.035;
     run.mode = fit::FitMode::kFull;
-    // The sixth session's neck prior too (the seventh's 0.03 moves these
-    // frames out of the failure as the masks do).
+    // The sixth session's neck prior and rays too (the seventh's neck
+    // prior 0.03 and the eighth's rays along filled holes' edges move these
+    // frames out of the failure, as the masks do).
     run.fit_config.neck_axial_prior_weight = run.fit_config.axial_prior_weight;
+    run.fit_config.silhouette_rays_in_filled_holes = true;
     if (!with) change_off(run.fit_config);
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);

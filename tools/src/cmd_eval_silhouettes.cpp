@@ -27,11 +27,13 @@ struct Counts {
   double f1_sum = 0;
   int f1_frames = 0;
   double shadow_total = 0, shadow_bg = 0;
-  void add_frame(const std::uint8_t* pred_fg_is_255, const std::uint8_t* truth, const std::uint8_t* shadow, int n,
-                 std::uint8_t fg_value) {
+  // Foreground: pred >= lowest (ours: any non-zero, filled holes included,
+  // as the carving sees it; MOG2: 255, its shadows are 127).
+  void add_frame(const std::uint8_t* pred, const std::uint8_t* truth, const std::uint8_t* shadow, int n,
+                 std::uint8_t lowest) {
     double t = 0, f = 0, m = 0;
     for (int i = 0; i < n; ++i) {
-      const bool p = pred_fg_is_255[i] == fg_value;
+      const bool p = pred[i] >= lowest;
       const bool g = truth[i] != 0;
       t += p && g;
       f += p && !g;
@@ -161,7 +163,7 @@ int run_eval_silhouettes(Args& args) {
       bench::Stopwatch sw;
       if (auto st = models[c].classify(view, mask.view()); !st) return input_error(st.error().text());
       ms_ours.push_back(sw.elapsed_ms());
-      ours[c].add_frame(mask.data(), truth.data(), shadow.data(), w * h, kForeground);
+      ours[c].add_frame(mask.data(), truth.data(), shadow.data(), w * h, 1);
       cv::Mat bgr;
       if (!no_mog2) {
         bgr = yuyv_to_bgr(yuyv.data(), w, h);

@@ -217,6 +217,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
   // background model's settings. docs/fitting.md, "Mask errors, seventh session".
   const bool mask_hist = std::getenv("HULLCAP_EVAL_MASK_HIST") != nullptr;
   long hist_fp[8] = {}, hist_fn[8] = {};
+  long fp_total = 0, fp_partner = 0, fn_total = 0, fn_partner = 0, filled_gap = 0, filled_body = 0;
   for (int f = 0; f < frames; ++f) {
     seq.masks[f].resize(cams);
     for (int c = 0; c < cams; ++c) {
@@ -245,6 +246,15 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
               const long i = static_cast<long>(y) * w + x;
               if (a[i] && !b[i]) ++hist_fn[std::min(7, static_cast<int>(din.at<float>(y, x)))];
               if (!a[i] && b[i]) ++hist_fp[std::min(7, static_cast<int>(dout.at<float>(y, x)))];
+              if (!a[i] && b[i]) {
+                ++fp_total;
+                if (a[i ^ 1]) ++fp_partner;  // x ^ 1: the other pixel of the YUYV pair (even widths)
+              }
+              if (a[i] && !b[i]) {
+                ++fn_total;
+                if (!a[i ^ 1]) ++fn_partner;
+              }
+              if (b[i] == kFilledHole) ++(a[i] ? filled_body : filled_gap);
             }
         }
         if (const char* dir = std::getenv("HULLCAP_EVAL_MASK_PNG"); dir && f == 10) {
@@ -285,7 +295,9 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
     for (int k = 1; k < 8; ++k) std::fprintf(stderr, " %ld", hist_fp[k]);
     std::fprintf(stderr, "\n  misses          ");
     for (int k = 1; k < 8; ++k) std::fprintf(stderr, " %ld", hist_fn[k]);
-    std::fprintf(stderr, "\n");
+    std::fprintf(stderr, "\n  false foreground whose YUYV pair partner is body: %ld of %ld; misses whose partner is not body: %ld of %ld\n",
+                 fp_partner, fp_total, fn_partner, fn_total);
+    std::fprintf(stderr, "  filled holes: %ld pixels on the body, %ld in real gaps (false foreground)\n", filled_body, filled_gap);
   }
   seq.ms_render_per_frame = render_ms / frames;
   seq.ms_silhouette_per_frame = silhouette_ms / frames;
@@ -373,8 +385,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "retry_overshoot") fc.retry_overshoot = v;
         else if (key == "coverage_radius_m") fc.coverage_radius_m = v;
         else if (key == "loss_rms_m") fc.loss_rms_m = v;
+        else if (key == "loss_cost_ratio") fc.loss_cost_ratio = v;
         else if (key == "silhouette_band_px") fc.silhouette_band_px = static_cast<int>(v);
         else if (key == "silhouette_interior_step") fc.silhouette_interior_step = static_cast<int>(v);
+        else if (key == "silhouette_rays_in_filled_holes") fc.silhouette_rays_in_filled_holes = v != 0;
         else if (key == "leg_reseed_iterations") fc.leg_reseed_iterations = static_cast<int>(v);
         else if (key == "leg_reseed_margin") fc.leg_reseed_margin = v;
         else if (key == "leg_reseed_skip_rad") fc.leg_reseed_skip_rad = v;

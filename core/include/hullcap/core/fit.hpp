@@ -27,7 +27,8 @@
 //   in.cameras = enabled_bits;                   // bit i: masks[i] is valid this frame
 //   tracker.track(in, pose, report);             // no allocation
 // Silhouette consistency: the viewing rays through a grid of foreground
-// pixels of every mask (every silhouette_grid_px pixels) must hit the
+// pixels of every mask (every silhouette_grid_px pixels; kForeground only,
+// not the post-processing's filled holes, kFilledHole) must hit the
 // model; a ray that misses every segment's OBE costs silhouette_weight *
 // r^2, r = its distance to the nearest OBE (robust like the voxel term);
 // in the full mode's mesh stage the segments' meshes instead, weight
@@ -253,6 +254,12 @@ struct FitConfig {
   // ray threshold").
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
+  // A fit whose D per residual is above this factor times the median of the
+  // last good frames' is lost too (0: off). Right fits stay within 1.65 x on
+  // every shared clip; a wrong pose that passes the shares above (the
+  // cartwheel landed upside down after a re-initialisation) costs 2-7 x.
+  // docs/fitting.md, "The loss test's cost ratio".
+  double loss_cost_ratio = 2.5;
   // After a re-initialisation by the one-frame search (init_iterations_per_frame
   // = 0): while the pose's D per residual stays above this factor times the
   // median of the good frames before the loss, the next frames (at most
@@ -275,6 +282,9 @@ struct FitConfig {
   // (0: none). silhouette_band_px 0: every foreground grid pixel.
   int silhouette_band_px = 6;
   int silhouette_interior_step = 0;
+  // Rays also through the holes the silhouette's post-processing filled
+  // (kFilledHole), as before the eighth session (false: none there).
+  bool silhouette_rays_in_filled_holes = false;
   int silhouette_max_rays = 6000;         // per frame, all cameras (uniform stride above)
   double silhouette_robust_m = 0.05;      // robust scale of the ray misses (0: plain squares)
   double silhouette_axis_scale = 1.0;     // the rays test the OBEs scaled by this

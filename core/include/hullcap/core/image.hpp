@@ -32,10 +32,16 @@ struct YuyvView {
   const std::uint8_t* row(int y) const { return data + static_cast<std::ptrdiff_t>(y) * stride_bytes; }
 };
 
-// Silhouette masks: 0 = background, 255 = foreground (PNG-friendly).
+// Silhouette masks: 0 = background, 255 = foreground (PNG-friendly), 128 =
+// a background hole that the post-processing filled. Anything non-zero is
+// foreground to the carving. The fit casts no viewing ray through a filled
+// hole: it is either a body part the colour of the background or a real gap
+// (between an arm and the trunk), and a ray there would pull the model into
+// the gap (docs/fitting.md, "Filled holes cast no rays").
 using MaskView = ImageView<std::uint8_t>;
 using ConstMaskView = ImageView<const std::uint8_t>;
 constexpr std::uint8_t kForeground = 255;
+constexpr std::uint8_t kFilledHole = 128;
 constexpr std::uint8_t kBackground = 0;
 
 // Owning image, allocated once (constructor / reset), never per frame.

@@ -9,7 +9,7 @@
 //   for (200 empty frames) bg.learn(frame);                       // Status (size check)
 //   bg.finish_learning();                                         // mu_c, T_c
 //   hullcap::Image<uint8_t> mask(640, 480);
-//   bg.classify(frame, mask.view());   // mask 0/255, post-processed; updates mu
+//   bg.classify(frame, mask.view());   // mask 0/255 (128: a filled hole), post-processed; updates mu
 //
 // The model (paper):
 //   learning: per pixel and component c in {Y, U, V}: mean mu_c and extremes
@@ -32,7 +32,10 @@
 //     mu_t = alpha * p + (1 - alpha) * mu_{t-1}.
 //   post-processing: foreground specks (8-connected components) smaller than
 //     min_blob_area are removed; background holes (4-connected components
-//     that do not touch the image border) up to max_hole_area are filled.
+//     that do not touch the image border) up to max_hole_area are filled,
+//     with kFilledHole (128), not kForeground: a hole is a body part the
+//     colour of the background or a real gap between limbs, and the fit
+//     casts no viewing ray through one (image.hpp).
 //     Both by run-length connected components (cost ~ number of runs).
 //
 // YUYV: bytes Y0 U Y1 V per pixel pair; the chroma model is per pair (as the
@@ -129,14 +132,15 @@ struct SilhouetteStats {
   int x0 = 0, y0 = 0, x1 = -1, y1 = -1;
 };
 
-// Connected-component post-processing of a 0/255 mask in place, on caller
+// Connected-component post-processing of a 0/255 mask in place (filled holes
+// become kFilledHole), on caller
 // buffers sized once (run-length union-find; no allocation in apply()).
 class MaskPostProcessor {
  public:
   Status init(int width, int height);
   // Removes foreground components (8-connected) with area < min_blob_area and
   // fills background components (4-connected) not touching the border with
-  // area <= max_hole_area. Fills stats' specks/holes/foreground/bbox fields.
+  // area <= max_hole_area (with kFilledHole). Fills stats' specks/holes/foreground/bbox fields.
   void apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
   // The first implementation of apply() (silhouette_reference.cpp): same
   // result, kept as the reference of tests and `hullcap bench`.
@@ -193,7 +197,7 @@ class BackgroundModel {
   int learned_frames() const { return learned_; }
   bool ready() const { return ready_; }
 
-  // Classifies a frame into mask (0/255, width x height), post-processes it
+  // Classifies a frame into mask (0/255, filled holes 128; width x height), post-processes it
   // and updates the background (config.adapt). Errors only for a frame or
   // mask of the wrong size or a model that has not learned.
   Status classify(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
