@@ -53,7 +53,8 @@ template <bool kUnsignedMinMax>
 HULLCAP_ALWAYS_INLINE std::uint32_t classify_row_impl(const std::uint8_t* __restrict p, const std::uint16_t* __restrict mu,
                                                       const std::uint8_t* __restrict t, std::uint8_t* __restrict flags,
                                                       std::uint8_t* __restrict mrow, int n, std::int16_t lf,
-                                                      std::uint32_t big_mask, std::uint32_t dark_mask) {
+                                                      std::uint32_t big_mask, std::uint32_t weak_mask,
+                                                      std::uint32_t dark_mask) {
   for (int i = 0; i < n; ++i) {
     // |256 p - mu|: with unsigned 16-bit min/max where the instruction set
     // has them (AVX2, AVX-512, NEON), else with signed ones on values offset
@@ -84,8 +85,13 @@ HULLCAP_ALWAYS_INLINE std::uint32_t classify_row_impl(const std::uint8_t* __rest
   for (int j = 0; j < pairs; ++j) {
     std::uint32_t w;
     std::memcpy(&w, flags + 4 * j, 4);
-    const std::uint32_t fail = w & 0x01010101u;
     const std::uint32_t big = (w >> 1) & big_mask;
+    // weak_mask (BackgroundConfig::pair_luma_attribution): a Y that fails by
+    // less than the luma factor beside one that fails by more counts as
+    // passing. At an edge that is a background pixel whose Y noise crossed
+    // T while the pair's chroma carries its body partner's colour.
+    const std::uint32_t big_other = (big >> 16) | (big << 16);
+    const std::uint32_t fail = w & 0x01010101u & ~(big_other & ~big & weak_mask);
     // In byte 0 (Y0's result) and byte 2 (Y1's): the pixel's own Y, the
     // other pixel's Y, and the pair's two chroma flags.
     const std::uint32_t other_y = (fail >> 16) | (fail << 16);
@@ -168,8 +174,8 @@ constexpr bool kBaselineUnsignedMinMax = true;
 #endif
 std::uint32_t classify_row_baseline(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t, std::uint8_t* flags,
                                     std::uint8_t* mrow, int n, std::int16_t lf, std::uint32_t big_mask,
-                                    std::uint32_t dark_mask) {
-  return classify_row_impl<kBaselineUnsignedMinMax>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+                                    std::uint32_t weak_mask, std::uint32_t dark_mask) {
+  return classify_row_impl<kBaselineUnsignedMinMax>(p, mu, t, flags, mrow, n, lf, big_mask, weak_mask, dark_mask);
 }
 void adapt_row_baseline(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask, const std::uint8_t* shadow,
                         std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
@@ -186,8 +192,8 @@ void adapt_row_baseline(const std::uint8_t* p, std::uint16_t* mu, const std::uin
 #define HULLCAP_TARGET_AVX512 __attribute__((target("avx512bw,avx512vl,prefer-vector-width=512")))
 HULLCAP_TARGET_AVX2 std::uint32_t classify_row_avx2(const std::uint8_t* p, const std::uint16_t* mu, const std::uint8_t* t,
                                                     std::uint8_t* flags, std::uint8_t* mrow, int n, std::int16_t lf,
-                                                    std::uint32_t big_mask, std::uint32_t dark_mask) {
-  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+                                                    std::uint32_t big_mask, std::uint32_t weak_mask, std::uint32_t dark_mask) {
+  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, weak_mask, dark_mask);
 }
 HULLCAP_TARGET_AVX2 void adapt_row_avx2(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
                                         const std::uint8_t* shadow, std::uint8_t* upd, int n, std::uint16_t alpha_q16) {
@@ -196,8 +202,8 @@ HULLCAP_TARGET_AVX2 void adapt_row_avx2(const std::uint8_t* p, std::uint16_t* mu
 HULLCAP_TARGET_AVX512 std::uint32_t classify_row_avx512(const std::uint8_t* p, const std::uint16_t* mu,
                                                         const std::uint8_t* t, std::uint8_t* flags, std::uint8_t* mrow,
                                                         int n, std::int16_t lf, std::uint32_t big_mask,
-                                                        std::uint32_t dark_mask) {
-  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, dark_mask);
+                                                        std::uint32_t weak_mask, std::uint32_t dark_mask) {
+  return classify_row_impl<true>(p, mu, t, flags, mrow, n, lf, big_mask, weak_mask, dark_mask);
 }
 HULLCAP_TARGET_AVX512 void adapt_row_avx512(const std::uint8_t* p, std::uint16_t* mu, const std::uint8_t* mask,
                                             const std::uint8_t* shadow, std::uint8_t* upd, int n,
@@ -680,6 +686,7 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   const ShadowRule rule = config_.shadow_rule;
   const std::int16_t lf = static_cast<std::int16_t>(luma_factor_q4_ ? luma_factor_q4_ : 1);
   const std::uint32_t big_mask = luma_factor_q4_ ? 0x01010101u : 0u;
+  const std::uint32_t weak_mask = luma_factor_q4_ && config_.pair_luma_attribution ? 0x00010001u : 0u;
   const std::uint32_t dark_mask = rule == ShadowRule::kOff ? 0u : 0x00010001u;
   int shadow_count = 0;
   // Adaptation of one row in update_interval per frame (rows taken in turn).
@@ -710,7 +717,7 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
       }
     }
 #endif
-    const std::uint32_t any_foreground = classify_row_(p, mu, t, flags_.data(), mrow, n, lf, big_mask, dark_mask);
+    const std::uint32_t any_foreground = classify_row_(p, mu, t, flags_.data(), mrow, n, lf, big_mask, weak_mask, dark_mask);
     std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
     if (shadow_rows_[y]) {
       std::memset(sh, 0, static_cast<std::size_t>(width_));

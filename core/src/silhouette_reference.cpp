@@ -168,6 +168,7 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
   const std::uint16_t ash = alpha_shadow_q4_;
   const std::uint16_t lf = luma_factor_q4_ ? luma_factor_q4_ : 1;
   const std::uint32_t big_mask = luma_factor_q4_ ? 1u : 0u;
+  const std::uint8_t attribute = luma_factor_q4_ && config_.pair_luma_attribution ? 1u : 0u;
 
   for (int y = 0; y < height_; ++y) {
     const std::uint8_t* __restrict p = frame.row(y);
@@ -195,9 +196,14 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
     std::uint8_t candidates = 0;
     for (int j = 0; j < pairs; ++j) {
       const std::uint8_t y0 = fl[4 * j], u = fl[4 * j + 1], y1 = fl[4 * j + 2], v = fl[4 * j + 3];
-      const std::uint8_t fy0 = y0 & 1u, fu = u & 1u, fy1 = y1 & 1u, fv = v & 1u;
-      const std::uint8_t uv_any = fu | fv;
       const std::uint8_t big0 = (y0 & bigm) ? 1u : 0u, big1 = (y1 & bigm) ? 1u : 0u;
+      // pair_luma_attribution: a Y that fails by less than the luma factor
+      // beside one that fails by more counts as passing.
+      const std::uint8_t weak0 = static_cast<std::uint8_t>(attribute & big1 & (big0 ^ 1u));
+      const std::uint8_t weak1 = static_cast<std::uint8_t>(attribute & big0 & (big1 ^ 1u));
+      const std::uint8_t fy0 = static_cast<std::uint8_t>(y0 & 1u & (weak0 ^ 1u)), fu = u & 1u;
+      const std::uint8_t fy1 = static_cast<std::uint8_t>(y1 & 1u & (weak1 ^ 1u)), fv = v & 1u;
+      const std::uint8_t uv_any = fu | fv;
       // 4:2:2: the pair shares U and V. When only one pixel's Y fails, a
       // chroma difference is that pixel's (the camera averaged it in), so the
       // other, whose Y matches the background, is not made foreground by it.

@@ -472,7 +472,7 @@ TEST_CASE("the neck's rotation prior is weaker than the other axial rotations': 
   // The axial prior pulls the lumbar, neck, shoulder and hip rotations
   // (which the volume barely shows) towards 0. At 0.1 it held the linear
   // walk's truly turned head (+15 deg) at a -9 deg bias; with the neck's
-  // own weight (0.03) the head's elliptic section holds more of the turn.
+  // own weight (0.01) the head's elliptic section holds more of the turn.
   const body::BodyShape shape = body::default_body_shape();
   body::Pose truth = fit_test::walking_pose();
   truth[body::kNeckRotation] = 0.35;  // 20 deg

@@ -349,3 +349,47 @@ TEST_CASE("floor shadow region: the floor around the active area, not the walls 
   REQUIRE(bg.classify(s.view(dark), mask.view()).ok());
   CHECK(count(mask, 36, 56, 30, 44) <= 14);
 }
+
+TEST_CASE("4:2:2 pairs: a background pixel whose Y noise crosses T beside a body pixel stays background") {
+  // The camera averages U and V over a pixel pair. At the body's edge the
+  // pair (background, body) carries half the body's chroma difference, and
+  // when the background pixel's Y noise also crosses T_Y the paper's rule
+  // makes it foreground: a 1-px fringe (docs/silhouettes-carving.md, "The
+  // 4:2:2 fringe"). With pair_luma_attribution (the default) its Y, failing
+  // by less than luma_only_factor * T_Y beside one failing by more, counts
+  // as passing, and the pair's chroma is the body pixel's.
+  Synth s;
+  s.noise = 0;  // T = min_threshold (2 levels): a Y 2 levels off fails, weakly
+  const int x_bg = 10, x_body = 11;  // one pair
+  auto edge_frame = [&]() {
+    auto f = s.frame(false, false);
+    for (int y = 8; y < 40; ++y) {
+      std::uint8_t* pair = f.data() + (static_cast<std::size_t>(y) * s.w + x_bg) * 2;
+      pair[0] = static_cast<std::uint8_t>(pair[0] + 2);  // weak: T <= |dY| < 1.5 T
+      pair[2] = 160;                                             // the body pixel
+      pair[1] = static_cast<std::uint8_t>((pair[1] + 90 + 1) / 2);  // chroma averaged over the pair
+      pair[3] = static_cast<std::uint8_t>((pair[3] + 170 + 1) / 2);
+    }
+    return f;
+  };
+  auto f = edge_frame();
+  for (bool attribute : {true, false}) {
+    BackgroundConfig cfg;
+    cfg.min_blob_area = 0;
+    cfg.max_hole_area = 0;
+    cfg.pair_luma_attribution = attribute;
+    CHECK(BackgroundConfig{}.pair_luma_attribution);
+    Synth learn = s;
+    BackgroundModel fast = learned(learn, cfg);
+    Synth learn2 = s;
+    BackgroundModel reference = learned(learn2, cfg);
+    Image<std::uint8_t> m(s.w, s.h), m_ref(s.w, s.h);
+    REQUIRE(fast.classify(s.view(f), m.view()).ok());
+    REQUIRE(reference.classify_reference(s.view(f), m_ref.view()).ok());
+    for (int i = 0; i < s.w * s.h; ++i) REQUIRE(m_ref.data()[i] == m.data()[i]);
+    INFO("pair_luma_attribution " << attribute);
+    CHECK(count(m, x_body, x_body + 1, 8, 40) == 32);            // the body pixel, every row
+    CHECK(count(m, x_bg, x_bg + 1, 8, 40) == (attribute ? 0 : 32));  // the background one
+    CHECK(count(m, 0, s.w, 0, s.h) == (attribute ? 32 : 64));
+  }
+}

@@ -24,6 +24,7 @@ namespace {
 tools::eval::RenderOptions sixth_session_masks() {
   tools::eval::RenderOptions o;
   o.shadow_floor_margin_m = -1;
+  o.background.pair_luma_attribution = false;  // the eighth session's 4:2:2 rule
   return o;
 }
 

@@ -19,6 +19,7 @@ using namespace hullcap;
 static tools::eval::RenderOptions sixth_session_masks() {
   tools::eval::RenderOptions o;
   o.shadow_floor_margin_m = -1;
+  o.background.pair_luma_attribution = false;  // the eighth session's 4:2:2 rule
   return o;
 }
 
@@ -85,6 +86,11 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
     run.fit_config.silhouette_mesh_rays = false;
     run.fit_config.full_mode_arm_reseed_skip_rad = run.fit_config.arm_reseed_skip_rad;
     run.fit_config.full_mode_arm_reseed_iterations = run.fit_config.arm_reseed_iterations;
+    // ... and the seventh session's rays, neck prior and loss test (the
+    // eighth's change where this window fails).
+    run.fit_config.silhouette_rays_in_filled_holes = true;
+    run.fit_config.neck_axial_prior_weight = 0.03;
+    run.fit_config.loss_cost_ratio = 0;
     if (!again) run.fit_config.reinit_suspect_cost_ratio = 0;
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);

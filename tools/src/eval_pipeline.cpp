@@ -173,7 +173,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
   for (int c = 0; c < cams; ++c) {
     yuyv[c].resize(studio.frame_bytes(c));
     if (options.from_images) {
-      BackgroundConfig bc;
+      BackgroundConfig bc = options.background;
       bc.learning_frames = options.learn_frames;
       if (const char* tweak = std::getenv("HULLCAP_BG_TWEAK")) {
         // Developer aid for sweeps: "name=value,..." overrides of BackgroundConfig.
@@ -181,6 +181,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
           if (key == "alpha_tol") bc.alpha_tol = v;
           else if (key == "alpha_shadow") bc.alpha_shadow = v;
           else if (key == "luma_only_factor") bc.luma_only_factor = v;
+          else if (key == "pair_luma_attribution") bc.pair_luma_attribution = v != 0;
           else if (key == "shadow_min_ratio") bc.shadow_min_ratio = v;
           else if (key == "shadow_max_ratio") bc.shadow_max_ratio = v;
           else if (key == "shadow_chroma_slack") bc.shadow_chroma_slack = v;
@@ -282,7 +283,8 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
           const bool keep_fp = std::string(mix) == "fp";
           std::uint8_t* m = seq.masks[f][c].data();
           for (long i = 0; i < static_cast<long>(w) * h; ++i)
-            m[i] = keep_fp ? ((a[i] || m[i]) ? kForeground : kBackground) : ((a[i] && m[i]) ? kForeground : kBackground);
+            // (a filled hole's pixels keep their mark)
+            m[i] = keep_fp ? (m[i] ? m[i] : (a[i] ? kForeground : kBackground)) : ((a[i] && m[i]) ? m[i] : kBackground);
         }
       } else {
         seq.masks[f][c] = std::move(truth_mask);

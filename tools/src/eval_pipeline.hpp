@@ -36,6 +36,9 @@ struct RenderOptions {
   // The box's shadow region: the floor within this margin of the rig's
   // active area (BackgroundModel::set_shadow_region); < 0: anywhere.
   double shadow_floor_margin_m = kShadowFloorMarginM;
+  // The background model's settings (the box's defaults; learning_frames
+  // comes from learn_frames).
+  BackgroundConfig background{};
 };
 
 struct RenderedSequence {

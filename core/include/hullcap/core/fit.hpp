@@ -118,9 +118,11 @@ struct FitConfig {
   // held a truly turned head (the linear walk's +15 deg) at a -9 deg bias.
   // 0.03 with the floor shadow region's masks: the paper sequences' angles
   // 1.70 / 1.61 / 1.28 / 1.51 -> 1.61 / 1.62 / 1.25 / 1.36 deg (scatter
-  // medians), held-out clips as good or better (docs/fitting.md, seventh
-  // session). 0.01 helps the linear walk more and the circular walk less.
-  double neck_axial_prior_weight = 0.03;
+  // medians; docs/fitting.md, seventh session). 0.01 with the eighth
+  // session's masks and rays: 1.48 / 1.44 / 1.08 / 1.24 -> 1.43 / 1.46 /
+  // 1.08 / 1.18 deg, held-out clips within their scatter, every induced
+  // loss recovered within 10 frames at the default learning length.
+  double neck_axial_prior_weight = 0.01;
   double temporal_prior_weight = 0.1;
   double voxel_size_m = 0.04;             // voxel spacing; estimated from the data when possible
   int max_grid_cells = 1 << 20;           // hull distance grid capacity (sized at init)

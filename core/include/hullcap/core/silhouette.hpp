@@ -100,6 +100,13 @@ struct BackgroundConfig {
   // shadow test). The paper's rule misses grey clothes in front of a grey
   // floor, where only the luma differs.
   double luma_only_factor = 1.5;   // 0 or 1 .. 8
+  // Extension (needs luma_only_factor): in a pixel pair where one pixel's Y
+  // fails by luma_only_factor * T_Y and the other's by less, the pair's
+  // chroma difference is the first pixel's, and the second counts as
+  // passing Y for it. At the body's edge the second is mostly background
+  // whose Y noise crossed T_Y (docs/silhouettes-carving.md, "The 4:2:2
+  // fringe"). false: a Y that fails is the pixel's own, however little.
+  bool pair_luma_attribution = true;
   ShadowRule shadow_rule = ShadowRule::kChromatic;
   double shadow_min_ratio = 0.5;   // darkest shadow accepted (luma ratio; bracket the room's ambient share)
   double shadow_max_ratio = 0.75;  // faintest shadow accepted by the chromatic test (luma ratio)
@@ -250,7 +257,7 @@ class BackgroundModel {
   MaskPostProcessor post_;
   // Row kernels (silhouette.cpp), chosen in init().
   using ClassifyRowFn = std::uint32_t (*)(const std::uint8_t*, const std::uint16_t*, const std::uint8_t*, std::uint8_t*,
-                                          std::uint8_t*, int, std::int16_t, std::uint32_t, std::uint32_t);
+                                          std::uint8_t*, int, std::int16_t, std::uint32_t, std::uint32_t, std::uint32_t);
   using AdaptRowFn = void (*)(const std::uint8_t*, std::uint16_t*, const std::uint8_t*, const std::uint8_t*,
                               std::uint8_t*, int, std::uint16_t);
   ClassifyRowFn classify_row_ = nullptr;
