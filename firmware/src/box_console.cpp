@@ -114,8 +114,10 @@ std::string BoxConsoleHost::can_text() {
 
 Status BoxConsoleHost::learn_background() {
   if (pipeline_.rig().cameras.empty()) return make_error("background", "", "no calibration: the box is in fault");
-  if (on_learn_background) on_learn_background();
-  pipeline_.request_background();
+  // The setting decides how many frames each `background learn` takes.
+  const int frames = int(running_.get_int("background.frames"));
+  if (on_learn_background) on_learn_background(frames);
+  pipeline_.request_background(frames);
   return {};
 }
 

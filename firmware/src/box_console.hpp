@@ -33,7 +33,7 @@ class BoxConsoleHost : public ConsoleHost {
   Status apply_setting(std::string_view key, const Settings& running) override;
 
   // The sim board hides the performer while learning (the room is empty).
-  std::function<void()> on_learn_background;
+  std::function<void(int frames)> on_learn_background;
   bool restart_requested() const { return restart_.load(); }
 
  private:

@@ -438,18 +438,28 @@ int main(int argc, char** argv) {
   }
 
   // CAN: SocketCAN and/or a candump log.
+  // --can-iface decides; without it (and off the sim board, whose CAN goes
+  // to a log) the settings can.enable and can.iface do. A box whose
+  // interface does not open still boots, so that its console can fix the
+  // setting; the warning names the interface and the reason.
   std::unique_ptr<hal::CanBus> bus;
-  if (!o.can_iface.empty()) {
-    auto b = hal::open_socketcan(o.can_iface, {});
-    if (!b.ok()) {
+  std::string can_iface = o.can_iface;
+  if (can_iface.empty() && !o.sim && running.get_bool("can.enable")) can_iface = running.get_string("can.iface");
+  if (!can_iface.empty()) {
+    auto b = hal::open_socketcan(can_iface, {});
+    if (b.ok()) {
+      bus = std::move(b.value());
+    } else if (!o.can_iface.empty()) {
       std::fprintf(stderr, "hullcapd: %s\n", b.error().text().c_str());
       return 2;
+    } else {
+      HLOG(Can, Warning, "%s (settings can.enable, can.iface): no CAN output", b.error().text().c_str());
+      can_iface.clear();
     }
-    bus = std::move(b.value());
   }
   std::string can_log = o.can_log.empty() ? running.get_string("can.log_path") : o.can_log;
   if (!can_log.empty()) {
-    auto l = hal::open_candump_log(can_log, o.can_iface.empty() ? "can0" : o.can_iface, true);
+    auto l = hal::open_candump_log(can_log, can_iface.empty() ? "can0" : can_iface, true);
     if (!l.ok()) {
       std::fprintf(stderr, "hullcapd: %s\n", l.error().text().c_str());
       return 2;
@@ -537,11 +547,11 @@ int main(int argc, char** argv) {
     fw::BoxConsoleHost host(box, bus.get(), running);
     if (feed) {
       auto f = feed;
-      host.on_learn_background = [f, &box]() {
+      host.on_learn_background = [f](int frames) {
         // The sim's performer leaves the room while the background is learned.
         std::int64_t now = hal::monotonic_ns();
         std::uint64_t frame = std::uint64_t(std::max<std::int64_t>(0, f->frame_at(now))) + 2;
-        f->show_empty(frame, box.config().learn_frames + 10);
+        f->show_empty(frame, frames + 10);
       };
     }
     std::unique_ptr<fw::Console> console;

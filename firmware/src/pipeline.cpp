@@ -225,6 +225,7 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
     return fail(make_error("configuration", "cameras", "expected 1.." + std::to_string(kMaxCameras) + " cameras"));
   if (!(config.fps > 0 && config.fps <= 240)) return fail(make_error("configuration", "fps", "expected 0 < fps <= 240"));
   if (config.learn_frames < 1) return fail(make_error("configuration", "learn_frames", "expected >= 1"));
+  if (config.heartbeat_ms < 0) return fail(make_error("configuration", "can.heartbeat_ms", "expected >= 0"));
   if (auto st = can::validate(config.can); !st.ok()) return fail(st.error());
 
   // Calibration.
@@ -406,7 +407,7 @@ void Pipeline::stop() {
   for (auto& cam : cameras_) cam->stop();
   send_pending_events();  // the processing thread has ended: this thread owns the bus now
   if (state_ != BoxState::kFault) transition(BoxState::kStopped, "shutdown");
-  if (bus_) {
+  if (bus_ && config_.heartbeat_ms > 0) {  // can.heartbeat_ms 0: no heartbeat at all
     can::Heartbeat hb;
     hb.node_state = can::NodeState::kStopped;
     hb.tracking_state = tracking_state_for(state_);
@@ -418,7 +419,10 @@ void Pipeline::stop() {
   HLOG(Pipeline, Info, "stopped after %llu frame sets", static_cast<unsigned long long>(sets_processed_.load()));
 }
 
-void Pipeline::request_background() { background_requested_ = true; }
+void Pipeline::request_background(int frames) {
+  if (frames > 0) requested_learn_frames_ = frames;
+  background_requested_ = true;
+}
 
 Status Pipeline::record_start(const std::string& dir) {
   if (!calibration_ok_) return make_error("record", "", "the box has no working configuration");
@@ -761,6 +765,7 @@ void Pipeline::processing_loop() {
       }
     }
     if (background_requested_.exchange(false) && calibration_ok_) {
+      if (const int frames = requested_learn_frames_.exchange(0); frames > 0) config_.learn_frames = frames;
       for (auto& bg : backgrounds_) bg.begin_learning();
       learned_sets_ = 0;
       config_.learn_at_boot = true;  // the command starts learning now
@@ -778,7 +783,8 @@ void Pipeline::processing_loop() {
       }
     }
     now = hal::monotonic_ns();
-    if (now - last_heartbeat_ns_ >= 1'000'000'000) send_heartbeat(now);
+    if (config_.heartbeat_ms > 0 && now - last_heartbeat_ns_ >= std::int64_t(config_.heartbeat_ms) * 1'000'000)
+      send_heartbeat(now);
     update_second_stats(now);
     processing_cpu_s_ = hal::thread_cpu_seconds();
     previous_turn_done_ns_ = hal::monotonic_ns();

@@ -94,6 +94,7 @@ struct PipelineConfig {
   // on one frozen frame and its result is carried to the live one.
   int fit_init_iterations_per_frame = kDefaultInitIterationsPerFrame;
   int learn_frames = 50;                  // empty frame sets for the background
+  int heartbeat_ms = 1000;                // heartbeat period (setting can.heartbeat_ms; 0: none)
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
   // Cast shadows fall on the floor within this margin of the calibration's
@@ -241,7 +242,8 @@ class Pipeline {
   bool running() const { return running_.load(); }
 
   // Console / operator actions (thread-safe).
-  void request_background();                  // learn again (the scene must be empty)
+  // Learn again (the scene must be empty), from `frames` sets (0: as before).
+  void request_background(int frames = 0);
   Status record_start(const std::string& dir);
   // Stops the recording and returns once the recorder has written (or
   // dropped) every set handed to it (bounded wait); the RecordingStopped
@@ -345,6 +347,7 @@ class Pipeline {
   std::atomic<bool> running_{false};
   std::atomic<bool> stop_{false};
   std::atomic<bool> background_requested_{false};
+  std::atomic<int> requested_learn_frames_{0};
   std::atomic<bool> inputs_ended_{false}, input_finished_{false};
   std::atomic<BoxState> state_{BoxState::kBoot};
   std::int64_t boot_ns_ = 0;

@@ -3,6 +3,12 @@
 // a bad line is named and changes nothing.
 #include <catch2/catch.hpp>
 
+#include <cmath>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
 #include "box_config.hpp"
 
 using namespace hullcap;
@@ -85,4 +91,76 @@ TEST_CASE("fit.init_iterations_per_frame: default 90, from a config file and the
   CHECK(st.error().text().find("box.conf") != std::string::npos);
   CHECK(st.error().text().find("line 1") != std::string::npos);
   CHECK(fw::pipeline_config_from(settings, extras).fit_init_iterations_per_frame == 25);
+}
+
+namespace {
+// The pipeline configuration's fields that settings feed, as text.
+std::string settings_fields(const fw::PipelineConfig& c) {
+  std::ostringstream o;
+  o << c.width << ' ' << c.height << ' ' << c.fps << ' ' << c.group_tolerance_ms << ' ' << c.voxel_mm << ' '
+    << int(c.fit_mode) << ' ' << c.obe_iterations << ' ' << c.heartbeat_ms << ' ' << c.learn_frames << ' '
+    << c.learn_at_boot << ' ' << c.background.alpha_tol << ' ' << c.background.alpha_shadow << ' '
+    << c.background.adaptation_alpha << ' ' << c.calibration_path << ' ' << c.can.base_id << ' ' << c.can.bitrate << ' '
+    << c.can.fd << ' ' << c.can.fd_data_bitrate << ' ' << c.can.output_divider << ' ' << c.can.sync_trigger << ' '
+    << c.can.sync_id << ' ' << int(c.can.node_id) << ' ' << c.fit_init_iterations_per_frame;
+  return o.str();
+}
+}  // namespace
+
+TEST_CASE("no forgotten setting: each one changes the pipeline's configuration, or is read where it is used") {
+  // Until the eighth session the console took and saved fit.max_iterations,
+  // tracking.auto_init, can.heartbeat_ms, can.enable and can.iface, and the
+  // box never read them. Now every key either changes what
+  // pipeline_config_from() gives, or is one of these, read where it is used:
+  const std::set<std::string> read_elsewhere = {
+      "camera.backend", "camera.count", "camera.devices", "camera.replay_path",  // camera_specs_from()
+      "can.enable", "can.iface", "can.log_path", "console.baud",                 // hullcapd at start
+      "record.path",                                                             // at each 'record start'
+      "log.level",                                                               // at once (apply_setting)
+  };
+  CHECK(fw::find_setting("tracking.auto_init") == nullptr);  // removed: the box always finds the person itself
+  const fw::BoxExtras extras;
+  const std::string defaults = settings_fields(fw::pipeline_config_from(fw::Settings{}, extras));
+  int checked = 0;
+  for (const fw::SettingSpec& spec : fw::setting_specs()) {
+    const std::string key(spec.key);
+    if (read_elsewhere.count(key)) continue;
+    // A valid value other than the default.
+    std::vector<std::string> candidates;
+    switch (spec.type) {
+      case fw::SettingType::kBool: candidates = {spec.default_value == "on" ? "off" : "on"}; break;
+      case fw::SettingType::kEnum: {
+        std::string choices(spec.choices);
+        for (std::size_t p = 0; p <= choices.size();) {
+          const std::size_t bar = std::min(choices.find('|', p), choices.size());
+          candidates.push_back(choices.substr(p, bar - p));
+          p = bar + 1;
+        }
+        break;
+      }
+      case fw::SettingType::kString: candidates = {"/tmp/elsewhere"}; break;
+      default: {
+        const long lo = long(std::ceil(spec.min)), hi = long(std::floor(spec.max));
+        for (long v : {hi, lo, (lo + hi) / 2, lo + 1}) candidates.push_back(std::to_string(v));
+      }
+    }
+    bool changed = false, accepted = false;
+    for (const std::string& v : candidates) {
+      if (v == spec.default_value) continue;
+      fw::Settings s;
+      if (!s.set(key, v).ok()) continue;
+      accepted = true;
+      changed = settings_fields(fw::pipeline_config_from(s, extras)) != defaults;
+      if (changed) break;
+    }
+    INFO(key);
+    CHECK(accepted);
+    CHECK(changed);
+    // The pipeline's configuration is built at start and restart, so such a
+    // key takes effect after a restart and says so; background.frames also
+    // at each 'background learn' (BoxConsoleHost passes it with the command).
+    if (key != "background.frames") CHECK(spec.restart);
+    ++checked;
+  }
+  CHECK(checked >= 20);
 }

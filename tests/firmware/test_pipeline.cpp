@@ -1045,9 +1045,12 @@ TEST_CASE("background learning on command: no tracking until asked, then learned
   CHECK(box.sets_processed() == 0);
   // The room is emptied (the sim's performer leaves) and the command given.
   const std::int64_t now_frame = feed->frame_at(hal::monotonic_ns());
-  feed->show_empty(std::uint64_t(now_frame + 2), cfg.learn_frames + 10);
+  // From the frame count the command asks for (the console passes the
+  // setting background.frames), not the count the box was started with.
+  const int frames = cfg.learn_frames + 7;
+  feed->show_empty(std::uint64_t(now_frame + 2), frames + 10);
   hal::sleep_for_ns(100'000'000);
-  box.request_background();
+  box.request_background(frames);
   const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
   while (hal::monotonic_ns() < until && box.sets_processed() < 15) hal::sleep_for_ns(10'000'000);
   box.snapshot(s);
@@ -1059,7 +1062,7 @@ TEST_CASE("background learning on command: no tracking until asked, then learned
   } while (hal::monotonic_ns() < until && !t.pose_valid);
   box.stop();
   feed->show_empty(0, 0);
-  CHECK(s.background_learned_sets == cfg.learn_frames);
+  CHECK(s.background_learned_sets == frames);
   CHECK(box.sets_processed() >= 15);
   DecodedRun run = decode_log(log);
   int learned = 0;
@@ -1067,10 +1070,38 @@ TEST_CASE("background learning on command: no tracking until asked, then learned
     if (ev.code == can::EventCode::kBackgroundLearned) {
       ++learned;
       CHECK(ev.arg == 0x1f);  // all five cameras
-      CHECK(ev.detail == std::uint32_t(cfg.learn_frames));
+      CHECK(ev.detail == std::uint32_t(frames));
     }
   CHECK(learned == 1);
   bool tracked = false;
   for (const auto& g : run.groups) tracked = tracked || std::isfinite(g.pose[0]);
   CHECK(tracked);  // after learning on command, the person is tracked
+}
+
+TEST_CASE("can.heartbeat_ms: the heartbeat's period, and 0 sends none") {
+  auto feed = shared_feed(1.0);
+  for (int period : {250, 0}) {
+    fw::PipelineConfig cfg = sim_config(*feed);
+    cfg.heartbeat_ms = period;
+    const std::string log = tmp("fw_heartbeat_" + std::to_string(period) + ".log");
+    auto bus = hal::open_candump_log(log, "can0", true);
+    REQUIRE(bus.ok());
+    fw::Pipeline box;
+    REQUIRE(box.init(cfg, bus->get(), &feed->rig()).ok());
+    REQUIRE(box.start().ok());
+    const std::int64_t t0 = hal::monotonic_ns();
+    hal::sleep_for_ns(3'100'000'000);
+    box.stop();
+    const double seconds = double(hal::monotonic_ns() - t0) * 1e-9;
+    DecodedRun run = decode_log(log);
+    INFO("period " << period << " ms: " << run.heartbeats << " heartbeats in " << seconds << " s");
+    if (period > 0) {
+      // 12 at 250 ms in 3.1 s (the default 1 s period: at most 5 with the
+      // boot's and the stop's); a loaded machine may skip a few turns.
+      CHECK(run.heartbeats >= 7);
+      CHECK(run.heartbeats <= int(seconds / 0.25) + 3);
+    } else {
+      CHECK(run.heartbeats == 0);
+    }
+  }
 }

@@ -51,7 +51,10 @@ def main():
     child.expect_exact(PROMPT)
     cmd(child, "show status", r"camera 0 .*\r\nOK\r\n", "show status from the pipeline")
     cmd(child, "show can", r"worst-case bus load at 25\.0 poses/s: 6\.1 %.*\r\nOK\r\n", "show can")
-    cmd(child, "set can.output_divider 2", r"can\.output_divider = 2 \(not saved yet\)\r\nOK", "set")
+    # The box reads the CAN layout at start: the console says so (until the
+    # eighth session it claimed the change was live).
+    cmd(child, "set can.output_divider 2",
+        r"can\.output_divider = 2 \(takes effect after restart\) \(not saved yet\)\r\nOK", "set")
     cmd(child, "save", r"saved \(generation 1\)\r\nOK", "save 1")
     cmd(child, "set voxel_mm 50", r"voxel_mm = 50.*\r\nOK", "set 2")
     cmd(child, "save", r"saved \(generation 2\)\r\nOK", "save 2")
