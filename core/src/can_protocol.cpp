@@ -120,6 +120,7 @@ Status validate(const ProtocolConfig& c) {
   if (c.sync_trigger && c.sync_id >= c.base_id && c.sync_id < c.base_id + kIdSpan)
     return make_error(src, "sync_id", "collides with the identifiers base..base+0x10");
   if (c.node_id < 1 || c.node_id > 127) return make_error(src, "node_id", "must be 1..127");
+  if (c.heartbeat_ms < 0 || c.heartbeat_ms > 10000) return make_error(src, "heartbeat_ms", "must be 0..10000 ms");
   return {};
 }
 
@@ -646,7 +647,7 @@ std::string make_dbc(const ProtocolConfig& c) {
   add("BA_ \"Baudrate\" %u;\n", c.bitrate);
   add("BA_ \"GenMsgCycleTime\" BO_ %u %d;\n", status_id(c), cycle_ms);
   for (int k = 0; k < kPoseFrames; ++k) add("BA_ \"GenMsgCycleTime\" BO_ %u %d;\n", pose_id(c, k), cycle_ms);
-  add("BA_ \"GenMsgCycleTime\" BO_ %u 1000;\n", heartbeat_id(c));
+  add("BA_ \"GenMsgCycleTime\" BO_ %u %d;\n", heartbeat_id(c), c.heartbeat_ms);
   add("BA_ \"GenMsgSendType\" BO_ %u 1;\n", event_id(c));
   add("BA_ \"GenMsgSendType\" BO_ %u 1;\n", c.sync_id);
   add("BA_ \"GenMsgCycleTime\" BO_ %u %d;\n", pose_fd_id(c), cycle_ms);

@@ -45,7 +45,6 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   c.voxel_mm = double(s.get_int("voxel_mm"));
   c.fit_mode = s.get_string("mode") == "full" ? fit::FitMode::kFull : fit::FitMode::kObe;
   c.obe_iterations = int(s.get_int("fit.max_iterations"));
-  c.heartbeat_ms = int(s.get_int("can.heartbeat_ms"));
   c.learn_frames = extras.learn_frames > 0 ? extras.learn_frames : int(s.get_int("background.frames"));
   c.learn_at_boot = s.get_bool("background.auto_learn");
   c.background.alpha_tol = s.get_float("background.alpha_tol");

@@ -225,7 +225,6 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
     return fail(make_error("configuration", "cameras", "expected 1.." + std::to_string(kMaxCameras) + " cameras"));
   if (!(config.fps > 0 && config.fps <= 240)) return fail(make_error("configuration", "fps", "expected 0 < fps <= 240"));
   if (config.learn_frames < 1) return fail(make_error("configuration", "learn_frames", "expected >= 1"));
-  if (config.heartbeat_ms < 0) return fail(make_error("configuration", "can.heartbeat_ms", "expected >= 0"));
   if (auto st = can::validate(config.can); !st.ok()) return fail(st.error());
 
   // Calibration.
@@ -407,7 +406,7 @@ void Pipeline::stop() {
   for (auto& cam : cameras_) cam->stop();
   send_pending_events();  // the processing thread has ended: this thread owns the bus now
   if (state_ != BoxState::kFault) transition(BoxState::kStopped, "shutdown");
-  if (bus_ && config_.heartbeat_ms > 0) {  // can.heartbeat_ms 0: no heartbeat at all
+  if (bus_ && config_.can.heartbeat_ms > 0) {  // can.heartbeat_ms 0: no heartbeat at all
     can::Heartbeat hb;
     hb.node_state = can::NodeState::kStopped;
     hb.tracking_state = tracking_state_for(state_);
@@ -783,7 +782,7 @@ void Pipeline::processing_loop() {
       }
     }
     now = hal::monotonic_ns();
-    if (config_.heartbeat_ms > 0 && now - last_heartbeat_ns_ >= std::int64_t(config_.heartbeat_ms) * 1'000'000)
+    if (config_.can.heartbeat_ms > 0 && now - last_heartbeat_ns_ >= std::int64_t(config_.can.heartbeat_ms) * 1'000'000)
       send_heartbeat(now);
     update_second_stats(now);
     processing_cpu_s_ = hal::thread_cpu_seconds();

@@ -94,7 +94,6 @@ struct PipelineConfig {
   // on one frozen frame and its result is carried to the live one.
   int fit_init_iterations_per_frame = kDefaultInitIterationsPerFrame;
   int learn_frames = 50;                  // empty frame sets for the background
-  int heartbeat_ms = 1000;                // heartbeat period (setting can.heartbeat_ms; 0: none)
   bool learn_at_boot = true;
   BackgroundConfig background;            // silhouette parameters
   // Cast shadows fall on the floor within this margin of the calibration's

@@ -331,6 +331,7 @@ can::ProtocolConfig Settings::can_config() const {
   c.sync_trigger = get_bool("can.sync_trigger");
   c.sync_id = static_cast<std::uint32_t>(get_int("can.sync_id"));
   c.node_id = static_cast<std::uint8_t>(get_int("can.node_id"));
+  c.heartbeat_ms = static_cast<int>(get_int("can.heartbeat_ms"));
   return c;
 }
 

@@ -202,6 +202,20 @@ TEST_CASE("configuration validation names the field") {
   c = ProtocolConfig{};
   c.bitrate = 2000000;
   CHECK_FALSE(validate(c).ok());
+  c = ProtocolConfig{};
+  c.heartbeat_ms = 10001;
+  st = validate(c);
+  REQUIRE_FALSE(st.ok());
+  CHECK(st.error().where == "heartbeat_ms");
+}
+
+TEST_CASE("the DBC states the heartbeat's configured period") {
+  ProtocolConfig c;
+  c.heartbeat_ms = 250;
+  const std::string dbc = make_dbc(c);
+  CHECK(dbc.find("BA_ \"GenMsgCycleTime\" BO_ " + std::to_string(heartbeat_id(c)) + " 250;") != std::string::npos);
+  CHECK(make_dbc(ProtocolConfig{}).find("BA_ \"GenMsgCycleTime\" BO_ " + std::to_string(heartbeat_id(c)) + " 1000;") !=
+        std::string::npos);
 }
 
 TEST_CASE("worst-case bus load matches the reference figures") {

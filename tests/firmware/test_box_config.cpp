@@ -98,7 +98,7 @@ namespace {
 std::string settings_fields(const fw::PipelineConfig& c) {
   std::ostringstream o;
   o << c.width << ' ' << c.height << ' ' << c.fps << ' ' << c.group_tolerance_ms << ' ' << c.voxel_mm << ' '
-    << int(c.fit_mode) << ' ' << c.obe_iterations << ' ' << c.heartbeat_ms << ' ' << c.learn_frames << ' '
+    << int(c.fit_mode) << ' ' << c.obe_iterations << ' ' << c.can.heartbeat_ms << ' ' << c.learn_frames << ' '
     << c.learn_at_boot << ' ' << c.background.alpha_tol << ' ' << c.background.alpha_shadow << ' '
     << c.background.adaptation_alpha << ' ' << c.calibration_path << ' ' << c.can.base_id << ' ' << c.can.bitrate << ' '
     << c.can.fd << ' ' << c.can.fd_data_bitrate << ' ' << c.can.output_divider << ' ' << c.can.sync_trigger << ' '

@@ -1082,7 +1082,7 @@ TEST_CASE("can.heartbeat_ms: the heartbeat's period, and 0 sends none") {
   auto feed = shared_feed(1.0);
   for (int period : {250, 0}) {
     fw::PipelineConfig cfg = sim_config(*feed);
-    cfg.heartbeat_ms = period;
+    cfg.can.heartbeat_ms = period;
     const std::string log = tmp("fw_heartbeat_" + std::to_string(period) + ".log");
     auto bus = hal::open_candump_log(log, "can0", true);
     REQUIRE(bus.ok());

@@ -150,9 +150,10 @@ struct ProtocolConfig {
   bool sync_trigger = false;                // send on SYNC instead of every frame
   std::uint32_t sync_id = kDefaultSyncId;
   std::uint8_t node_id = 1;                 // carried in the heartbeat
+  int heartbeat_ms = 1000;                  // heartbeat period, 0..10000 (0: none)
 };
 // Checks ranges (ids fit 11 bits and do not collide with sync_id, bit rate,
-// divider 1..100). Error where = the field name.
+// divider 1..100, heartbeat 0..10000 ms). Error where = the field name.
 Status validate(const ProtocolConfig& config);
 
 std::uint32_t status_id(const ProtocolConfig& c);

@@ -259,7 +259,7 @@ struct FitConfig {
   // A fit whose D per residual is above this factor times the median of the
   // last good frames' is lost too (0: off). Right fits stay within 1.65 x on
   // every shared clip; a wrong pose that passes the shares above (the
-  // cartwheel landed upside down after a re-initialisation) costs 2-7 x.
+  // cartwheel's tangled pose after a re-initialisation) costs 2-7 x.
   // docs/fitting.md, "The loss test's cost ratio".
   double loss_cost_ratio = 2.5;
   // After a re-initialisation by the one-frame search (init_iterations_per_frame
