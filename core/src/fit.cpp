@@ -939,6 +939,8 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   if (config.obe_iterations < 0 || config.mesh_iterations < 0 || config.init_iterations < 1)
     return make_error("fit", "iterations", "must not be negative");
   if (config.init_headings < 1) return make_error("fit", "init_headings", "must be at least 1");
+  if (config.init_axis_fronts < 1 || config.init_axis_fronts > 6)
+    return make_error("fit", "init_axis_fronts", "must be within 1 .. 6");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))

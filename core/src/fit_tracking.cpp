@@ -36,11 +36,13 @@ constexpr double kPi = std::numbers::pi;
 //           + pi, its legs swapped; accepted when one passes the loss test;
 //   screen  every hypothesis (headings x leg configurations from a standing
 //           pose, and the whole-body orientations of the volume's principal
-//           axes): root and trunk first, then everything, a short fit;
+//           axes, fronts turned round each): root and trunk first, then
+//           everything, a short fit;
 //   refine  the kKeep best standing and kKeepAxis best whole-body
 //           hypotheses of the screen: the full init budget;
 //   limbs   (one-frame search) arm restarts on the best standing and
-//           crouched ones;
+//           crouched ones, arm and leg restarts on the two best
+//           whole-body ones;
 //   robust  the best of those: the tracking objective (robust, rays); in
 //           the one-frame search also the lowest of each other family and
 //           the restarted candidates' bodies from before their restarts,
@@ -61,20 +63,46 @@ constexpr int kLegConfigs = 3;
 constexpr double kLegSwing[kLegConfigs] = {0.0, 0.45, -0.45};
 constexpr int kSeedStarts = 3;
 constexpr int kAxisLimbConfigs = 2;
-// Arm restarts (init_arm_restarts): each arm raised forward, raised up, out
-// to the side (shoulder flexion, abduction; elbow slightly bent), a short
-// fit of that arm and then of everything.
-constexpr int kArmStarts = 3;
-constexpr double kArmStart[kArmStarts][2] = {{1.6, 0.1}, {2.7, 0.1}, {0.0, 1.5}};
-constexpr int kArmRestarts = 2 * kArmStarts;
-constexpr double kArmStartElbow = 0.8;
-constexpr int kArmRestartJobs = InitSearchState::kLimbCandidates * kArmRestarts;
+// Limb restarts (init_arm_restarts, init_limb_restarts_wide): one limb of a
+// refined candidate set to a start, a short fit of that limb and then of
+// everything, kept when D drops.
 constexpr int kArmDofs[2][4] = {
     {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
     {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
-constexpr double kArmRestartSkipRad = 0.5;  // the arm already near the start: the same basin
-constexpr int kArmRestartArmIterations = 4;
-constexpr int kArmRestartAllIterations = 6;
+// The limbs of the restarts: arm l, arm r, leg l, leg r; a limb's DOFs
+// (-1: none).
+constexpr int kLimbDofCount = 5;
+constexpr int kLimbDofs[4][kLimbDofCount] = {
+    {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion, -1},
+    {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion, -1},
+    {body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation, body::kKneeLFlexion, body::kAnkleLDorsiflexion},
+    {body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation, body::kKneeRFlexion, body::kAnkleRDorsiflexion}};
+// A restart: the limb and its start (arms: shoulder flexion, abduction,
+// rotation, elbow; legs: hip flexion, abduction, rotation, knee, ankle);
+// `wide`: only with FitConfig::init_limb_restarts_wide.
+struct LimbStart {
+  int limb;
+  double value[kLimbDofCount];
+  bool wide;
+};
+constexpr LimbStart kLimbStarts[] = {
+    // Each arm raised forward, raised up, out to the side (elbow slightly bent).
+    {0, {1.6, 0.1, 0, 0.8, 0}, false}, {0, {2.7, 0.1, 0, 0.8, 0}, false}, {0, {0.0, 1.5, 0, 0.8, 0}, false},
+    {1, {1.6, 0.1, 0, 0.8, 0}, false}, {1, {2.7, 0.1, 0, 0.8, 0}, false}, {1, {0.0, 1.5, 0, 0.8, 0}, false},
+    // Wide: hanging, reaching back, forward with the elbow bent.
+    {0, {0.0, 0.25, 0, 0.0, 0}, true}, {0, {-0.8, 0.2, 0, 0.3, 0}, true}, {0, {1.6, 0.1, 0, 2.0, 0}, true},
+    {1, {0.0, 0.25, 0, 0.0, 0}, true}, {1, {-0.8, 0.2, 0, 0.3, 0}, true}, {1, {1.6, 0.1, 0, 2.0, 0}, true},
+    // Wide: each leg straight, forward, folded back, tucked, out to the side, back.
+    {2, {0.0, 0.1, 0, 0.0, 0}, true}, {2, {1.6, 0.1, 0, 0.0, 0}, true}, {2, {0.0, 0.1, 0, 1.8, 0}, true},
+    {2, {1.6, 0.1, 0, 1.9, 0}, true}, {2, {0.3, 0.8, 0, 0.3, 0}, true}, {2, {-0.4, 0.1, 0, 0.3, 0}, true},
+    {3, {0.0, 0.1, 0, 0.0, 0}, true}, {3, {1.6, 0.1, 0, 0.0, 0}, true}, {3, {0.0, 0.1, 0, 1.8, 0}, true},
+    {3, {1.6, 0.1, 0, 1.9, 0}, true}, {3, {0.3, 0.8, 0, 0.3, 0}, true}, {3, {-0.4, 0.1, 0, 0.3, 0}, true}};
+constexpr int kLimbRestarts = static_cast<int>(sizeof kLimbStarts / sizeof kLimbStarts[0]);
+constexpr int kLimbRestartJobs = InitSearchState::kLimbCandidates * kLimbRestarts;
+constexpr int kAxisCandidate = 2;  // limb_slot[2], [3]: the two best whole-body hypotheses (wide restarts only)
+constexpr double kLimbRestartSkipRad = 0.5;  // the limb already near the start: the same basin
+constexpr int kLimbRestartLimbIterations = 4;
+constexpr int kLimbRestartAllIterations = 6;
 constexpr int kArmPolishIterations = 12;  // a candidate a restart improved: refined again
 // Kept lists, one per family of hypotheses: [lo, hi) slots.
 constexpr int kStandingLo = 0, kStandingHi = InitSearchState::kKeep;
@@ -103,11 +131,14 @@ void set_crouch(Pose& q) {
 // arm found: 0.01-0.02 / 0.15-0.25 m after its short fit, the hand may be
 // above the carved volume).
 constexpr double kElbowInVolume = 0.12, kWristInVolume = 0.25;  // m
-bool arm_in_volume(const body::BodyShape& shape, const Pose& q, int arm, std::span<const Eigen::Vector3f> voxels) {
+// A leg the same way: its knee and its ankle.
+constexpr int kLimbUpper[4] = {body::kUpperArmL, body::kUpperArmR, body::kThighL, body::kThighR};
+constexpr int kLimbLower[4] = {body::kForearmL, body::kForearmR, body::kShinL, body::kShinR};
+bool limb_in_volume(const body::BodyShape& shape, const Pose& q, int limb, std::span<const Eigen::Vector3f> voxels) {
   body::Skeleton sk;
   body::forward_kinematics(shape, q, sk);
-  const Eigen::Vector3f elbow = sk.distal_end[std::size_t(arm == 0 ? body::kUpperArmL : body::kUpperArmR)].cast<float>();
-  const Eigen::Vector3f wrist = sk.distal_end[std::size_t(arm == 0 ? body::kForearmL : body::kForearmR)].cast<float>();
+  const Eigen::Vector3f elbow = sk.distal_end[std::size_t(kLimbUpper[limb])].cast<float>();
+  const Eigen::Vector3f wrist = sk.distal_end[std::size_t(kLimbLower[limb])].cast<float>();
   const float e2 = float(kElbowInVolume * kElbowInVolume), w2 = float(kWristInVolume * kWristInVolume);
   bool elbow_in = false, wrist_in = false;
   for (const Eigen::Vector3f& v : voxels) {
@@ -241,7 +272,6 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
       const Eigen::Matrix3d axes = eig.eigenvectors();  // ascending eigenvalues
       const Eigen::Vector3d ups[4] = {axes.col(2), -axes.col(2), axes.col(1), -axes.col(1)};
-      const Eigen::Vector3d fronts[2] = {axes.col(0), -axes.col(0)};
       const double skip_cos = std::cos(cfg.init_axis_skip_rad);
       // A volume much lower than the performer: crouched, bent, on hands
       // and knees; then upright axes too, and a tucked body on every axis.
@@ -249,6 +279,9 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       for (const Eigen::Vector3f& v : voxels) zmax = std::max(zmax, static_cast<double>(v.z()));
       const bool low = zmax - zmin < cfg.init_low_volume_share * ws.shape.height;
       const int limb_configs = low ? kAxisLimbConfigs + 1 : kAxisLimbConfigs;
+      // More fronts only where the limb restarts can use them (the
+      // budgeted search without them only screens longer).
+      const int axis_fronts = !s.budgeted || cfg.init_budget_wide_starts ? cfg.init_axis_fronts : 2;
       for (const Eigen::Vector3d& up : ups) {
         if (up.z() > skip_cos && !low) continue;  // near upright: the standing hypotheses cover it
         // The pelvis a standing root height above the volume's end on the
@@ -257,7 +290,13 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
         for (const Eigen::Vector3f& v : voxels) feet = std::min(feet, up.dot(v.cast<double>()));
         const Eigen::Vector3d root =
             centroid + (feet + body::standing_root_height(ws.shape) - up.dot(centroid)) * up;
-        for (const Eigen::Vector3d& front : fronts) {
+        // Fronts round the up axis from the flattest direction (made
+        // perpendicular to up: the ups include the middle axis).
+        const Eigen::Vector3d flat = (axes.col(0) - axes.col(0).dot(up) * up).normalized();
+        for (int f = 0; f < axis_fronts; ++f) {
+          const double turn = 2 * kPi * f / axis_fronts;
+          const Eigen::Vector3d front = 2 * f == axis_fronts ? Eigen::Vector3d(-flat)  // exactly
+                                        : std::cos(turn) * flat + std::sin(turn) * up.cross(flat);
           for (int limbs = 0; limbs < limb_configs; ++limbs) {
             if (s.axis_hypotheses >= InitSearchState::kMaxAxisHypotheses) break;
             Eigen::Matrix3d r;
@@ -296,9 +335,10 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
 
   std::array<bool, kDofs> torso{};
   for (int k = 0; k <= body::kLumbarRotation; ++k) torso[k] = true;
-  std::array<std::array<bool, kDofs>, 2> arm_mask{};
-  for (int a = 0; a < 2; ++a)
-    for (int k : kArmDofs[a]) arm_mask[std::size_t(a)][std::size_t(k)] = true;
+  std::array<std::array<bool, kDofs>, 4> limb_mask{};
+  for (int a = 0; a < 4; ++a)
+    for (int k : kLimbDofs[a])
+      if (k >= 0) limb_mask[std::size_t(a)][std::size_t(k)] = true;
   const int screen_iterations = std::max(4, cfg.init_iterations / 3);
   const int standing = cfg.init_headings * kLegConfigs;
   // The crouched starts and the arm restarts: the one-frame search, the
@@ -339,12 +379,12 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
         runs[0] = {cfg.init_iterations, nullptr, Stage::kObe, false, s.pass > 0};
         return 1;
       case kPhaseLimbs:
-        if (s.index >= kArmRestartJobs) {  // a candidate a restart improved: refined again
+        if (s.index >= kLimbRestartJobs) {  // a candidate a restart improved: refined again
           runs[0] = {kArmPolishIterations, nullptr, Stage::kObe, false, s.pass > 0};
           return 1;
         }
-        runs[0] = {kArmRestartArmIterations, &arm_mask[(s.index % kArmRestarts) / kArmStarts], Stage::kObe, false, s.pass > 0};
-        runs[1] = {kArmRestartAllIterations, nullptr, Stage::kObe, false, s.pass > 0};
+        runs[0] = {kLimbRestartLimbIterations, &limb_mask[std::size_t(kLimbStarts[s.index % kLimbRestarts].limb)], Stage::kObe, false, s.pass > 0};
+        runs[1] = {kLimbRestartAllIterations, nullptr, Stage::kObe, false, s.pass > 0};
         return 2;
       case kPhaseRobust:
         runs[0] = {cfg.obe_iterations, nullptr, Stage::kObe, true, true};
@@ -397,20 +437,41 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       q[body::kHipLFlexion] = q[body::kHipRFlexion] = 1.9;
       q[body::kKneeLFlexion] = q[body::kKneeRFlexion] = 2.2;
     }
+    if (cfg.init_axis_root_at_centroid) {
+      // The model's centroid (segments weighted by their box volume) on the volume's.
+      body::Skeleton sk;
+      body::forward_kinematics(ws.shape, q, sk);
+      Eigen::Vector3d sum_c = Eigen::Vector3d::Zero();
+      double sum_w = 0;
+      for (int seg = 0; seg < kSegments; ++seg) {
+        const body::SegmentShape& g = ws.shape.segment[std::size_t(seg)];
+        const double w = g.length * g.width * g.depth;
+        sum_c += w * 0.5 * (sk.world_T_segment[std::size_t(seg)].translation() + sk.distal_end[std::size_t(seg)]);
+        sum_w += w;
+      }
+      const Eigen::Vector3d shift = s.centroid - sum_c / sum_w;
+      q[body::kRootX] += shift.x();
+      q[body::kRootY] += shift.y();
+      q[body::kRootZ] += shift.z();
+      body::clamp_to_bounds(q);
+    }
   };
-  // The arm restart `index` of the limb phase from its candidate's kept
-  // pose; false when there is nothing to try (no candidate, the arm near).
-  const auto arm_restart = [&](int index, Pose& q) {
-    const int slot = s.limb_slot[std::size_t(index / kArmRestarts)];
+  // The limb restart `index` of the limb phase from its candidate's kept
+  // pose; false when there is nothing to try (no candidate, the limb near,
+  // a wide start not asked for).
+  const auto limb_restart = [&](int index, Pose& q) {
+    const int slot = s.limb_slot[std::size_t(index / kLimbRestarts)];
     if (slot < 0 || s.keep_cost[std::size_t(slot)] >= 1e300) return false;
-    const int arm = (index % kArmRestarts) / kArmStarts, start = index % kArmStarts;
+    const LimbStart& start = kLimbStarts[index % kLimbRestarts];
+    if (start.wide && (!cfg.init_limb_restarts_wide || index / kLimbRestarts < kAxisCandidate)) return false;
     q = s.keep_pose[std::size_t(slot)];
-    const int* dofs = kArmDofs[arm];
-    const double target[4] = {kArmStart[start][0], kArmStart[start][1], 0.0, kArmStartElbow};
+    const int* dofs = kLimbDofs[start.limb];
     double away = 0;
-    for (int k = 0; k < 4; ++k) away = std::max(away, std::abs(q[dofs[k]] - target[k]));
-    if (away < kArmRestartSkipRad) return false;
-    for (int k = 0; k < 4; ++k) q[dofs[k]] = target[k];
+    for (int k = 0; k < kLimbDofCount; ++k)
+      if (dofs[k] >= 0) away = std::max(away, std::abs(q[dofs[k]] - start.value[k]));
+    if (away < kLimbRestartSkipRad) return false;
+    for (int k = 0; k < kLimbDofCount; ++k)
+      if (dofs[k] >= 0) q[dofs[k]] = start.value[k];
     return true;
   };
   const auto seed_start = [&](int i, Pose& q) {
@@ -467,8 +528,9 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       // and the refit after it may have turned the body (the bow: the
       // pelvis 14 deg round, a hip abducted 25 deg to follow).
       const Pose& restarted = s.keep_pose[std::size_t(s.limb_slot[std::size_t(c)])];
-      for (const auto& arm : kArmDofs)
-        for (int k : arm) q[k] = restarted[k];
+      for (const auto& limb : kLimbDofs)
+        for (int k : limb)
+          if (k >= 0) q[k] = restarted[k];
       return true;
     }
     const int slot = lowest(kFamilyLo[index - 1], kFamilyHi[index - 1]);
@@ -507,6 +569,14 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           // and the lowest crouched one.
           s.limb_slot[0] = lowest(kStandingLo, kStandingHi);
           s.limb_slot[1] = lowest(kCrouchLo, kCrouchHi);
+          s.limb_slot[kAxisCandidate] = s.limb_slot[kAxisCandidate + 1] = -1;
+          if (cfg.init_limb_restarts_wide) {
+            s.limb_slot[kAxisCandidate] = lowest(kAxisLo, kAxisHi);
+            for (int k = kAxisLo; k < kAxisHi; ++k)
+              if (k != s.limb_slot[kAxisCandidate] && s.keep_cost[std::size_t(k)] < 1e300 &&
+                  (s.limb_slot[kAxisCandidate + 1] < 0 || s.keep_cost[std::size_t(k)] < s.keep_cost[std::size_t(s.limb_slot[kAxisCandidate + 1])]))
+                s.limb_slot[kAxisCandidate + 1] = k;
+          }
           s.limb_improved = 0;
           for (int c = 0; c < InitSearchState::kLimbCandidates; ++c) {
             const int slot = s.limb_slot[std::size_t(c)];
@@ -523,19 +593,19 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
         }
         s.q = s.keep_pose[s.index];
       } else if (s.phase == kPhaseLimbs) {
-        if (s.index >= kArmRestartJobs + InitSearchState::kLimbCandidates) {
+        if (s.index >= kLimbRestartJobs + InitSearchState::kLimbCandidates) {
           s.phase = kPhaseRobust;
           s.index = 0;
           continue;
         }
-        if (s.index >= kArmRestartJobs) {
-          const int cand = s.index - kArmRestartJobs;
+        if (s.index >= kLimbRestartJobs) {
+          const int cand = s.index - kLimbRestartJobs;
           if (!((s.limb_improved >> cand) & 1u)) {
             ++s.index;
             continue;
           }
           s.q = s.keep_pose[std::size_t(s.limb_slot[std::size_t(cand)])];
-        } else if (!arm_restart(s.index, s.q)) {
+        } else if (!limb_restart(s.index, s.q)) {
           ++s.index;
           continue;
         }
@@ -576,7 +646,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
           stale += s.keep_cost[k] < 1e300 && s.keep_frame[k] != frame ? 1 : 0;
       if (s.phase == kPhaseRefine || s.phase == kPhaseLimbs) stale += s.have_best && s.best_frame != frame ? 1 : 0;
       if (s.phase == kPhaseLimbs) {
-        const int cand = s.index >= kArmRestartJobs ? s.index - kArmRestartJobs : s.index / kArmRestarts;
+        const int cand = s.index >= kLimbRestartJobs ? s.index - kLimbRestartJobs : s.index / kLimbRestarts;
         const int slot = s.limb_slot[std::size_t(std::min(cand, InitSearchState::kLimbCandidates - 1))];
         stale += slot >= 0 && s.keep_frame[std::size_t(slot)] != frame ? 1 : 0;
       }
@@ -695,11 +765,11 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       ++s.index;
     } else if (s.phase == kPhaseLimbs) {
       search_mode();
-      const bool polish = s.index >= kArmRestartJobs;
-      const int cand = polish ? s.index - kArmRestartJobs : s.index / kArmRestarts;
+      const bool polish = s.index >= kLimbRestartJobs;
+      const int cand = polish ? s.index - kLimbRestartJobs : s.index / kLimbRestarts;
       const int slot = s.limb_slot[std::size_t(cand)];
-      const int arm = (s.index % kArmRestarts) / kArmStarts;
-      const double c = polish || arm_in_volume(ws.shape, s.q, arm, voxels) ? cost_of(Stage::kObe, s.q) : 1e300;
+      const int limb = kLimbStarts[s.index % kLimbRestarts].limb;
+      const double c = polish || limb_in_volume(ws.shape, s.q, limb, voxels) ? cost_of(Stage::kObe, s.q) : 1e300;
       bool kept = true;
       const double before = s.keep_cost[std::size_t(slot)];
       keep_if_lower(Stage::kObe, c, s.keep_pose[std::size_t(slot)], s.keep_cost[std::size_t(slot)],

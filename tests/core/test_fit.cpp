@@ -262,6 +262,13 @@ TEST_CASE("bad configurations are refused with a reason") {
   body::BodyShape bad = body::default_body_shape();
   bad.segment[body::kHead].length = 0;
   CHECK_FALSE(fitter.init(bad, fit::FitConfig{}));
+  for (int fronts : {0, 7}) {
+    cfg = fit::FitConfig{};
+    cfg.init_axis_fronts = fronts;
+    st = fitter.init(body::default_body_shape(), cfg);
+    REQUIRE_FALSE(st);
+    CHECK(st.error().text().find("init_axis_fronts") != std::string::npos);
+  }
 }
 
 namespace {

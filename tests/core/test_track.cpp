@@ -287,6 +287,19 @@ TEST_CASE("with a budget larger than the whole search the budgeted initialisatio
   CHECK((out[0] - out[1]).cwiseAbs().maxCoeff() == 0.0);
 }
 
+namespace {
+// The posture error (m) of the one-frame person search on a volume.
+double one_frame_search_error(const body::BodyShape& shape, const fit::FitConfig& cfg,
+                              const std::vector<Eigen::Vector3f>& volume, const body::Pose& truth) {
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(shape, cfg));
+  body::Pose out;
+  fit::FitReport report;
+  REQUIRE(fitter.initialize(volume, out, report));
+  return fit_test::posture_error(shape, truth, out);
+}
+}  // namespace
+
 TEST_CASE("an upside-down body is found by the whole-body orientations of the volume's principal axes") {
   // The cartwheel's failure: the standing-pose search (headings x legs)
   // cannot reach an inverted body. With FitConfig::init_axis_hypotheses the
@@ -310,15 +323,50 @@ TEST_CASE("an upside-down body is found by the whole-body orientations of the vo
   for (int axes = 0; axes < 2; ++axes) {
     fit::FitConfig cfg;
     cfg.init_axis_hypotheses = axes == 1;
-    fit::PoseFitter fitter;
-    REQUIRE(fitter.init(shape, cfg));
-    body::Pose out;
-    fit::FitReport report;
-    REQUIRE(fitter.initialize(volume, out, report));
-    error[axes] = fit_test::posture_error(shape, inverted, out);
+    error[axes] = one_frame_search_error(shape, cfg, volume, inverted);
   }
   INFO("posture error standing-pose search only " << error[0] * 1000 << " mm, with the principal axes "
                                                  << error[1] * 1000 << " mm");
   CHECK(error[0] > 0.1);
   CHECK(error[1] < 0.03);
+}
+
+TEST_CASE("a cartwheel body on its side is found by the whole-body fronts and limb restarts") {
+  // Two frames of the shared cartwheel clip (cmu_88_09 at 3.2 s, frames 12
+  // and 14: true poses in radians, root in metres), the body's exact
+  // volume at 40 mm. The body lies on its side with its front up, knees
+  // bent, arms overhead unevenly: the volume's flattest direction runs
+  // across the body, not front to back, and no whole-body start has its
+  // limbs. The search of the eighth session (2 fronts, the root above the
+  // volume's feet end, arm restarts on the standing and crouched
+  // candidates only) put the body the wrong way up; with init_axis_fronts,
+  // init_axis_root_at_centroid and init_limb_restarts_wide it finds both.
+  // (Over all 60 frames of the clip the exact-volume search finds 30
+  // instead of 24: docs/fitting.md, ninth session.)
+  const double frames[2][body::kDofs] = {
+      {0.0, 0.0, 1.356, -1.683, -0.926, 1.945, -0.459, 0.077, -0.568, -0.688, -0.049, -0.102, 2.815, 0.461, 1.331, 1.118,
+       2.377, 1.988, 0.796, 1.875, -0.249, -0.397, 0.517, 1.661, -0.441, -0.189, 0.195, 0.520, 0.265, 1.858, -0.163, 0.274},
+      {0.0, 0.0, 1.467, -2.028, -0.686, 2.298, -0.501, 0.057, -0.418, -0.683, 0.016, -0.140, 2.638, 0.166, 0.717, 0.892,
+       2.775, 1.916, 1.177, 2.060, -0.213, -0.434, 0.471, 1.747, -0.361, -0.210, 0.091, 0.544, -0.059, 1.981, -0.262, 0.370}};
+  const body::BodyShape shape = body::default_body_shape();
+  for (int f = 0; f < 2; ++f) {
+    body::Pose truth;
+    for (int k = 0; k < body::kDofs; ++k) truth[k] = frames[f][k];
+    body::clamp_to_bounds(truth);
+    const auto volume = fit_test::exact_volume(shape, truth, 0.04);
+    double error[2] = {0, 0};
+    for (int wide = 0; wide < 2; ++wide) {
+      fit::FitConfig cfg;
+      if (!wide) {
+        cfg.init_axis_fronts = 2;
+        cfg.init_axis_root_at_centroid = false;
+        cfg.init_limb_restarts_wide = false;
+      }
+      error[wide] = one_frame_search_error(shape, cfg, volume, truth);
+    }
+    INFO("cartwheel frame " << (f == 0 ? 12 : 14) << ": posture error with the eighth session's search "
+                            << error[0] * 1000 << " mm, with the wide starts " << error[1] * 1000 << " mm");
+    CHECK(error[0] > 0.1);
+    CHECK(error[1] < 0.03);
+  }
 }

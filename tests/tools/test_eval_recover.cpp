@@ -91,6 +91,12 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
     run.fit_config.silhouette_rays_in_filled_holes = true;
     run.fit_config.neck_axial_prior_weight = 0.03;
     run.fit_config.loss_cost_ratio = 0;
+    // ... and the eighth session's person search: the ninth's wider
+    // whole-body starts find the right pose on frame 25 with or without
+    // searching again (measured 2026-12-13, 03:50 UTC).
+    run.fit_config.init_axis_fronts = 2;
+    run.fit_config.init_axis_root_at_centroid = false;
+    run.fit_config.init_limb_restarts_wide = false;
     if (!again) run.fit_config.reinit_suspect_cost_ratio = 0;
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);

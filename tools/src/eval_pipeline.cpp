@@ -372,6 +372,9 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "init_accept_early") fc.init_accept_early = v != 0;
         else if (key == "init_axis_hypotheses") fc.init_axis_hypotheses = v != 0;
         else if (key == "init_axis_skip_rad") fc.init_axis_skip_rad = v;
+        else if (key == "init_axis_fronts") fc.init_axis_fronts = static_cast<int>(v);
+        else if (key == "init_axis_root_at_centroid") fc.init_axis_root_at_centroid = v != 0;
+        else if (key == "init_limb_restarts_wide") fc.init_limb_restarts_wide = v != 0;
         else if (key == "init_low_volume_share") fc.init_low_volume_share = v;
         else if (key == "init_crouch_headings") fc.init_crouch_headings = static_cast<int>(v);
         else if (key == "init_arm_restarts") fc.init_arm_restarts = v != 0;

@@ -210,8 +210,21 @@ struct FitConfig {
   // those within init_axis_skip_rad of upright are left to the standing ones.
   bool init_axis_hypotheses = true;
   double init_axis_skip_rad = 0.5;
-  // ... and when the volume is lower than this share of the performer's
-  // height (crouched, bent over, on hands and knees): upright axes too, and
+  // Fronts tried round each such "up" axis, evenly spaced from the volume's
+  // flattest direction (2: that direction either way round). The flattest
+  // direction is not the front when the limbs spread in the sagittal plane
+  // (the cartwheel on its side: front up, the flattest direction across
+  // the body). One-frame search only; the budgeted one screens 2 unless
+  // init_budget_wide_starts (without the limb restarts the extra fronts
+  // only make its search longer). docs/fitting.md, ninth session.
+  int init_axis_fronts = 6;
+  // Such a hypothesis' root where the model's centroid (its segments
+  // weighted by their box volume) falls on the volume's; false: a standing
+  // root height above the volume's end on the feet's side (48 cm off on
+  // the cartwheel's sideways frames, whose knees are bent).
+  bool init_axis_root_at_centroid = true;
+  // Whole-body hypotheses also when the volume is lower than this share of
+  // the performer's height (crouched, bent over, on hands and knees): upright axes too, and
   // a tucked body on every axis. 0: off (measured worse on the cartwheel:
   // docs/fitting.md).
   double init_low_volume_share = 0.0;
@@ -225,6 +238,14 @@ struct FitConfig {
   // when D drops (a raised arm the standing starts cannot reach: they
   // fold the trunk into the arm's voxels instead); false: off.
   bool init_arm_restarts = true;
+  // Wider limb restarts on the two best whole-body hypotheses: each arm
+  // also hanging, reaching back and bent forward, each leg straight,
+  // forward, folded back, tucked, out to the side and back, beside the
+  // three arm starts (an inverted or sideways body whose limbs no
+  // whole-body start matches: the cartwheel). Not on the standing and
+  // crouched ones: there they changed the 4-camera gymnastic run's first
+  // frame into one it tracked to 49 mm instead of 9.4 (docs/fitting.md).
+  bool init_limb_restarts_wide = true;
   // The budgeted search (init_iterations_per_frame > 0) screens the
   // crouched starts and runs the arm restarts only with this on: they make
   // a search ~40 % longer, so its result is that much older when carried to
@@ -360,8 +381,8 @@ struct InitSearchState {
   static constexpr int kKeepAxis = 2;    // whole-body orientation hypotheses refined per pass
   static constexpr int kKeepCrouch = 2;  // crouched hypotheses refined per pass
   static constexpr int kKeepAll = kKeep + kKeepAxis + kKeepCrouch;
-  static constexpr int kLimbCandidates = 2;  // kept hypotheses that get the arm restarts (the best standing one, the best crouched one)
-  static constexpr int kMaxAxisHypotheses = 24;
+  static constexpr int kLimbCandidates = 4;  // kept hypotheses that get the limb restarts (the best standing and crouched one, the two best whole-body ones)
+  static constexpr int kMaxAxisHypotheses = 72;
   bool active = false;                  // begun and not ended
   bool budgeted = true;                 // false: initialize() (one frame, no early acceptance)
   int frames = 0;                       // frames (search_step calls) the search has run on
