@@ -86,6 +86,11 @@ struct LimbStart {
   bool wide;
 };
 constexpr LimbStart kLimbStarts[] = {
+    // Each forearm across the trunk (a hand on the belly, arms folded:
+    // cmu_88_09 at 2.1 s). First: after the raised arm was found, the
+    // test's hanging arm folded into its own voxels at a lower search D
+    // (12 -> 75 mm).
+    {0, {0.6, -0.2, 1.3, 2.0, 0}, false}, {1, {0.6, -0.2, 1.3, 2.0, 0}, false},
     // Each arm raised forward, raised up, out to the side (elbow slightly bent).
     {0, {1.6, 0.1, 0, 0.8, 0}, false}, {0, {2.7, 0.1, 0, 0.8, 0}, false}, {0, {0.0, 1.5, 0, 0.8, 0}, false},
     {1, {1.6, 0.1, 0, 0.8, 0}, false}, {1, {2.7, 0.1, 0, 0.8, 0}, false}, {1, {0.0, 1.5, 0, 0.8, 0}, false},

@@ -192,6 +192,14 @@ const body::Pose kArmRaised = pose_of({0.0965, 0.0427, 0.9778, 0.8303, -0.0424, 
                                        2.0634, 0.3976, 0.8272, 1.1091, 0.0714, 0.1848, 0.2437, 0.4446,
                                        0.2718, 0.0755, -0.1255, -0.1465, -0.3136, 0.0259, 0.1548, 0.5039});
 
+// cmu_88_09 at 2.1 s, frame 0 (root x, y zeroed): crouched, the left
+// forearm across the belly (shoulder flexion 35, adduction 15, internal
+// rotation 77 deg, elbow 123 deg).
+const body::Pose kForearmAcross = pose_of({0.0, 0.0, 0.7948, 0.0354, 0.3378, 0.1785, 0.0119, -0.2186,
+                                           -0.1938, -0.2428, -0.1149, 0.2520, 0.6168, -0.2695, 1.3430, 2.1472,
+                                           -0.2736, 0.3868, -0.3705, 1.5938, 0.3518, 0.1113, -0.2678, 1.4001,
+                                           0.1302, 0.0615, 1.3001, 0.1981, 0.2434, 1.0886, 0.0306, 0.2459});
+
 // The one-frame person search on the exact volume of `truth`: its error (m).
 double searched_error(const fit::FitConfig& cfg, const body::Pose& truth, double voxel, int* iterations = nullptr) {
   const body::BodyShape shape = body::default_body_shape();
@@ -301,4 +309,19 @@ TEST_CASE("a fit that costs far more than the good frames before it is a loss (F
   CHECK_FALSE(lost_without);
   CHECK(with_ratio < 0.02);
   CHECK(without > 0.1);
+}
+
+TEST_CASE("the person search finds a forearm folded across the trunk (arm restarts) from its exact volume") {
+  // cmu_88_09 at 2.1 s: the search of the eighth session left the left arm
+  // hanging straight (the tracked clip 53.5 mm, its first frame 99 mm,
+  // at 1.27 x the truth's D). The restart with the forearm across the
+  // trunk finds it. Measured at 35 mm voxels: 102 mm without the arm
+  // restarts, 8 mm with; at 45 mm 93 / 50 mm (not found: not asserted).
+  fit::FitConfig without;
+  without.init_arm_restarts = false;
+  const double before = searched_error(without, kForearmAcross, 0.035);
+  const double after = searched_error(fit::FitConfig{}, kForearmAcross, 0.035);
+  INFO(before * 1000 << " mm without the arm restarts, " << after * 1000 << " mm with");
+  CHECK(before > 0.06);
+  CHECK(after < 0.03);
 }

@@ -233,8 +233,9 @@ struct FitConfig {
   // in their own kept list (a squat, a crouch before a jump); 0: off.
   int init_crouch_headings = 4;
   // Arm restarts in the search: after the refinement, the best standing and
-  // the best crouched hypothesis try each arm raised forward, raised up and
-  // out to the side (a short fit of the arm, then of everything), kept
+  // the best crouched hypothesis try each forearm across the trunk, each
+  // arm raised forward, raised up and out to the side (a short fit of the
+  // arm, then of everything), kept
   // when D drops (a raised arm the standing starts cannot reach: they
   // fold the trunk into the arm's voxels instead); false: off.
   bool init_arm_restarts = true;
