@@ -998,7 +998,11 @@ void PostureTracker::reset() {
 }
 
 double PostureTracker::reference_cost_per_residual() const {
-  if (good_count_ < 4) return 0.0;  // no reference yet
+  // Two good frames suffice: with four, the cartwheel lost on its third
+  // frame had no reference, so the wrong poses after its re-initialisation
+  // (3-6 x the truth's D per residual) passed as good for 25 frames and
+  // became the reference themselves.
+  if (good_count_ < 2) return 0.0;  // no reference yet
   std::array<double, kGoodHistory> v = good_cost_per_residual_;
   auto mid = v.begin() + good_count_ / 2;
   std::nth_element(v.begin(), mid, v.begin() + good_count_);
