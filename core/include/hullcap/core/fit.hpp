@@ -242,7 +242,7 @@ struct FitConfig {
   // Wider limb restarts on the two best whole-body hypotheses: each arm
   // also hanging, reaching back and bent forward, each leg straight,
   // forward, folded back, tucked, out to the side and back, beside the
-  // three arm starts (an inverted or sideways body whose limbs no
+  // arm starts above (an inverted or sideways body whose limbs no
   // whole-body start matches: the cartwheel). Not on the standing and
   // crouched ones: there they changed the 4-camera gymnastic run's first
   // frame into one it tracked to 49 mm instead of 9.4 (docs/fitting.md).
@@ -279,7 +279,8 @@ struct FitConfig {
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
   // A fit whose D per residual is above this factor times the median of the
-  // last good frames' is lost too (0: off). Right fits stay within 1.65 x on
+  // last good frames' (up to 16, once there are 2) is lost too (0: off).
+  // Right fits stay within 1.65 x on
   // every shared clip; a wrong pose that passes the shares above (the
   // cartwheel's tangled pose after a re-initialisation) costs 2-7 x.
   // docs/fitting.md, "The loss test's cost ratio".
