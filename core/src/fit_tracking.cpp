@@ -66,12 +66,10 @@ constexpr int kAxisLimbConfigs = 2;
 // Limb restarts (init_arm_restarts, init_limb_restarts_wide): one limb of a
 // refined candidate set to a start, a short fit of that limb and then of
 // everything, kept when D drops.
-constexpr int kArmDofs[2][4] = {
-    {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
-    {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion}};
 // The limbs of the restarts: arm l, arm r, leg l, leg r; a limb's DOFs
-// (-1: none).
+// (-1: none; an arm has kArmDofCount, the tracker's arm re-seed uses them).
 constexpr int kLimbDofCount = 5;
+constexpr int kArmDofCount = 4;
 constexpr int kLimbDofs[4][kLimbDofCount] = {
     {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion, -1},
     {body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion, -1},
@@ -128,7 +126,7 @@ void set_crouch(Pose& q) {
   q[body::kAnkleLDorsiflexion] = q[body::kAnkleRDorsiflexion] = 0.5;
 }
 
-// Whether the arm of pose q reaches into the volume: its elbow within
+// Whether the limb of pose q reaches into the volume: an arm's elbow within
 // kElbowInVolume of a voxel and its wrist within kWristInVolume. D alone
 // does not see a limb outside the hull (no voxel is assigned to it): an arm
 // restart raised into the air above the head passed (bend clip, 2.0 s:
@@ -136,20 +134,21 @@ void set_crouch(Pose& q) {
 // arm found: 0.01-0.02 / 0.15-0.25 m after its short fit, the hand may be
 // above the carved volume).
 constexpr double kElbowInVolume = 0.12, kWristInVolume = 0.25;  // m
-// A leg the same way: its knee and its ankle.
+// A leg the same way: its knee and its ankle. (kLimbUpper / kLimbLower: the
+// segments whose distal ends those joints are.)
 constexpr int kLimbUpper[4] = {body::kUpperArmL, body::kUpperArmR, body::kThighL, body::kThighR};
 constexpr int kLimbLower[4] = {body::kForearmL, body::kForearmR, body::kShinL, body::kShinR};
 bool limb_in_volume(const body::BodyShape& shape, const Pose& q, int limb, std::span<const Eigen::Vector3f> voxels) {
   body::Skeleton sk;
   body::forward_kinematics(shape, q, sk);
-  const Eigen::Vector3f elbow = sk.distal_end[std::size_t(kLimbUpper[limb])].cast<float>();
-  const Eigen::Vector3f wrist = sk.distal_end[std::size_t(kLimbLower[limb])].cast<float>();
+  const Eigen::Vector3f middle = sk.distal_end[std::size_t(kLimbUpper[limb])].cast<float>();  // elbow, knee
+  const Eigen::Vector3f end = sk.distal_end[std::size_t(kLimbLower[limb])].cast<float>();     // wrist, ankle
   const float e2 = float(kElbowInVolume * kElbowInVolume), w2 = float(kWristInVolume * kWristInVolume);
-  bool elbow_in = false, wrist_in = false;
+  bool middle_in = false, end_in = false;
   for (const Eigen::Vector3f& v : voxels) {
-    elbow_in = elbow_in || (v - elbow).squaredNorm() < e2;
-    wrist_in = wrist_in || (v - wrist).squaredNorm() < w2;
-    if (elbow_in && wrist_in) return true;
+    middle_in = middle_in || (v - middle).squaredNorm() < e2;
+    end_in = end_in || (v - end).squaredNorm() < w2;
+    if (middle_in && end_in) return true;
   }
   return false;
 }
@@ -850,7 +849,6 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
   const Stage stage = full ? Stage::kMesh : Stage::kObe;
   const double skip_rad = full ? cfg.full_mode_arm_reseed_skip_rad : cfg.arm_reseed_skip_rad;
   const int iterations = full ? cfg.full_mode_arm_reseed_iterations : cfg.arm_reseed_iterations;
-  const auto& arms = kArmDofs;
   const double warm_cost = report.cost;
   double best = report.cost;
   bool changed = false;
@@ -862,7 +860,7 @@ void PostureTracker::reseed_arms(std::span<const Eigen::Vector3f> voxels, Pose& 
   reseed_turn_ ^= 1;
   for (int a = 0; a < 2; ++a) {
     if (cfg.arm_reseed_alternate && a != reseed_turn_) continue;
-    const auto& arm = arms[a];
+    const std::span<const int, kArmDofCount> arm(kLimbDofs[a], kArmDofCount);
     std::array<bool, kDofs> mask{};
     Pose q = out;
     for (int k : arm) {
