@@ -187,6 +187,76 @@ struct Sampler {
   }
 };
 
+// The limb's four DOFs (three at the proximal joint, the elbow or knee
+// flexion) that bring the model's middle and distal joints closest to the
+// source's, within the bounds: where the bounds cut a limb, the clamped
+// Euler solution can be far from the closest pose the model can take (the
+// cartwheel's left thigh across the midline: 0.5-0.7 m at the knee, and a
+// different clamped pose on every frame, a limb that jumps). A small
+// projected Levenberg-Marquardt on numeric derivatives; `anchor` (the
+// previous frame's values, else the analytic ones) is weighted lightly, so
+// it only decides what the joints leave free (the roll of a straight limb).
+struct LimbTarget {
+  std::array<int, 4> dof;
+  int mid_segment, distal_segment;
+  Vector3d mid, distal;
+};
+
+constexpr double kLimbAnchorWeight = 0.01;  // metres of joint error per radian from the anchor
+
+double limb_residuals(const body::BodyShape& shape, body::Pose& q, const LimbTarget& t, const double anchor[4],
+                      body::Skeleton& sk, Eigen::Matrix<double, 10, 1>& r) {
+  body::forward_kinematics(shape, q, sk);
+  r.segment<3>(0) = sk.world_T_segment[t.mid_segment].translation() - t.mid;
+  r.segment<3>(3) = sk.world_T_segment[t.distal_segment].translation() - t.distal;
+  for (int k = 0; k < 4; ++k) r[6 + k] = kLimbAnchorWeight * (q[t.dof[k]] - anchor[k]);
+  return r.squaredNorm();
+}
+
+double refine_limb(const body::BodyShape& shape, body::Pose& q, const LimbTarget& t, const double anchor[4]) {
+  body::Skeleton sk;
+  Eigen::Matrix<double, 10, 1> r, r_try;
+  Eigen::Matrix<double, 10, 4> jac;
+  double cost = limb_residuals(shape, q, t, anchor, sk, r);
+  double damping = 1e-3;
+  for (int iteration = 0; iteration < 60; ++iteration) {
+    constexpr double h = 1e-6;
+    for (int k = 0; k < 4; ++k) {
+      body::Pose qh = q;
+      qh[t.dof[k]] += h;
+      Eigen::Matrix<double, 10, 1> rh;
+      limb_residuals(shape, qh, t, anchor, sk, rh);
+      jac.col(k) = (rh - r) / h;
+    }
+    const Eigen::Matrix4d jtj = jac.transpose() * jac;
+    const Eigen::Vector4d g = jac.transpose() * r;
+    bool improved = false;
+    for (int attempt = 0; attempt < 8 && !improved; ++attempt) {
+      Eigen::Matrix4d a = jtj;
+      a.diagonal() += damping * (jtj.diagonal().array() + 1e-9).matrix();
+      const Eigen::Vector4d step = a.ldlt().solve(-g);
+      body::Pose q_try = q;
+      for (int k = 0; k < 4; ++k) {
+        const auto& info = body::kDofTable[t.dof[k]];
+        q_try[t.dof[k]] = std::clamp(q[t.dof[k]] + step[k], info.min, info.max);
+      }
+      const double c = limb_residuals(shape, q_try, t, anchor, sk, r_try);
+      if (c < cost) {
+        improved = cost - c > 1e-14;
+        q = q_try;
+        r = r_try;
+        cost = c;
+        damping = std::max(1e-6, damping * 0.3);
+        if (!improved) return cost;
+      } else {
+        damping *= 10;
+      }
+    }
+    if (!improved) break;
+  }
+  return cost;
+}
+
 struct SideMaps {
   int shoulder, elbow, wrist, hip, knee, ankle, toe;
 };
@@ -369,6 +439,7 @@ Result<Retargeted> retarget(const bvh::Clip& clip, const body::BodyShape& shape,
     auto R = [&](int j) -> const Matrix3d& { return ss.r[static_cast<std::size_t>(j)]; };
 
     body::Pose q = body::Pose::Zero();
+    const std::array<int, body::kDofs> clamps_before = out.clamped_frames;
     // Root: the midpoint of the source's hip joints; pelvis frame: y along the
     // hips, z the source root's up axis.
     const Vector3d root = 0.5 * (P(m.hip_l) + P(m.hip_r));
@@ -460,6 +531,51 @@ Result<Retargeted> retarget(const bvh::Clip& clip, const body::BodyShape& shape,
                            (P(s.ankle) - sk.world_T_segment[right ? body::kShinR : body::kShinL].translation());
         const int dof = right ? body::kKneeRFlexion : body::kKneeLFlexion;
         q[dof] = log.apply(dof, std::atan2(-d.x(), -d.z()));
+      }
+    }
+    // Limbs the bounds cut: the closest in-bounds limb (refine_limb), from
+    // the clamped solution and from the previous frame's limb, the better.
+    for (int side = 0; side < 2; ++side) {
+      const SideMaps& s = sides[side];
+      const bool right = side == 1;
+      for (int limb = 0; limb < 2; ++limb) {
+        const bool arm = limb == 0;
+        LimbTarget t;
+        if (arm) {
+          t.dof = right ? std::array<int, 4>{body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation,
+                                             body::kElbowRFlexion}
+                        : std::array<int, 4>{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation,
+                                             body::kElbowLFlexion};
+          t.mid_segment = right ? body::kForearmR : body::kForearmL;
+          t.distal_segment = right ? body::kHandR : body::kHandL;
+          t.mid = P(s.elbow);
+          t.distal = P(s.wrist);
+        } else {
+          t.dof = right ? std::array<int, 4>{body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation,
+                                             body::kKneeRFlexion}
+                        : std::array<int, 4>{body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation,
+                                             body::kKneeLFlexion};
+          t.mid_segment = right ? body::kShinR : body::kShinL;
+          t.distal_segment = right ? body::kFootR : body::kFootL;
+          t.mid = P(s.knee);
+          t.distal = P(s.ankle);
+        }
+        bool cut = false;
+        for (int d : t.dof) cut = cut || out.clamped_frames[std::size_t(d)] != clamps_before[std::size_t(d)];
+        if (!cut) continue;
+        double anchor[4];
+        for (int i = 0; i < 4; ++i) anchor[i] = k > 0 ? out.poses.back()[t.dof[i]] : q[t.dof[i]];
+        body::Pose best = q;
+        double best_cost = refine_limb(shape, best, t, anchor);
+        if (k > 0) {
+          body::Pose from_previous = q;
+          for (int i = 0; i < 4; ++i) from_previous[t.dof[i]] = anchor[i];
+          if (const double c = refine_limb(shape, from_previous, t, anchor); c < best_cost) {
+            best_cost = c;
+            best = from_previous;
+          }
+        }
+        for (int i = 0; i < 4; ++i) q[t.dof[i]] = best[t.dof[i]];
       }
     }
     body::forward_kinematics(shape, q, sk);

@@ -183,3 +183,50 @@ TEST_CASE("a window beyond the clip is an error naming the clip") {
   REQUIRE(all.ok());
   CHECK(all->poses.size() == 36);
 }
+
+TEST_CASE("where the bounds cut a limb, the retargeted limb is the closest one the model can take") {
+  // The cartwheel's crouch (3.3-3.5 s) swings the source's left thigh
+  // across the midline and up, outside the hip's bounds. The clamped Euler
+  // solution put the model's left knee 0.54-0.68 m from the source's, and a
+  // different clamped pose on each frame (a leg that jumped); the refined
+  // limb is 0.23-0.35 m off (2026-12-13, docs/body-model.md).
+  const auto clip = load_clip("cmu_88_09_stretch_cartwheel.bvh");
+  const body::BodyShape shape = body::default_body_shape(1.80);
+  retarget::Options opt;
+  opt.start_s = 3.2;
+  opt.frames = 12;
+  auto rt = retarget::retarget(clip, shape, opt, "cartwheel");
+  REQUIRE(rt.ok());
+  CHECK(rt->max_mm[retarget::kJKneeL] < 400.0);
+  CHECK(rt->max_mm[retarget::kJKneeL] > 100.0);  // the window still holds the cut frames
+  const std::array<int, 4> leg = {body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation, body::kKneeLFlexion};
+  const auto leg_error = [&](const body::Pose& q, std::size_t f) {
+    const auto mj = retarget::model_joints(shape, q);
+    return (mj[retarget::kJKneeL] - rt->source_joints[f][retarget::kJKneeL]).squaredNorm() +
+           (mj[retarget::kJAnkleL] - rt->source_joints[f][retarget::kJAnkleL]).squaredNorm();
+  };
+  int cut_frames = 0;
+  unsigned seed = 12345;
+  const auto uniform = [&seed]() {
+    seed = seed * 1664525u + 1013904223u;
+    return (seed >> 8) / double(1u << 24) * 2.0 - 1.0;
+  };
+  for (std::size_t f = 0; f < rt->poses.size(); ++f) {
+    const body::Pose& q = rt->poses[f];
+    const auto mj = retarget::model_joints(shape, q);
+    if ((mj[retarget::kJKneeL] - rt->source_joints[f][retarget::kJKneeL]).norm() < 0.1) continue;
+    ++cut_frames;
+    INFO("frame " << f);
+    const double here = leg_error(q, f);
+    // No in-bounds step of the leg's four DOFs (up to 0.15 rad each) brings
+    // the knee and ankle closer: a local minimum of the joints' error.
+    double best_nearby = 1e300;
+    for (int trial = 0; trial < 300; ++trial) {
+      body::Pose p = q;
+      for (int d : leg) p[d] = std::clamp(p[d] + 0.15 * uniform(), body::kDofTable[d].min, body::kDofTable[d].max);
+      best_nearby = std::min(best_nearby, leg_error(p, f));
+    }
+    CHECK(best_nearby > here - 1e-4);
+  }
+  CHECK(cut_frames >= 3);
+}
