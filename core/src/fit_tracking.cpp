@@ -942,6 +942,57 @@ void PostureTracker::reseed_legs(std::span<const Eigen::Vector3f> voxels, Pose& 
   }
 }
 
+Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, const Pose& tracked, Pose& out,
+                                     FitReport& report) {
+  // Each limb start of the search on the tracked pose: a short fit of that
+  // limb alone, screened on its D; the kScreened lowest get the whole warm
+  // fit (both stages in full mode), the lowest of those is the result.
+  constexpr int kScreened = 3;
+  std::array<Pose, kScreened> kept;
+  std::array<double, kScreened> kept_cost;
+  kept_cost.fill(std::numeric_limits<double>::infinity());
+  int it = 0;
+  for (const LimbStart& start : kLimbStarts) {
+    const int* dofs = kLimbDofs[start.limb];
+    double away = 0;
+    for (int k = 0; k < kLimbDofCount; ++k)
+      if (dofs[k] >= 0) away = std::max(away, std::abs(tracked[dofs[k]] - start.value[k]));
+    if (away < kLimbRestartSkipRad) continue;
+    Pose q = tracked;
+    std::array<bool, kDofs> mask{};
+    for (int k = 0; k < kLimbDofCount; ++k)
+      if (dofs[k] >= 0) {
+        q[dofs[k]] = start.value[k];
+        mask[std::size_t(dofs[k])] = true;
+      }
+    body::clamp_to_bounds(q);
+    it += fitter_.fit_stage(Stage::kObe, voxels, q, kLimbRestartLimbIterations, &mask);
+    it += fitter_.fit_stage(Stage::kObe, voxels, q, kLimbRestartAllIterations);
+    double c = fitter_.last_stage_cost();
+    if (!std::isfinite(c)) c = fitter_.cost(Stage::kObe, voxels, q);
+    const auto worst = std::max_element(kept_cost.begin(), kept_cost.end());
+    if (c < *worst) {
+      *worst = c;
+      kept[std::size_t(worst - kept_cost.begin())] = q;
+    }
+  }
+  report = FitReport{};
+  report.cost = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < kScreened; ++i) {
+    if (!std::isfinite(kept_cost[std::size_t(i)])) continue;
+    Pose q;
+    FitReport r;
+    if (auto st = fitter_.fit(voxels, kept[std::size_t(i)], q, r); !st) return st;
+    it += r.iterations;
+    if (r.cost < report.cost) {
+      out = q;
+      report = r;
+    }
+  }
+  report.iterations = it;
+  return {};
+}
+
 Status PostureTracker::init(const body::BodyShape& shape, const FitConfig& config) {
   reset();
   frozen_masks_.clear();
@@ -1244,10 +1295,20 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       Pose again;
       FitReport again_report;
       if (auto st = fitter_.initialize(voxels, again, again_report); !st) return st;
-      const int it = report.iterations + again_report.iterations;
+      int it = report.iterations + again_report.iterations;
+      const Pose tracked = out;
       if (again_report.cost < report.cost) {
         out = again;
         report = again_report;
+      }
+      if (cfg.loss_limb_restarts) {
+        FitReport restarted_report;
+        if (auto st = restart_limbs(voxels, tracked, again, restarted_report); !st) return st;
+        it += restarted_report.iterations;
+        if (restarted_report.cost < report.cost) {
+          out = again;
+          report = restarted_report;
+        }
       }
       report.iterations = it;
       report.initialized = true;

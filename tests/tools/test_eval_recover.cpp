@@ -110,3 +110,35 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
   CHECK(recovery[1] <= 4);
   CHECK(error_at_end[1] < 30);
 }
+
+TEST_CASE("a loss where one limb went astray is repaired by restarting the tracked pose's limbs") {
+  // `hullcap eval --sequence cartwheel --mode full --voxel-mm 35`, frames
+  // 0-11: the rise onto the hands. The left leg swings up fast (the
+  // source's knee moves 0.44 m in 40 ms) and the right arm reaches for the
+  // floor; the warm fit leaves one limb behind at a time while the rest of
+  // the body still fits, and the one-frame search from scratch does not
+  // find the tilted, lunging body. The tracked pose with each limb
+  // restarted in turn (FitConfig::loss_limb_restarts) competes with the
+  // search. Measured (2026-12-13): frames 2-11 at 49 mm without, 28 mm with.
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_benchmark_sequence("cartwheel", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  motion->poses.resize(12);
+  auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  REQUIRE(seq);
+  double mean_error[2] = {0, 0};
+  for (int restarts = 0; restarts < 2; ++restarts) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    run.fit_config.loss_limb_restarts = restarts != 0;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    for (std::size_t k = 2; k < 12; ++k) mean_error[restarts] += result->frames[k].error_mm / 10.0;
+  }
+  INFO("frames 2-11: " << mean_error[0] << " mm without the limb restarts on the tracked pose, " << mean_error[1]
+                       << " mm with");
+  CHECK(mean_error[1] < 35.0);
+  CHECK(mean_error[0] > 1.4 * mean_error[1]);
+}

@@ -348,6 +348,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
           for (double& w : fc.segment_weights) w = 1.0 + (w - 1.0) * v;
         else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
         else if (key == "loss_retry_fits") fc.loss_retry_fits = static_cast<int>(v);
+        else if (key == "loss_limb_restarts") fc.loss_limb_restarts = v != 0;
         else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
         else if (key == "arm_reseed_refit") fc.arm_reseed_refit = v != 0;
         else if (key == "arm_reseed_refit_margin") fc.arm_reseed_refit_margin = v;

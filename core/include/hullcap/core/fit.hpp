@@ -278,6 +278,12 @@ struct FitConfig {
   // ray threshold").
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
+  // On a loss, in the one-frame search (init_iterations_per_frame = 0): the
+  // tracked pose with each limb restarted in turn (the search's limb starts)
+  // competes with the search's result and the warm fit, the lowest D wins.
+  // A loss is often one limb gone astray while the rest still fits
+  // (docs/fitting.md, "Limb restarts on the tracked pose, tenth session").
+  bool loss_limb_restarts = true;
   // A fit whose D per residual is above this factor times the median of the
   // last good frames' (up to 16, once there are 2) is lost too (0: off).
   // Right fits stay within 1.65 x on
@@ -547,6 +553,8 @@ class PostureTracker {
  private:
   void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   void reseed_legs(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
+  Status restart_limbs(std::span<const Eigen::Vector3f> voxels, const body::Pose& tracked, body::Pose& out,
+                       FitReport& report);
   Status track_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
