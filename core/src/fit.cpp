@@ -67,6 +67,8 @@ bool wraps(int k) {
   return d.unit == body::DofUnit::kRadian && d.max - d.min >= 2 * kPi - 1e-9;
 }
 
+bool model_silhouette_on(const FitWorkspace& ws);  // below, with the silhouette terms
+
 void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
   body::forward_kinematics(ws.shape, pose, ws.skeleton);
   for (int s = 0; s < kSegments; ++s) {
@@ -91,7 +93,8 @@ void prepare(FitWorkspace& ws, const Pose& pose, bool with_twists) {
     for (int j = 0; j < 3; ++j) k.centre[j] = static_cast<float>(ws.obe_centre_world[s][j]);
     k.reach = static_cast<float>(ws.cull_radius[s]);
   }
-  if (ws.config.model_weight > 0 && ws.hull.valid) body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
+  if ((ws.config.model_weight > 0 && ws.hull.valid) || model_silhouette_on(ws))
+    body::pose_mesh(*ws.mesh, ws.skeleton, ws.vertices);
   if (ws.sil.active_count > 0 && ws.config.silhouette_weight > 0) silhouette_prepare(ws);
   if (with_twists) {
     if (ws.numeric_twists) {
@@ -196,6 +199,87 @@ inline double robust_residual(const FitWorkspace& ws, Stage stage, int s, double
 }
 
 bool silhouette_on(const FitWorkspace& ws) { return ws.sil.active_count > 0 && ws.config.silhouette_weight > 0; }
+
+// The model -> silhouette term (FitConfig::silhouette_model_weight).
+bool model_silhouette_on(const FitWorkspace& ws) {
+  return ws.config.silhouette_model_weight > 0 && ws.sil.outside_cameras > 0;
+}
+
+// The residual of world point p in camera c (metres at p's depth, weighted)
+// and, with grad, its gradient in p; 0 when p projects within the tolerance
+// of the silhouette, behind the camera or outside the image.
+double model_silhouette_residual(const FitWorkspace& ws, int c, const Vector3d& p, Vector3d* grad) {
+  const SilhouetteRays& r = ws.sil;
+  const Intrinsics& k = r.intrinsics[c];
+  const Eigen::Matrix3d& rot = r.camera_R_world[c];
+  const Vector3d pc = rot * (p - r.centre[c]);
+  if (pc.z() < 0.1) return 0.0;
+  const double iz = 1.0 / pc.z(), x = pc.x() * iz, y = pc.y() * iz;
+  const double r2 = x * x + y * y;
+  const double radial = 1 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
+  const double xd = x * radial + 2 * k.p1 * x * y + k.p2 * (r2 + 2 * x * x);
+  const double yd = y * radial + k.p1 * (r2 + 2 * y * y) + 2 * k.p2 * x * y;
+  const double px = k.fx * xd + k.cx, py = k.fy * yd + k.cy;
+  const int step = ws.config.silhouette_grid_px;
+  const double u = (px - step / 2) / step, v = (py - step / 2) / step;
+  const int cols = r.grid_cols[c], rows = r.grid_rows[c];
+  if (!(u >= 0 && v >= 0 && u < cols - 1 && v < rows - 1)) return 0.0;
+  const int iu = static_cast<int>(u), iv = static_cast<int>(v);
+  const double fu = u - iu, fv = v - iv;
+  const float* d = r.outside_px.data() + r.first[c] + iv * cols + iu;
+  const double d00 = d[0], d10 = d[1], d01 = d[cols], d11 = d[cols + 1];
+  const double dist = (1 - fv) * ((1 - fu) * d00 + fu * d10) + fv * ((1 - fu) * d01 + fu * d11);
+  const double excess = dist - ws.config.silhouette_model_tolerance_px;
+  if (excess <= 0) return 0.0;
+  const double sw = std::sqrt(ws.config.silhouette_model_weight);
+  const double metres_per_px = pc.z() / k.fx;
+  // Robust: r = sw e / sqrt(1 + (e / sigma)^2) of the metric excess e.
+  const double sigma = ws.config.silhouette_model_robust_m;
+  const double e_m = excess * metres_per_px;
+  const double robust = sigma > 0 ? 1.0 / std::sqrt(1.0 + (e_m / sigma) * (e_m / sigma)) : 1.0;
+  const double dfactor = robust * robust * robust;  // d (e / sqrt(1 + e^2/s^2)) / de
+  if (grad) {
+    // d dist / d pixel (bilinear), d pixel / d (x, y) (distortion), d (x, y) / d pc, d pc / d p = rot.
+    const double ddu = (1 - fv) * (d10 - d00) + fv * (d11 - d01), ddv = (1 - fu) * (d01 - d00) + fu * (d11 - d10);
+    const double dpx = ddu / step, dpy = ddv / step;
+    const double dradial = 2 * (k.k1 + r2 * (2 * k.k2 + 3 * r2 * k.k3));  // d radial / d r2
+    const double dxd_dx = radial + x * dradial * x + 2 * k.p1 * y + 6 * k.p2 * x;
+    const double dxd_dy = x * dradial * y + 2 * k.p1 * x + 2 * k.p2 * y;
+    const double dyd_dx = y * dradial * x + 2 * k.p1 * x + 2 * k.p2 * y;
+    const double dyd_dy = radial + y * dradial * y + 6 * k.p1 * y + 2 * k.p2 * x;
+    const double gx = dpx * k.fx * dxd_dx + dpy * k.fy * dyd_dx;  // d dist / d x
+    const double gy = dpx * k.fx * dxd_dy + dpy * k.fy * dyd_dy;  // d dist / d y
+    const Vector3d ddist_dpc(gx * iz, gy * iz, -(gx * x + gy * y) * iz);
+    // residual = sw * excess * z / fx
+    const Vector3d dres_dpc = dfactor * sw / k.fx * (pc.z() * ddist_dpc + Vector3d(0, 0, excess));
+    *grad = rot.transpose() * dres_dpc;
+  }
+  return sw * e_m * robust;
+}
+
+// A vertex's residual: the second largest over the cameras (with its
+// gradient), so that one camera whose silhouette lost a part of the body
+// (a hand against a background of its colour) does not push the true pose
+// away; a limb where there is none is outside in two cameras or more.
+double vertex_silhouette_residual(const FitWorkspace& ws, const Vector3d& p, Vector3d* grad) {
+  double first = 0, second = 0;
+  int first_camera = -1, second_camera = -1;
+  for (int c = 0; c < ws.sil.cameras; ++c) {
+    if (!ws.sil.outside_valid[c]) continue;
+    const double r = model_silhouette_residual(ws, c, p, nullptr);
+    if (r > first) {
+      second = first;
+      second_camera = first_camera;
+      first = r;
+      first_camera = c;
+    } else if (r > second) {
+      second = r;
+      second_camera = c;
+    }
+  }
+  if (second_camera < 0 || second <= 0) return 0.0;
+  return grad ? model_silhouette_residual(ws, second_camera, p, grad) : second;
+}
 
 // The mesh stage's rays test the meshes (FitConfig::silhouette_mesh_rays).
 inline bool mesh_rays_on(const FitWorkspace& ws, Stage stage) {
@@ -537,6 +621,13 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
     }
     cost += ws.config.model_weight * sum;
   }
+  if (model_silhouette_on(ws)) {
+    const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+    for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
+      const double r = vertex_silhouette_residual(ws, ws.vertices[v], nullptr);
+      cost += r * r;
+    }
+  }
   if (silhouette_on(ws)) {
     SilhouetteRays& sil = ws.sil;
     if (ws.partial) {
@@ -634,6 +725,21 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
       b[s] += phi * r;
     }
   }
+  if (model_silhouette_on(ws)) {
+    const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+    for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
+      const Vector3d& p = ws.vertices[v];
+      Vector3d grad;
+      const double r = vertex_silhouette_residual(ws, p, &grad);
+      if (r <= 0) continue;
+      const int s = ws.mesh->vertex_segment[v];
+      Vec6 phi;
+      phi.head<3>() = grad;
+      phi.tail<3>() = p.cross(grad);
+      rank_update_lower(a[s], phi);
+      b[s] += phi * r;
+    }
+  }
   if (silhouette_on(ws)) {
     // Only the rays that miss (score > 0) have a residual; in double.
     SilhouetteRays& sil = ws.sil;
@@ -727,7 +833,7 @@ class PartialFit {
   PartialFit(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& q,
              const std::array<bool, kDofs>* mask)
       : ws_(ws) {
-    if (!mask || ws.config.model_weight > 0) return;
+    if (!mask || ws.config.model_weight > 0 || ws.config.silhouette_model_weight > 0) return;
     ws.moving_count = ws.fixed_count = 0;
     for (int s = 0; s < kSegments; ++s) {
       bool moves = false;
@@ -941,6 +1047,11 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   if (config.init_headings < 1) return make_error("fit", "init_headings", "must be at least 1");
   if (config.init_axis_fronts < 1 || config.init_axis_fronts > 6)
     return make_error("fit", "init_axis_fronts", "must be within 1 .. 6");
+  if (!(config.silhouette_model_weight >= 0) || !(config.silhouette_model_tolerance_px >= 0) ||
+      !(config.silhouette_model_robust_m >= 0))
+    return make_error("fit", "silhouette_model_weight", "weight, tolerance and robust scale must not be negative");
+  if (config.silhouette_model_vertex_stride < 1)
+    return make_error("fit", "silhouette_model_vertex_stride", "must be at least 1");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))
@@ -1174,7 +1285,12 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
     residuals[n + m + i] =
         ray_residual(ws, stage, stage_ray_score(ws, stage, i, ws.sil.assignment[i], nullptr, nullptr), unused);
   }
-  return n + m + rays;
+  const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+  const int outside = model_silhouette_on(ws) ? (ws.mesh->vertex_count + stride - 1) / stride : 0;
+  residuals.conservativeResize(n + m + rays + outside);
+  for (int i = 0; i < outside; ++i)
+    residuals[n + m + rays + i] = vertex_silhouette_residual(ws, ws.vertices[i * stride], nullptr);
+  return n + m + rays + outside;
 }
 
 int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& pose,
@@ -1228,7 +1344,27 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
       jacobian(n + m + i, k) = -scale * (grad.dot(ws.twist_v[k]) + xg.dot(ws.twist_w[k]));
     }
   }
-  return n + m + rays;
+  const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+  const int outside = model_silhouette_on(ws) ? (ws.mesh->vertex_count + stride - 1) / stride : 0;
+  if (outside > 0) {
+    residuals.conservativeResize(n + m + rays + outside);
+    jacobian.conservativeResize(n + m + rays + outside, Eigen::NoChange);
+    jacobian.bottomRows(outside).setZero();
+  }
+  for (int i = 0; i < outside; ++i) {
+    const Vector3d& p = ws.vertices[i * stride];
+    Vector3d grad;
+    const int row = n + m + rays + i;
+    residuals[row] = vertex_silhouette_residual(ws, p, &grad);
+    if (residuals[row] <= 0) continue;
+    const int s = ws.mesh->vertex_segment[i * stride];
+    const Vector3d pxg = p.cross(grad);
+    for (int a = 0; a < ws.chain_length[s]; ++a) {
+      const int k = ws.chain[s][a];
+      jacobian(row, k) = grad.dot(ws.twist_v[k]) + pxg.dot(ws.twist_w[k]);
+    }
+  }
+  return n + m + rays + outside;
 }
 
 
@@ -1268,7 +1404,13 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
       }
     r.count[c] = static_cast<int>(r.normalized.size()) - r.first[c];
     r.grid_cols[c] = cam.intrinsics.width > step / 2 ? (cam.intrinsics.width - step / 2 + step - 1) / step : 0;
+    r.grid_rows[c] = r.grid_cols[c] > 0 ? r.count[c] / r.grid_cols[c] : 0;
+    r.intrinsics[c] = cam.intrinsics;
+    r.camera_R_world[c] = cam.world_T_camera.linear().transpose();
   }
+  r.outside_px.assign(r.normalized.size(), 0.0f);
+  r.outside_valid.fill(false);
+  r.outside_cameras = 0;
   r.active.assign(r.normalized.size(), 0);
   const std::size_t slots = std::min(r.normalized.size(), static_cast<std::size_t>(ws_->config.silhouette_max_rays));
   const std::size_t padded = slots + kernels::kPad;  // the kernels' last block
@@ -1353,11 +1495,57 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
   }
   for (int c = camera + 1; c <= kMaxFitCameras; ++c) r.camera_begin[c] = n;
   for (int i = n; i < n + kernels::kPad; ++i) r.ray_x[i] = r.ray_y[i] = 0.0f;
+  // The model -> silhouette term's maps: any mask value but background is
+  // inside (a filled hole too: the model may lie there).
+  r.outside_valid.fill(false);
+  r.outside_cameras = 0;
+  if (ws_->config.silhouette_model_weight > 0) {
+    const int step = ws_->config.silhouette_grid_px;
+    for (int c = 0; c < cams; ++c) {
+      if (!((enabled >> c) & 1u)) continue;
+      const ConstMaskView& m = masks[c];
+      if (m.empty() || m.width != r.width[c] || m.height != r.height[c]) continue;
+      float* d = r.outside_px.data() + r.first[c];
+      const int cols = r.grid_cols[c], rows = r.grid_rows[c];
+      const float big = 1e6f, w1 = float(step), w2 = float(step * std::sqrt(2.0));
+      for (int row = 0; row < rows; ++row) {
+        const std::uint8_t* line = m.row(step / 2 + row * step);
+        for (int col = 0; col < cols; ++col) d[row * cols + col] = line[step / 2 + col * step] != 0 ? 0.0f : big;
+      }
+      // Two-pass chamfer distance (8 neighbours), in pixels.
+      for (int row = 0; row < rows; ++row)
+        for (int col = 0; col < cols; ++col) {
+          float& v = d[row * cols + col];
+          if (col > 0) v = std::min(v, d[row * cols + col - 1] + w1);
+          if (row > 0) {
+            v = std::min(v, d[(row - 1) * cols + col] + w1);
+            if (col > 0) v = std::min(v, d[(row - 1) * cols + col - 1] + w2);
+            if (col + 1 < cols) v = std::min(v, d[(row - 1) * cols + col + 1] + w2);
+          }
+        }
+      for (int row = rows - 1; row >= 0; --row)
+        for (int col = cols - 1; col >= 0; --col) {
+          float& v = d[row * cols + col];
+          if (col + 1 < cols) v = std::min(v, d[row * cols + col + 1] + w1);
+          if (row + 1 < rows) {
+            v = std::min(v, d[(row + 1) * cols + col] + w1);
+            if (col + 1 < cols) v = std::min(v, d[(row + 1) * cols + col + 1] + w2);
+            if (col > 0) v = std::min(v, d[(row + 1) * cols + col - 1] + w2);
+          }
+        }
+      r.outside_valid[c] = true;
+      ++r.outside_cameras;
+    }
+  }
   return n;
 }
 
 void PoseFitter::clear_silhouettes() {
-  if (ws_) ws_->sil.active_count = 0;
+  if (ws_) {
+    ws_->sil.active_count = 0;
+    ws_->sil.outside_valid.fill(false);
+    ws_->sil.outside_cameras = 0;
+  }
 }
 
 int PoseFitter::camera_count() const { return ws_ ? ws_->sil.cameras : 0; }

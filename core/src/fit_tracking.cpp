@@ -230,6 +230,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
   build_hull(ws, voxels);
   set_priors(ws, nullptr);
   const int rays = ws.sil.active_count;
+  const int outside_cameras = ws.sil.outside_cameras;
   const bool full = cfg.mode == FitMode::kFull && ws.tables_built;
   const Stage final_stage = full ? Stage::kMesh : Stage::kObe;
 
@@ -354,9 +355,13 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
 
   // The objective of each phase: the search lets every voxel (and ray) pull;
   // the robust phase and the seeds' last run are the tracking objective.
+  // The model-inside-the-silhouettes term only in the tracking objective:
+  // in the search's own it pulled the standing starts' limbs into the
+  // silhouettes the wrong way (the run's first frame: 40 mm instead of 4).
   const auto set_mode = [&](bool robust, bool with_rays) {
     ws.robust_active = robust;
     ws.sil.active_count = with_rays ? rays : 0;
+    ws.sil.outside_cameras = robust || cfg.silhouette_model_in_search ? outside_cameras : 0;
   };
   const auto search_mode = [&]() { set_mode(false, s.pass > 0); };
   // LM runs of the current job: iterations, mask, stage, objective.

@@ -12,6 +12,7 @@
 
 #include "fit_kernels.hpp"
 #include "hullcap/core/body_model.hpp"
+#include "hullcap/core/camera.hpp"
 #include "hullcap/core/fit.hpp"
 
 namespace hullcap::fit {
@@ -146,6 +147,16 @@ struct SilhouetteRays {
   // equations at that pose need not march the missing rays again.
   std::vector<double> mesh_score, mesh_t;
   bool mesh_cache_valid = false;
+  // Model -> silhouette term (FitConfig::silhouette_model_weight): per
+  // camera, the intrinsics and camera_R_world, and per frame, on the rays'
+  // grid (same indexing: first[c] + row * grid_cols[c] + col), the distance
+  // in pixels from each grid pixel to the nearest foreground grid pixel.
+  std::array<Intrinsics, kMaxFitCameras> intrinsics{};
+  std::array<Eigen::Matrix3d, kMaxFitCameras> camera_R_world{};
+  std::array<int, kMaxFitCameras> grid_rows{};
+  std::vector<float> outside_px;
+  std::array<bool, kMaxFitCameras> outside_valid{};
+  int outside_cameras = 0;  // cameras with a valid map this frame
 };
 
 struct FitWorkspace {

@@ -269,6 +269,16 @@ TEST_CASE("bad configurations are refused with a reason") {
     REQUIRE_FALSE(st);
     CHECK(st.error().text().find("init_axis_fronts") != std::string::npos);
   }
+  cfg = fit::FitConfig{};
+  cfg.silhouette_model_weight = -1;
+  st = fitter.init(body::default_body_shape(), cfg);
+  REQUIRE_FALSE(st);
+  CHECK(st.error().text().find("silhouette_model_weight") != std::string::npos);
+  cfg = fit::FitConfig{};
+  cfg.silhouette_model_vertex_stride = 0;
+  st = fitter.init(body::default_body_shape(), cfg);
+  REQUIRE_FALSE(st);
+  CHECK(st.error().text().find("silhouette_model_vertex_stride") != std::string::npos);
 }
 
 namespace {

@@ -131,6 +131,61 @@ TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
   }
 }
 
+TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric differentiation") {
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  fit::FitConfig cfg;
+  cfg.voxel_size_m = 0.05;
+  cfg.silhouette_model_weight = 16;
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  const int rays = fitter.set_silhouettes(scene.views, scene.all);
+  REQUIRE(rays > 300);
+  // Arms and legs moved out of the silhouettes.
+  body::Pose q = truth;
+  for (int k = 3; k < body::kDofs; ++k) q[k] += 0.25 * std::sin(2.1 * k);
+  q[body::kRootX] += 0.04;
+  body::clamp_to_bounds(q);
+  Eigen::VectorXd r;
+  Eigen::MatrixXd j;
+  const int n = fitter.residuals_and_jacobian(Stage::kObe, voxels, q, r, j);
+  body::BodyMesh mesh;
+  body::build_mesh(body::default_body_shape(), mesh);
+  const int rows = (mesh.vertex_count + cfg.silhouette_model_vertex_stride - 1) / cfg.silhouette_model_vertex_stride;
+  REQUIRE(n == static_cast<int>(voxels.size()) + rays + rows);
+  int outside = 0;
+  for (int i = 0; i < rows; ++i) outside += r.tail(rows)[i] > 0 ? 1 : 0;
+  INFO(outside << " of " << rows << " vertices outside two silhouettes or more");
+  CHECK(outside > 20);
+  // The truth projects inside every silhouette (exact masks).
+  Eigen::VectorXd at_truth;
+  fitter.residuals_at(Stage::kObe, voxels, truth, truth, at_truth);
+  // The truth projects inside the exact silhouettes but for a few vertices
+  // at thin edges (a hand's rim between the 2-px grid's samples).
+  INFO("at the truth: sum of squares " << at_truth.tail(rows).squaredNorm() << ", largest "
+                                       << at_truth.tail(rows).maxCoeff() << "; moved: " << r.tail(rows).squaredNorm()
+                                       << ", " << r.tail(rows).maxCoeff());
+  CHECK(at_truth.tail(rows).squaredNorm() < 0.02 * r.tail(rows).squaredNorm());  // 0.8 % measured
+  for (int k = 0; k < body::kDofs; ++k) {
+    const double h = 1e-6;
+    body::Pose qp = q, qm = q;
+    qp[k] += h;
+    qm[k] -= h;
+    Eigen::VectorXd rp, rm;
+    fitter.residuals_at(Stage::kObe, voxels, q, qp, rp);
+    fitter.residuals_at(Stage::kObe, voxels, q, qm, rm);
+    const Eigen::VectorXd num = (rp.tail(rows) - rm.tail(rows)) / (2 * h);
+    const Eigen::VectorXd ana = j.col(k).tail(rows);
+    INFO("DOF " << body::kDofTable[k].name);
+    const double scale = std::max(1e-9, num.norm());
+    CHECK((ana - num).norm() / scale < 1e-3);
+  }
+}
+
 TEST_CASE("poses the voxel term prefers to the truth (phantom volumes) are rejected by the silhouette term") {
   // The gymnastic sequence (exact masks, 40 mm, obe): tracked on voxels
   // alone, the fit reaches poses 60-80 mm wrong (arms raised, trunk bent)
@@ -201,7 +256,10 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   fit::FitConfig cfg;
   // Both modes: the full mode's mesh stage marches the mesh-tight rays.
   cfg.mode = GENERATE(fit::FitMode::kObe, fit::FitMode::kFull);
-  INFO("mode " << (cfg.mode == fit::FitMode::kFull ? "full" : "obe"));
+  // And with the model-inside-the-silhouettes term (its distance maps).
+  cfg.silhouette_model_weight = GENERATE(0.0, 128.0);
+  INFO("mode " << (cfg.mode == fit::FitMode::kFull ? "full" : "obe") << ", silhouette_model_weight "
+               << cfg.silhouette_model_weight);
   fit::PostureTracker tracker;
   REQUIRE(tracker.init(body::default_body_shape(), cfg));
   REQUIRE(tracker.set_cameras(scene.rig.cameras));

@@ -334,6 +334,11 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "mesh_robust_scale_m") fc.mesh_robust_scale_m = v;
         else if (key == "mesh_wide_iterations") fc.mesh_wide_iterations = static_cast<int>(v);
         else if (key == "model_weight") fc.model_weight = v;
+        else if (key == "silhouette_model_weight") fc.silhouette_model_weight = v;
+        else if (key == "silhouette_model_robust_m") fc.silhouette_model_robust_m = v;
+        else if (key == "silhouette_model_in_search") fc.silhouette_model_in_search = v != 0;
+        else if (key == "silhouette_model_tolerance_px") fc.silhouette_model_tolerance_px = v;
+        else if (key == "silhouette_model_vertex_stride") fc.silhouette_model_vertex_stride = static_cast<int>(v);
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
         else if (key == "neck_axial_prior_weight") fc.neck_axial_prior_weight = v;
         else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;

@@ -306,6 +306,30 @@ struct FitConfig {
   double mesh_table_margin_m = 0.09;
   // Silhouette consistency (only with masks: FitInput / set_silhouettes).
   double silhouette_weight = 32.0;        // cost per ray per m^2 of miss distance (docs/fitting.md)
+  // Model -> silhouette term: every silhouette_model_vertex_stride-th mesh
+  // vertex of the model must project inside every camera's silhouette (any
+  // point of a body does). A vertex whose pixel lies farther than
+  // silhouette_model_tolerance_px from the nearest foreground pixel costs
+  // silhouette_model_weight x (that distance beyond the tolerance, in metres
+  // at the vertex's depth)^2. The rays above pull the model out to cover the
+  // silhouettes; this keeps it from reaching where every camera sees
+  // background (a forearm pointing forward where it lies across the belly,
+  // inside the hull's phantom volume). 0: off, the default: it needs masks
+  // that miss no part of the body (with the studio's exact masks 128 takes
+  // cmu_88_09 from 17.1 to 4.7 mm and the bend at 15 s from 9.3 to 5.1, but
+  // with the box's own masks the bend, the bow and the cartwheel got worse).
+  // docs/fitting.md, "The model inside the silhouettes, tenth session".
+  double silhouette_model_weight = 0.0;
+  double silhouette_model_tolerance_px = 1.5;
+  int silhouette_model_vertex_stride = 4;
+  // The excess e (metres) costs w e^2 / (1 + (e / silhouette_model_robust_m)^2)
+  // (0: plain squares): a limb the masks lost (a dark arm against the floor
+  // taken for shadow) is not pushed far.
+  double silhouette_model_robust_m = 0.015;
+  // The term also in the person search's own objective (screen, refine,
+  // limb restarts), not only in the tracking objective: without it the
+  // search keeps cmu_88_09's forearm pointing forward.
+  bool silhouette_model_in_search = true;
   int silhouette_grid_px = 2;             // foreground pixels sampled on this grid
   // Only grid pixels near the contour (a background pixel within
   // silhouette_band_px left, right, above or below: all of a limb) are used;
@@ -476,7 +500,9 @@ class PoseFitter {
 
   // For tests: residuals r_i and their 32-column Jacobian at a pose, with the
   // voxel-to-segment assignment held fixed. Rows: min(voxels, max_voxels)
-  // voxel residuals, then (model term on) one per mesh vertex.
+  // voxel residuals, then (model term on) one per mesh vertex, then one per
+  // silhouette ray, then (silhouette_model_weight > 0 and masks set) one per
+  // silhouette_model_vertex_stride-th mesh vertex.
   int residuals_and_jacobian(Stage stage, std::span<const Eigen::Vector3f> voxels,
                              const body::Pose& pose, Eigen::VectorXd& residuals,
                              Eigen::MatrixXd& jacobian);
