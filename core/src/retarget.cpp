@@ -202,6 +202,22 @@ struct LimbTarget {
   Vector3d mid, distal;
 };
 
+// Each limb's four DOFs and the segments whose origins are its middle and
+// distal joints: [left, right][arm, leg].
+struct LimbChain {
+  std::array<int, 4> dof;
+  int mid_segment, distal_segment;
+};
+constexpr LimbChain kLimbChains[2][2] = {
+    {{{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion},
+      body::kForearmL, body::kHandL},
+     {{body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation, body::kKneeLFlexion}, body::kShinL,
+      body::kFootL}},
+    {{{body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation, body::kElbowRFlexion},
+      body::kForearmR, body::kHandR},
+     {{body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation, body::kKneeRFlexion}, body::kShinR,
+      body::kFootR}}};
+
 constexpr double kLimbAnchorWeight = 0.01;  // metres of joint error per radian from the anchor
 
 double limb_residuals(const body::BodyShape& shape, body::Pose& q, const LimbTarget& t, const double anchor[4],
@@ -537,29 +553,15 @@ Result<Retargeted> retarget(const bvh::Clip& clip, const body::BodyShape& shape,
     // the clamped solution and from the previous frame's limb, the better.
     for (int side = 0; side < 2; ++side) {
       const SideMaps& s = sides[side];
-      const bool right = side == 1;
       for (int limb = 0; limb < 2; ++limb) {
         const bool arm = limb == 0;
+        const LimbChain& chain = kLimbChains[side][limb];
         LimbTarget t;
-        if (arm) {
-          t.dof = right ? std::array<int, 4>{body::kShoulderRFlexion, body::kShoulderRAbduction, body::kShoulderRRotation,
-                                             body::kElbowRFlexion}
-                        : std::array<int, 4>{body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation,
-                                             body::kElbowLFlexion};
-          t.mid_segment = right ? body::kForearmR : body::kForearmL;
-          t.distal_segment = right ? body::kHandR : body::kHandL;
-          t.mid = P(s.elbow);
-          t.distal = P(s.wrist);
-        } else {
-          t.dof = right ? std::array<int, 4>{body::kHipRFlexion, body::kHipRAbduction, body::kHipRRotation,
-                                             body::kKneeRFlexion}
-                        : std::array<int, 4>{body::kHipLFlexion, body::kHipLAbduction, body::kHipLRotation,
-                                             body::kKneeLFlexion};
-          t.mid_segment = right ? body::kShinR : body::kShinL;
-          t.distal_segment = right ? body::kFootR : body::kFootL;
-          t.mid = P(s.knee);
-          t.distal = P(s.ankle);
-        }
+        t.dof = chain.dof;
+        t.mid_segment = chain.mid_segment;
+        t.distal_segment = chain.distal_segment;
+        t.mid = P(arm ? s.elbow : s.knee);
+        t.distal = P(arm ? s.wrist : s.ankle);
         bool cut = false;
         for (int d : t.dof) cut = cut || out.clamped_frames[std::size_t(d)] != clamps_before[std::size_t(d)];
         if (!cut) continue;
