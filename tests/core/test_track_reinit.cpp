@@ -271,7 +271,7 @@ TEST_CASE("a fit that costs far more than the good frames before it is a loss (F
     volumes.push_back(fit_test::exact_volume(shape, truth.back(), 0.045));
   }
   fit::FitConfig cfg;
-  CHECK(cfg.loss_cost_ratio == 2.5);  // the default (docs/fitting.md)
+  CHECK(cfg.loss_cost_ratio == 2.0);  // the default (docs/fitting.md)
   cfg.loss_rms_m = 10;
   cfg.loss_min_coverage = 0;
   cfg.loss_max_outside = 1;
@@ -301,7 +301,7 @@ TEST_CASE("a fit that costs far more than the good frames before it is a loss (F
   };
   double with_ratio = 0, without = 0;
   bool lost_with = false, lost_without = true;
-  run(2.5, with_ratio, lost_with);
+  run(cfg.loss_cost_ratio, with_ratio, lost_with);
   run(0.0, without, lost_without);
   INFO("worst posture error from the injected frame on: " << 1000 * with_ratio << " mm with the cost ratio, "
                                                           << 1000 * without << " mm without");

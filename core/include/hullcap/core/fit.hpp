@@ -288,9 +288,12 @@ struct FitConfig {
   // last good frames' (up to 16, once there are 2) is lost too (0: off).
   // Right fits stay within 1.65 x on
   // every shared clip; a wrong pose that passes the shares above (the
-  // cartwheel's tangled pose after a re-initialisation) costs 2-7 x.
-  // docs/fitting.md, "The loss test's cost ratio".
-  double loss_cost_ratio = 2.5;
+  // cartwheel's tangled pose after a re-initialisation) costs 2-7 x. 2.0
+  // since the tenth session: with the limb restarts a flagged frame keeps
+  // its warm fit when that is the lowest, and 2.0 catches the cartwheel's
+  // leg drifting 122 mm off at learning length 64 (17.8 -> 10.2 mm); every
+  // other clip's figures are unchanged (docs/fitting.md, tenth session).
+  double loss_cost_ratio = 2.0;
   // After a re-initialisation by the one-frame search (init_iterations_per_frame
   // = 0): while the pose's D per residual stays above this factor times the
   // median of the good frames before the loss, the next frames (at most
