@@ -51,6 +51,11 @@ std::array<double, 2> worst_errors(const std::string& sequence, int frames, int 
     // frames out of the failure, as the masks do).
     run.fit_config.neck_axial_prior_weight = run.fit_config.axial_prior_weight;
     run.fit_config.silhouette_rays_in_filled_holes = true;
+    // And the loss test's cost ratio of before the tenth session: at 2.0
+    // the stuck arm of the first case is flagged and repaired by the limb
+    // restarts on the tracked pose (18.6 mm without the re-seed change), so
+    // the case this test is about no longer arises.
+    run.fit_config.loss_cost_ratio = 2.5;
     if (!with) change_off(run.fit_config);
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);
