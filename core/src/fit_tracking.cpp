@@ -107,6 +107,18 @@ constexpr double kLimbRestartSkipRad = 0.5;  // the limb already near the start:
 constexpr int kLimbRestartLimbIterations = 4;
 constexpr int kLimbRestartAllIterations = 6;
 constexpr int kArmPolishIterations = 12;  // a candidate a restart improved: refined again
+// Sets q's limb to the restart's start; false (q untouched) when the limb is
+// already within kLimbRestartSkipRad of it: the same basin.
+bool apply_limb_start(const LimbStart& start, Pose& q) {
+  const int* dofs = kLimbDofs[start.limb];
+  double away = 0;
+  for (int k = 0; k < kLimbDofCount; ++k)
+    if (dofs[k] >= 0) away = std::max(away, std::abs(q[dofs[k]] - start.value[k]));
+  if (away < kLimbRestartSkipRad) return false;
+  for (int k = 0; k < kLimbDofCount; ++k)
+    if (dofs[k] >= 0) q[dofs[k]] = start.value[k];
+  return true;
+}
 // Kept lists, one per family of hypotheses: [lo, hi) slots.
 constexpr int kStandingLo = 0, kStandingHi = InitSearchState::kKeep;
 constexpr int kAxisLo = kStandingHi, kAxisHi = kAxisLo + InitSearchState::kKeepAxis;
@@ -474,14 +486,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
     const LimbStart& start = kLimbStarts[index % kLimbRestarts];
     if (start.wide && (!cfg.init_limb_restarts_wide || index / kLimbRestarts < kAxisCandidate)) return false;
     q = s.keep_pose[std::size_t(slot)];
-    const int* dofs = kLimbDofs[start.limb];
-    double away = 0;
-    for (int k = 0; k < kLimbDofCount; ++k)
-      if (dofs[k] >= 0) away = std::max(away, std::abs(q[dofs[k]] - start.value[k]));
-    if (away < kLimbRestartSkipRad) return false;
-    for (int k = 0; k < kLimbDofCount; ++k)
-      if (dofs[k] >= 0) q[dofs[k]] = start.value[k];
-    return true;
+    return apply_limb_start(start, q);
   };
   const auto seed_start = [&](int i, Pose& q) {
     q = s.seed;
@@ -958,18 +963,11 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
   kept_cost.fill(std::numeric_limits<double>::infinity());
   int it = 0;
   for (const LimbStart& start : kLimbStarts) {
-    const int* dofs = kLimbDofs[start.limb];
-    double away = 0;
-    for (int k = 0; k < kLimbDofCount; ++k)
-      if (dofs[k] >= 0) away = std::max(away, std::abs(tracked[dofs[k]] - start.value[k]));
-    if (away < kLimbRestartSkipRad) continue;
     Pose q = tracked;
+    if (!apply_limb_start(start, q)) continue;
     std::array<bool, kDofs> mask{};
-    for (int k = 0; k < kLimbDofCount; ++k)
-      if (dofs[k] >= 0) {
-        q[dofs[k]] = start.value[k];
-        mask[std::size_t(dofs[k])] = true;
-      }
+    for (const int k : kLimbDofs[start.limb])
+      if (k >= 0) mask[std::size_t(k)] = true;
     body::clamp_to_bounds(q);
     it += fitter_.fit_stage(Stage::kObe, voxels, q, kLimbRestartLimbIterations, &mask);
     it += fitter_.fit_stage(Stage::kObe, voxels, q, kLimbRestartAllIterations);
