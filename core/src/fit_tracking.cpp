@@ -367,9 +367,10 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
 
   // The objective of each phase: the search lets every voxel (and ray) pull;
   // the robust phase and the seeds' last run are the tracking objective.
-  // The model-inside-the-silhouettes term only in the tracking objective:
-  // in the search's own it pulled the standing starts' limbs into the
-  // silhouettes the wrong way (the run's first frame: 40 mm instead of 4).
+  // The model-inside-the-silhouettes term (when on) is in the tracking
+  // objective, and in the search's own only with silhouette_model_in_search:
+  // there it finds cmu_88_09's folded forearm but pulled the run's standing
+  // starts' limbs the wrong way (its first frame: 40 mm instead of 4).
   const auto set_mode = [&](bool robust, bool with_rays) {
     ws.robust_active = robust;
     ws.sil.active_count = with_rays ? rays : 0;

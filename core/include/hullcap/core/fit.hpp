@@ -282,7 +282,8 @@ struct FitConfig {
   // tracked pose with each limb restarted in turn (the search's limb starts)
   // competes with the search's result and the warm fit, the lowest D wins.
   // A loss is often one limb gone astray while the rest still fits
-  // (docs/fitting.md, "Limb restarts on the tracked pose, tenth session").
+  // (docs/fitting.md, tenth session, "Limb restarts on the tracked pose
+  // after a loss").
   bool loss_limb_restarts = true;
   // A fit whose D per residual is above this factor times the median of the
   // last good frames' (up to 16, once there are 2) is lost too (0: off).
@@ -292,7 +293,8 @@ struct FitConfig {
   // since the tenth session: with the limb restarts a flagged frame keeps
   // its warm fit when that is the lowest, and 2.0 catches the cartwheel's
   // leg drifting 122 mm off at learning length 64 (17.8 -> 10.2 mm); every
-  // other clip's figures are unchanged (docs/fitting.md, tenth session).
+  // other clip's figures are unchanged (docs/fitting.md, tenth session,
+  // "The loss test's cost ratio: 2.5 -> 2.0").
   double loss_cost_ratio = 2.0;
   // After a re-initialisation by the one-frame search (init_iterations_per_frame
   // = 0): while the pose's D per residual stays above this factor times the
@@ -321,13 +323,13 @@ struct FitConfig {
   // that miss no part of the body (with the studio's exact masks 128 takes
   // cmu_88_09 from 17.1 to 4.7 mm and the bend at 15 s from 9.3 to 5.1, but
   // with the box's own masks the bend, the bow and the cartwheel got worse).
-  // docs/fitting.md, "The model inside the silhouettes, tenth session".
+  // docs/fitting.md, tenth session, "The model inside the silhouettes".
   double silhouette_model_weight = 0.0;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
   // The excess e (metres) costs w e^2 / (1 + (e / silhouette_model_robust_m)^2)
-  // (0: plain squares): a limb the masks lost (a dark arm against the floor
-  // taken for shadow) is not pushed far.
+  // (0: plain squares): a limb the masks lost (a skin-coloured forearm
+  // against the beige floor, the bow's frame 21) is not pushed far.
   double silhouette_model_robust_m = 0.015;
   // The term also in the person search's own objective (screen, refine,
   // limb restarts), not only in the tracking objective: without it the
