@@ -303,7 +303,8 @@ void Carver::prepare_tiles(std::span<const ConstMaskView> masks, std::uint32_t e
         if (x1 - x0 == kTile && y1 - y0 == kTile) {
           std::uint64_t or_acc = 0;
           for (int y = y0; y < y1; ++y) {
-            const std::uint64_t w = load64(m.row(y) + x0);
+            // Bit 0 off: kDoubtful (1) is background, 128 and 255 stay non-zero.
+            const std::uint64_t w = load64(m.row(y) + x0) & 0xFEFEFEFEFEFEFEFEull;
             or_acc |= w;
             all = all && all_bytes_nonzero(w);
           }
@@ -311,7 +312,7 @@ void Carver::prepare_tiles(std::span<const ConstMaskView> masks, std::uint32_t e
         } else {
           for (int y = y0; y < y1; ++y)
             for (int x = x0; x < x1; ++x) {
-              const bool f = m.row(y)[x] != 0;
+              const bool f = is_foreground(m.row(y)[x]);
               any = any || f;
               all = all && f;
             }
@@ -368,7 +369,7 @@ bool Carver::vertex_inside(long v, std::span<const ConstMaskView> masks, std::ui
       continue;
     }
     ++views;
-    if ((lookup & (1u << c)) && masks[c].data[pix] == 0) return false;
+    if ((lookup & (1u << c)) && !is_foreground(masks[c].data[pix])) return false;
   }
   return abstain ? views >= config_.min_views : true;
 }
@@ -417,7 +418,7 @@ void Carver::evaluate_block(int block, std::span<const ConstMaskView> masks, std
           in = true;
           for (int k = 0; k < ncams && in; ++k) {
             const std::int32_t pix = tables_[cams[k]].pixel[static_cast<std::size_t>(row + x)];
-            in = pix >= 0 && masks[cams[k]].data[pix] != 0;
+            in = pix >= 0 && is_foreground(masks[cams[k]].data[pix]);
           }
         }
         stamp[x] = stamp_hi | static_cast<std::uint32_t>(in);
@@ -725,7 +726,7 @@ double Carver::edge_crossing(long va, long vb, const Eigen::Vector3d& a, const E
     if (!(enabled & (1u << c))) continue;
     const CameraTable& t = tables_[c];
     const std::int32_t pix_b = t.pixel[static_cast<std::size_t>(vb)];
-    if (pix_b >= 0 && masks[c].data[pix_b] != 0) continue;  // b is inside this silhouette
+    if (pix_b >= 0 && is_foreground(masks[c].data[pix_b])) continue;  // b is inside this silhouette
     const auto& sa = t.subpixel[static_cast<std::size_t>(va)];
     const auto& sb = t.subpixel[static_cast<std::size_t>(vb)];
     const double ax = sa[0], ay = sa[1], dx = sb[0] - ax, dy = sb[1] - ay;
@@ -734,7 +735,7 @@ double Carver::edge_crossing(long va, long vb, const Eigen::Vector3d& a, const E
       const double x = (ax + f * dx) / kSubpixel, y = (ay + f * dy) / kSubpixel;
       const double u = std::round(x), w = std::round(y);
       if (u < 0 || w < 0 || u >= t.width || w >= t.height) return false;
-      return mask[static_cast<std::size_t>(w) * t.width + static_cast<std::size_t>(u)] != 0;
+      return is_foreground(mask[static_cast<std::size_t>(w) * t.width + static_cast<std::size_t>(u)]);
     };
     // A camera whose silhouette still holds at the best crossing so far
     // leaves later: it cannot end the inside run first.
@@ -819,7 +820,7 @@ bool Carver::point_internal(const Eigen::Vector3d& p, std::span<const ConstMaskV
       continue;
     }
     ++views;
-    if (masks[c].row(static_cast<int>(w))[static_cast<int>(u)] == 0) return false;
+    if (!is_foreground(masks[c].row(static_cast<int>(w))[static_cast<int>(u)])) return false;
   }
   return abstain ? views >= config_.min_views : true;
 }

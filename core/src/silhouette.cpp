@@ -133,7 +133,8 @@ HULLCAP_ALWAYS_INLINE void adapt_row_impl(const std::uint8_t* __restrict p, std:
       std::memcpy(&mm, mask + 2 * j, 2);
       std::memcpy(&ss, shadow + 2 * j, 2);
       const std::uint32_t busy = static_cast<std::uint32_t>(mm | static_cast<std::uint16_t>(ss * 0xFF));
-      const std::uint32_t b0 = (busy & 0xFFu) ? 0u : 1u, b1 = (busy & 0xFF00u) ? 0u : 1u;
+      // kDoubtful (bit 0 alone) is background: a removed speck adapts.
+      const std::uint32_t b0 = (busy & 0xFEu) ? 0u : 1u, b1 = (busy & 0xFE00u) ? 0u : 1u;
       const std::uint32_t both = b0 & b1;
       const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
       std::memcpy(upd + 4 * j, &word, 4);
@@ -142,7 +143,7 @@ HULLCAP_ALWAYS_INLINE void adapt_row_impl(const std::uint8_t* __restrict p, std:
     for (int j = 0; j < pairs; ++j) {
       std::uint16_t mm;
       std::memcpy(&mm, mask + 2 * j, 2);
-      const std::uint32_t b0 = (mm & 0xFFu) ? 0u : 1u, b1 = (mm & 0xFF00u) ? 0u : 1u;
+      const std::uint32_t b0 = (mm & 0xFEu) ? 0u : 1u, b1 = (mm & 0xFE00u) ? 0u : 1u;
       const std::uint32_t both = b0 & b1;
       const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
       std::memcpy(upd + 4 * j, &word, 4);
@@ -262,7 +263,8 @@ void MaskPostProcessor::unite(int a, int b) {
   runs_[a].parent = b;  // the smaller index is the root: deterministic
 }
 
-void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats) {
+void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats,
+                              std::uint8_t speck_value) {
   mask_ = mask;
   const int w = width_, h = height_;
   const std::size_t half = runs_.size() / 2;
@@ -322,7 +324,7 @@ void MaskPostProcessor::apply(MaskView mask, int min_blob_area, int max_hole_are
     for (int i = 0; i < fg_runs; ++i) {
       const int r = fg[i].parent;
       if (area_[r] < min_blob_area) {
-        std::memset(mask.row(fg[i].y) + fg[i].x0, kBackground, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
+        std::memset(mask.row(fg[i].y) + fg[i].x0, speck_value, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
         if (r == i) ++removed;
         fg[i].x1 = fg[i].x0;  // empty: dropped from the background pass
       }
@@ -729,7 +731,7 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
   stats.shadow_pixels = shadow_count;
 
   if (config_.min_blob_area > 1 || config_.max_hole_area > 0) {
-    post_.apply(mask, config_.min_blob_area, config_.max_hole_area, stats);
+    post_.apply(mask, config_.min_blob_area, config_.max_hole_area, stats, kDoubtful);
   } else {
     SilhouetteStats tmp;
     post_.apply(mask, 0, 0, tmp);  // statistics only
@@ -750,9 +752,20 @@ Status BackgroundModel::classify(const YuyvView& frame, MaskView mask, Silhouett
                  mask.row(y) + 2 * first, shadow_rows_[y] ? sh + 2 * first : nullptr, update_.data(), 4 * (last - first), a);
     }
   }
+  mark_doubtful_shadows(mask);
   ++frame_counter_;
   if (stats_out) *stats_out = stats;
   return {};
+}
+
+void BackgroundModel::mark_doubtful_shadows(MaskView mask) const {
+  for (int y = 0; y < height_; ++y) {
+    if (!shadow_rows_[y]) continue;
+    const std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
+    std::uint8_t* m = mask.row(y);
+    for (int x = 0; x < width_; ++x)
+      if (sh[x] && m[x] == kBackground) m[x] = kDoubtful;
+  }
 }
 
 Status BackgroundModel::set_shadow_region(ConstMaskView region) {

@@ -21,7 +21,8 @@ using detail::load64;
 
 // The post-processing as first written (run-length union-find with find()
 // on every use), the reference for MaskPostProcessor::apply().
-void MaskPostProcessor::apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats) {
+void MaskPostProcessor::apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats,
+                                        std::uint8_t speck_value) {
   mask_ = mask;
   const int w = width_, h = height_;
   const std::size_t half = runs_.size() / 2;
@@ -78,7 +79,7 @@ void MaskPostProcessor::apply_reference(MaskView mask, int min_blob_area, int ma
     for (int i = 0; i < fg_runs; ++i) {
       const int r = find(i);
       if (area_[r] < min_blob_area) {
-        std::memset(mask.row(fg[i].y) + fg[i].x0, kBackground, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
+        std::memset(mask.row(fg[i].y) + fg[i].x0, speck_value, static_cast<std::size_t>(fg[i].x1 - fg[i].x0));
         if (r == i) ++removed;
         fg[i].x1 = fg[i].x0;  // empty: dropped from the background pass
       }
@@ -278,7 +279,7 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
   stats.shadow_pixels = shadow_count;
 
   if (config_.min_blob_area > 1 || config_.max_hole_area > 0) {
-    post_.apply_reference(mask, config_.min_blob_area, config_.max_hole_area, stats);
+    post_.apply_reference(mask, config_.min_blob_area, config_.max_hole_area, stats, kDoubtful);
   } else {
     SilhouetteStats tmp;
     post_.apply_reference(mask, 0, 0, tmp);  // statistics only
@@ -303,7 +304,7 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
         std::memcpy(&mm, m + 2 * j, 2);
         if (any_shadow) std::memcpy(&ss, sh + 2 * j, 2);
         const std::uint32_t busy = static_cast<std::uint32_t>(mm | static_cast<std::uint16_t>(ss * 0xFF));
-        const std::uint32_t b0 = (busy & 0xFFu) ? 0u : 0xFFu, b1 = (busy & 0xFF00u) ? 0u : 0xFFu;
+        const std::uint32_t b0 = (busy & 0xFEu) ? 0u : 0xFFu, b1 = (busy & 0xFE00u) ? 0u : 0xFFu;  // kDoubtful: background
         const std::uint32_t both = b0 & b1;
         const std::uint32_t word = b0 | both << 8 | b1 << 16 | both << 24;
         std::memcpy(upd + 4 * j, &word, 4);
@@ -318,6 +319,7 @@ Status BackgroundModel::classify_reference(const YuyvView& frame, MaskView mask,
       }
     }
   }
+  mark_doubtful_shadows(mask);
   ++frame_counter_;
   if (stats_out) *stats_out = stats;
   return {};

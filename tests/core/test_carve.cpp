@@ -119,6 +119,46 @@ TEST_CASE("sphere: boundary voxels enclose the exact visual hull; all algorithms
   CHECK(out.size() < 3000);
 }
 
+TEST_CASE("mask values: kDoubtful is background, kFilledHole foreground, to every algorithm") {
+  // The background model marks the pixels its shadow rule (or speck
+  // removal) made background as kDoubtful (1): the carving must not see
+  // them, in the tile test (a 64-bit load), the vertex tests or the
+  // surface crossings.
+  Scene scene;
+  scene.cams = carve_test::paper_cameras();
+  Solid sphere = carve_test::ellipsoid({0.1, 0.0, 1.0}, Eigen::Vector3d::Constant(0.35));
+  scene.render(sphere);
+  CarveConfig cfg;
+  cfg.volume = paper_volume();
+  cfg.voxel_size_m = 0.05;
+  cfg.surface_steps = 4;
+  Carver carver;
+  REQUIRE(carver.init(scene.cams, cfg).ok());
+  VoxelSet out;
+  REQUIRE(out.init(carver.recommended_capacity()).ok());
+  const auto plain = carve_all(carver, scene, 0x1F, out);
+  REQUIRE(plain.size() > 300);
+  std::vector<Eigen::Vector3f> plain_surface(out.points().begin(), out.points().end());
+  REQUIRE(out.has_surface_points());
+  // Background -> doubtful, foreground -> filled hole: the same masks to the carving.
+  for (auto& m : scene.masks)
+    for (int y = 0; y < m.height(); ++y)
+      for (int x = 0; x < m.width(); ++x) m.at(x, y) = m.at(x, y) ? kFilledHole : kDoubtful;
+  const auto recoded = carve_all(carver, scene, 0x1F, out);
+  CHECK(recoded == plain);
+  std::vector<Eigen::Vector3f> recoded_surface(out.points().begin(), out.points().end());
+  CHECK(recoded_surface == plain_surface);
+  CHECK(carver.point_internal({0.1, 0.0, 1.0}, scene.views, 0x1F));
+  CHECK_FALSE(carver.point_internal({1.2, 1.2, 1.0}, scene.views, 0x1F));
+  // Read as foreground (the value before kDoubtful existed), the doubtful
+  // background would fill the volume.
+  for (auto& m : scene.masks)
+    for (int y = 0; y < m.height(); ++y)
+      for (int x = 0; x < m.width(); ++x) m.at(x, y) = m.at(x, y) == kDoubtful ? 2 : m.at(x, y);
+  REQUIRE(carver.carve(scene.views, 0x1F, out).ok());
+  CHECK(as_set(out) != plain);
+}
+
 TEST_CASE("box: the carved hull matches the exact visual hull vertex by vertex") {
   Scene scene;
   scene.cams = carve_test::paper_cameras();

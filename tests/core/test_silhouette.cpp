@@ -68,7 +68,7 @@ struct Synth {
 int count(const Image<std::uint8_t>& m, int x0, int x1, int y0, int y1) {
   int n = 0;
   for (int y = y0; y < y1; ++y)
-    for (int x = x0; x < x1; ++x) n += m.at(x, y) != 0;
+    for (int x = x0; x < x1; ++x) n += is_foreground(m.at(x, y));
   return n;
 }
 
@@ -241,6 +241,54 @@ TEST_CASE("post-processing removes specks, fills small holes, keeps the rest") {
   CHECK(m.at(35, 28) == 255);
   CHECK(st.foreground_pixels == 400 - 64 + 40);
   CHECK(m.at(0, 0) == 0);
+}
+
+TEST_CASE("doubtful background: shadow-rule pixels and removed specks are kDoubtful, the rest of the background 0") {
+  // The fit's model-inside-the-silhouettes term counts kDoubtful as inside
+  // (a skin-coloured forearm against the floor passes the shadow rule); the
+  // carving counts it as background (docs/fitting.md, "Doubtful background").
+  Synth s;
+  BackgroundModel bg = learned(s);
+  Image<std::uint8_t> mask(s.w, s.h);
+  auto f = s.frame(true, true, 0.65);
+  SilhouetteStats st;
+  REQUIRE(bg.classify(s.view(f), mask.view(), &st).ok());
+  int doubtful_in_shadow = 0, doubtful_elsewhere = 0, other_background = 0;
+  for (int y = 0; y < s.h; ++y)
+    for (int x = 0; x < s.w; ++x) {
+      const std::uint8_t v = mask.at(x, y);
+      CHECK((v == kBackground || v == kDoubtful || v == kFilledHole || v == kForeground));
+      const bool in_shadow = x >= 36 && x < 56 && y >= 30 && y < 44;
+      if (v == kDoubtful) ++(in_shadow ? doubtful_in_shadow : doubtful_elsewhere);
+      if (v == kBackground && !in_shadow) ++other_background;
+    }
+  // Every pixel the shadow rule turned to background is doubtful, none of
+  // the quiet background is. The few more in the patch failed the shadow
+  // rule (noise at the edge of the chroma interval) and were removed as
+  // specks: doubtful too.
+  CHECK(doubtful_in_shadow >= static_cast<int>(st.shadow_pixels));
+  CHECK(doubtful_in_shadow <= static_cast<int>(st.shadow_pixels) + 14);
+  CHECK(doubtful_in_shadow > 100);
+  CHECK(doubtful_elsewhere <= 5);  // specks of noise removed by the post-processing
+  CHECK(other_background > s.w * s.h - 20 * 32 - 14 * 20 - 10);
+  CHECK(count(mask, 36, 56, 30, 44) == 0);  // still background to the carving
+
+  // The post-processing writes removed specks as the value it is given.
+  MaskPostProcessor pp;
+  REQUIRE(pp.init(40, 30).ok());
+  Image<std::uint8_t> m(40, 30, 0);
+  for (int y = 5; y < 25; ++y)
+    for (int x = 5; x < 25; ++x) m.at(x, y) = kForeground;
+  m.at(32, 3) = kForeground;  // a speck
+  SilhouetteStats pst;
+  pp.apply(m.view(), 10, 20, pst, kDoubtful);
+  CHECK(m.at(32, 3) == kDoubtful);
+  CHECK(pst.specks_removed == 1);
+  CHECK(m.at(10, 10) == kForeground);
+  CHECK(m.at(0, 0) == kBackground);
+  CHECK_FALSE(is_foreground(kDoubtful));
+  CHECK(is_foreground(kFilledHole));
+  CHECK(is_foreground(kForeground));
 }
 
 TEST_CASE("bad input: sizes, strides, order of calls, parameters") {

@@ -163,7 +163,7 @@ int run_eval_silhouettes(Args& args) {
       bench::Stopwatch sw;
       if (auto st = models[c].classify(view, mask.view()); !st) return input_error(st.error().text());
       ms_ours.push_back(sw.elapsed_ms());
-      ours[c].add_frame(mask.data(), truth.data(), shadow.data(), w * h, 1);
+      ours[c].add_frame(mask.data(), truth.data(), shadow.data(), w * h, kDoubtful + 1);  // kDoubtful is background
       cv::Mat bgr;
       if (!no_mog2) {
         bgr = yuyv_to_bgr(yuyv.data(), w, h);
@@ -189,7 +189,7 @@ int run_eval_silhouettes(Args& args) {
         // Errors: red = false foreground, green = missed.
         for (int y = 0; y < h; ++y)
           for (int x = 0; x < w; ++x) {
-            const bool p = mask.at(x, y) != 0, g = truth.at(x, y) != 0;
+            const bool p = is_foreground(mask.at(x, y)), g = truth.at(x, y) != 0;
             if (p && !g) sheet_ours.at<cv::Vec3b>(y, x) = cv::Vec3b(0, 0, 255);
             if (!p && g) sheet_ours.at<cv::Vec3b>(y, x) = cv::Vec3b(0, 200, 0);
           }

@@ -406,6 +406,7 @@ int run_render(Args& args) {
         if (auto st = models[c].classify(view, {mask.ptr<std::uint8_t>(), mask.cols, mask.rows, static_cast<std::ptrdiff_t>(mask.step)});
             !st)
           return fail(st.error().text());
+        mask.setTo(kBackground, mask == kDoubtful);  // the outline and the bounding box: foreground only
         fd.masks[c] = mask;
         if (c == cam_index) fd.image = tools::yuyv_to_bgr(view.data, view.width, view.height);
       } else {

@@ -33,16 +33,25 @@ struct YuyvView {
 };
 
 // Silhouette masks: 0 = background, 255 = foreground (PNG-friendly), 128 =
-// a background hole that the post-processing filled. Anything non-zero is
-// foreground to the carving. The fit casts no viewing ray through a filled
-// hole: it is either a body part the colour of the background or a real gap
-// (between an arm and the trunk), and a ray there would pull the model into
-// the gap (docs/fitting.md, "Filled holes cast no rays").
+// a background hole that the post-processing filled, 1 = doubtful
+// background. Anything above kDoubtful is foreground to the carving
+// (is_foreground()). The fit casts no viewing ray through a filled hole: it
+// is either a body part the colour of the background or a real gap (between
+// an arm and the trunk), and a ray there would pull the model into the gap
+// (docs/fitting.md, "Filled holes cast no rays").
+// Doubtful background: a pixel that differs from the background model but
+// was made background by the shadow rule or removed as a speck. It is
+// background to the carving and casts no ray, but the fit's
+// model-inside-the-silhouettes term does not count it as background: a
+// skin-coloured forearm against the beige floor passes the shadow rule
+// (docs/fitting.md, eleventh session, "Doubtful background").
 using MaskView = ImageView<std::uint8_t>;
 using ConstMaskView = ImageView<const std::uint8_t>;
 constexpr std::uint8_t kForeground = 255;
 constexpr std::uint8_t kFilledHole = 128;
+constexpr std::uint8_t kDoubtful = 1;
 constexpr std::uint8_t kBackground = 0;
+constexpr bool is_foreground(std::uint8_t mask_value) { return mask_value > kDoubtful; }
 
 // Owning image, allocated once (constructor / reset), never per frame.
 template <class T>

@@ -9,7 +9,7 @@
 //   for (200 empty frames) bg.learn(frame);                       // Status (size check)
 //   bg.finish_learning();                                         // mu_c, T_c
 //   hullcap::Image<uint8_t> mask(640, 480);
-//   bg.classify(frame, mask.view());   // mask 0/255 (128: a filled hole), post-processed; updates mu
+//   bg.classify(frame, mask.view());   // mask 0/255 (128: a filled hole, 1: doubtful), post-processed; updates mu
 //
 // The model (paper):
 //   learning: per pixel and component c in {Y, U, V}: mean mu_c and extremes
@@ -36,6 +36,11 @@
 //     with kFilledHole (128), not kForeground: a hole is a body part the
 //     colour of the background or a real gap between limbs, and the fit
 //     casts no viewing ray through one (image.hpp).
+//   doubtful background: pixels that failed (1) but ended as background
+//     (the shadow rule, a removed speck) are marked kDoubtful, after the
+//     adaptive update (which treats them as the background they are): the
+//     fit's model-inside-the-silhouettes term does not count them as
+//     background (image.hpp).
 //     Both by run-length connected components (cost ~ number of runs).
 //
 // YUYV: bytes Y0 U Y1 V per pixel pair; the chroma model is per pair (as the
@@ -148,10 +153,14 @@ class MaskPostProcessor {
   // Removes foreground components (8-connected) with area < min_blob_area and
   // fills background components (4-connected) not touching the border with
   // area <= max_hole_area (with kFilledHole). Fills stats' specks/holes/foreground/bbox fields.
-  void apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
+  // Removed specks become speck_value (BackgroundModel::classify: kDoubtful).
+  // The mask must hold no kDoubtful yet (it is read as foreground here).
+  void apply(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats,
+             std::uint8_t speck_value = kBackground);
   // The first implementation of apply() (silhouette_reference.cpp): same
   // result, kept as the reference of tests and `hullcap bench`.
-  void apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats);
+  void apply_reference(MaskView mask, int min_blob_area, int max_hole_area, SilhouetteStats& stats,
+                       std::uint8_t speck_value = kBackground);
 
  private:
   struct Run {
@@ -204,7 +213,7 @@ class BackgroundModel {
   int learned_frames() const { return learned_; }
   bool ready() const { return ready_; }
 
-  // Classifies a frame into mask (0/255, filled holes 128; width x height), post-processes it
+  // Classifies a frame into mask (0/255, filled holes 128, doubtful 1; width x height), post-processes it
   // and updates the background (config.adapt). Errors only for a frame or
   // mask of the wrong size or a model that has not learned.
   Status classify(const YuyvView& frame, MaskView mask, SilhouetteStats* stats = nullptr);
@@ -272,6 +281,8 @@ class BackgroundModel {
   static constexpr int kPrefetchRows = 2;
   void adapt_early(int y, const std::uint8_t* p, const std::uint8_t* mrow, const std::uint8_t* sh, int pairs,
                    bool any_foreground);
+  // Shadow-rule pixels still background after the post-processing become kDoubtful.
+  void mark_doubtful_shadows(MaskView mask) const;
   std::int32_t alpha_q16_ = 0;  // adaptation alpha in Q16
   std::int32_t min_ratio_q8_ = 0;
   std::int32_t max_ratio_q8_ = 256;
