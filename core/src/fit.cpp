@@ -264,9 +264,13 @@ double model_silhouette_residual(const FitWorkspace& ws, int c, const Vector3d& 
 double vertex_silhouette_residual(const FitWorkspace& ws, const Vector3d& p, Vector3d* grad) {
   double first = 0, second = 0;
   int first_camera = -1, second_camera = -1;
+  // Most vertices are inside: once all but one camera said so, the second
+  // largest is 0 whatever the last one says.
+  int inside_left = ws.sil.outside_cameras - 1;
   for (int c = 0; c < ws.sil.cameras; ++c) {
     if (!ws.sil.outside_valid[c]) continue;
     const double r = model_silhouette_residual(ws, c, p, nullptr);
+    if (r <= 0 && --inside_left <= 0) return 0.0;
     if (r > first) {
       second = first;
       second_camera = first_camera;
@@ -833,7 +837,7 @@ class PartialFit {
   PartialFit(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& q,
              const std::array<bool, kDofs>* mask)
       : ws_(ws) {
-    if (!mask || ws.config.model_weight > 0 || ws.config.silhouette_model_weight > 0) return;
+    if (!mask || ws.config.model_weight > 0 || model_silhouette_on(ws)) return;  // the term is over every vertex
     ws.moving_count = ws.fixed_count = 0;
     for (int s = 0; s < kSegments; ++s) {
       bool moves = false;
@@ -1441,7 +1445,7 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
     // A filled hole (kFilledHole) is not foreground here: no ray through it,
     // and its edge is a contour with rays along it (docs/fitting.md, "Filled
     // holes cast no rays").
-    const std::uint8_t lowest = ws_->config.silhouette_rays_in_filled_holes ? 1 : kForeground;
+    const std::uint8_t lowest = ws_->config.silhouette_rays_in_filled_holes ? kFilledHole : kForeground;
     const auto fg = [&](int x, int y) {
       return x >= 0 && y >= 0 && x < m.width && y < m.height && m.at(x, y) >= lowest;
     };
@@ -1496,10 +1500,13 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
   for (int c = camera + 1; c <= kMaxFitCameras; ++c) r.camera_begin[c] = n;
   for (int i = n; i < n + kernels::kPad; ++i) r.ray_x[i] = r.ray_y[i] = 0.0f;
   // The model -> silhouette term's maps: any mask value but background is
-  // inside (a filled hole too: the model may lie there).
+  // inside (a filled hole too: the model may lie there; and doubtful
+  // background, where the shadow rule may have taken a limb).
   r.outside_valid.fill(false);
   r.outside_cameras = 0;
-  if (ws_->config.silhouette_model_weight > 0) {
+  const bool model_term = ws_->config.silhouette_model_weight > 0 &&
+                          (ws_->config.mode == FitMode::kFull || !ws_->config.silhouette_model_full_mode_only);
+  if (model_term) {
     const int step = ws_->config.silhouette_grid_px;
     for (int c = 0; c < cams; ++c) {
       if (!((enabled >> c) & 1u)) continue;
@@ -1512,27 +1519,34 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
         const std::uint8_t* line = m.row(step / 2 + row * step);
         for (int col = 0; col < cols; ++col) d[row * cols + col] = line[step / 2 + col * step] != 0 ? 0.0f : big;
       }
-      // Two-pass chamfer distance (8 neighbours), in pixels.
-      for (int row = 0; row < rows; ++row)
-        for (int col = 0; col < cols; ++col) {
-          float& v = d[row * cols + col];
-          if (col > 0) v = std::min(v, d[row * cols + col - 1] + w1);
-          if (row > 0) {
-            v = std::min(v, d[(row - 1) * cols + col] + w1);
-            if (col > 0) v = std::min(v, d[(row - 1) * cols + col - 1] + w2);
-            if (col + 1 < cols) v = std::min(v, d[(row - 1) * cols + col + 1] + w2);
-          }
+      // Two-pass chamfer distance (8 neighbours), in pixels. Each pass takes
+      // a row's three neighbours in the finished row first (independent:
+      // vectorised), then runs along the row (the one serial dependency);
+      // min is exact, so this is the textbook two-pass result.
+      for (int row = 0; row < rows; ++row) {
+        float* line_d = d + row * cols;
+        if (row > 0) {
+          const float* up = line_d - cols;
+          line_d[0] = std::min(line_d[0], up[0] + w1);
+          if (cols > 1) line_d[0] = std::min(line_d[0], up[1] + w2);
+          for (int col = 1; col + 1 < cols; ++col)
+            line_d[col] = std::min(std::min(line_d[col], up[col] + w1), std::min(up[col - 1], up[col + 1]) + w2);
+          if (cols > 1) line_d[cols - 1] = std::min(std::min(line_d[cols - 1], up[cols - 1] + w1), up[cols - 2] + w2);
         }
-      for (int row = rows - 1; row >= 0; --row)
-        for (int col = cols - 1; col >= 0; --col) {
-          float& v = d[row * cols + col];
-          if (col + 1 < cols) v = std::min(v, d[row * cols + col + 1] + w1);
-          if (row + 1 < rows) {
-            v = std::min(v, d[(row + 1) * cols + col] + w1);
-            if (col + 1 < cols) v = std::min(v, d[(row + 1) * cols + col + 1] + w2);
-            if (col > 0) v = std::min(v, d[(row + 1) * cols + col - 1] + w2);
-          }
+        for (int col = 1; col < cols; ++col) line_d[col] = std::min(line_d[col], line_d[col - 1] + w1);
+      }
+      for (int row = rows - 1; row >= 0; --row) {
+        float* line_d = d + row * cols;
+        if (row + 1 < rows) {
+          const float* down = line_d + cols;
+          line_d[cols - 1] = std::min(line_d[cols - 1], down[cols - 1] + w1);
+          if (cols > 1) line_d[cols - 1] = std::min(line_d[cols - 1], down[cols - 2] + w2);
+          for (int col = cols - 2; col > 0; --col)
+            line_d[col] = std::min(std::min(line_d[col], down[col] + w1), std::min(down[col + 1], down[col - 1]) + w2);
+          if (cols > 1) line_d[0] = std::min(std::min(line_d[0], down[0] + w1), down[1] + w2);
         }
+        for (int col = cols - 2; col >= 0; --col) line_d[col] = std::min(line_d[col], line_d[col + 1] + w1);
+      }
       r.outside_valid[c] = true;
       ++r.outside_cameras;
     }

@@ -48,7 +48,8 @@ constexpr double kPi = std::numbers::pi;
 //           the restarted candidates' bodies from before their restarts,
 //           the lowest on that objective wins;
 // run once on the voxels alone and, with silhouettes, once more with the
-// rays; the lower combined D of the two passes wins. With an unlimited
+// rays, and with the model-inside-the-silhouettes term on a third time with
+// it too; the lowest combined D of the passes wins. With an unlimited
 // budget on one frame the calls and their order are exactly those of the
 // one-frame search before the budget existed (bit-identical results).
 
@@ -363,18 +364,25 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
   const bool wide_starts = !s.budgeted || cfg.init_budget_wide_starts;
   const int crouched = wide_starts ? std::max(0, cfg.init_crouch_headings) : 0;
   const int hypotheses = standing + s.axis_hypotheses + crouched;
-  const int passes = rays > 0 ? 2 : 1;
+  // With the model-inside-the-silhouettes term in the search, a third pass
+  // has it (after the voxels alone, then the rays): docs/fitting.md,
+  // eleventh session, "A third pass with the term". Not in the budgeted
+  // search: a longer search is an older result when carried to the live
+  // frame (full mode, loss at 10: 13-15 frames to recover instead of 0-9).
+  const bool term_pass = rays > 0 && outside_cameras != 0 && cfg.silhouette_model_in_search && !s.budgeted;
+  const int passes = rays > 0 ? (term_pass ? 3 : 2) : 1;
 
   // The objective of each phase: the search lets every voxel (and ray) pull;
   // the robust phase and the seeds' last run are the tracking objective.
   // The model-inside-the-silhouettes term (when on) is in the tracking
-  // objective, and in the search's own only with silhouette_model_in_search:
-  // there it finds cmu_88_09's folded forearm but pulled the run's standing
-  // starts' limbs the wrong way (its first frame: 40 mm instead of 4).
+  // objective, and in the search's own only in the third pass: there it
+  // finds cmu_88_09's folded forearm, but in every pass it pulled the run's
+  // standing starts' limbs the wrong way (its first frame: 40 mm instead of
+  // 4), and the lowest tracking objective of the three passes wins.
   const auto set_mode = [&](bool robust, bool with_rays) {
     ws.robust_active = robust;
     ws.sil.active_count = with_rays ? rays : 0;
-    ws.sil.outside_cameras = robust || cfg.silhouette_model_in_search ? outside_cameras : 0;
+    ws.sil.outside_cameras = robust || (term_pass && s.pass == 2) ? outside_cameras : 0;
   };
   const auto search_mode = [&]() { set_mode(false, s.pass > 0); };
   // LM runs of the current job: iterations, mask, stage, objective.
@@ -1204,6 +1212,18 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
     if (report.searching) return {};
   } else if (!have_previous_) {
     if (auto st = fitter_.initialize(voxels, out, report); !st) return st;
+    if (cfg.init_limb_restarts) {
+      Pose restarted;
+      FitReport restarted_report;
+      if (auto st = restart_limbs(voxels, out, restarted, restarted_report); !st) return st;
+      const int it = report.iterations + restarted_report.iterations;
+      if (restarted_report.cost < report.cost) {
+        out = restarted;
+        restarted_report.initialized = report.initialized;
+        report = restarted_report;
+      }
+      report.iterations = it;
+    }
   } else {
     Pose start = previous_;
     if (cfg.predict_constant_velocity && have_velocity_) {

@@ -96,6 +96,7 @@ TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
   const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
+  cfg.silhouette_model_weight = 0;  // the rays' rows alone
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(body::default_body_shape(), cfg));
   REQUIRE(fitter.set_cameras(scene.rig.cameras));
@@ -140,6 +141,7 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
   cfg.silhouette_model_weight = 16;
+  cfg.silhouette_model_full_mode_only = false;  // the obe stage's rows
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(body::default_body_shape(), cfg));
   REQUIRE(fitter.set_cameras(scene.rig.cameras));
@@ -397,6 +399,7 @@ TEST_CASE("mesh-tight ray Jacobian matches numeric differentiation") {
   cfg.voxel_size_m = 0.05;
   cfg.mode = fit::FitMode::kFull;
   cfg.silhouette_mesh_rays = true;
+  cfg.silhouette_model_weight = 0;  // the rays' rows alone
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(body::default_body_shape(), cfg));
   REQUIRE(fitter.set_cameras(scene.rig.cameras));
@@ -505,6 +508,9 @@ TEST_CASE("filled holes cast no rays: a ring of filled pixels round the body pul
   REQUIRE(scene.init(0.035, motion->shape));
   fit::FitConfig skip_cfg;
   skip_cfg.mode = fit::FitMode::kFull;
+  // The model-inside-the-silhouettes term reads a filled hole as inside by
+  // design, so the ring changes its map: off here, where the rays are tested.
+  skip_cfg.silhouette_model_weight = 0;
   CHECK_FALSE(skip_cfg.silhouette_rays_in_filled_holes);  // the default
   fit::FitConfig ring_cfg = skip_cfg;
   ring_cfg.silhouette_rays_in_filled_holes = true;
@@ -559,6 +565,77 @@ TEST_CASE("filled holes cast no rays: a ring of filled pixels round the body pul
   // history) moves the result by a few micrometres.
   CHECK(std::abs(skip_error - exact_error) < 0.01 * exact_error);
   CHECK(ring_error > 2 * skip_error);
+}
+
+TEST_CASE("doubtful background costs the model-inside-the-silhouettes term nothing, and casts no ray") {
+  // The background model marks the pixels its shadow rule made background
+  // kDoubtful: a skin-coloured forearm against the floor reads as a shadow
+  // of the floor (docs/fitting.md, "Doubtful background"). Here the legs
+  // are cut out of two cameras' exact masks: as background, the true legs
+  // project outside two silhouettes and the term costs them; as doubtful
+  // background, the term is what it is on the exact masks, to the bit, and
+  // no ray is cast through the doubtful pixels.
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  fit::FitConfig cfg;
+  cfg.voxel_size_m = 0.05;
+  cfg.silhouette_model_weight = 16;
+  cfg.silhouette_model_full_mode_only = false;  // the obe stage's rows
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  body::BodyMesh mesh;
+  body::build_mesh(body::default_body_shape(), mesh);
+  const int rows = (mesh.vertex_count + cfg.silhouette_model_vertex_stride - 1) / cfg.silhouette_model_vertex_stride;
+  const auto model_term_at_truth = [&](const std::vector<ConstMaskView>& views, int& rays) {
+    rays = fitter.set_silhouettes(views, scene.all);
+    Eigen::VectorXd r;
+    fitter.residuals_at(Stage::kObe, voxels, truth, truth, r);
+    return Eigen::VectorXd(r.tail(rows));
+  };
+  int exact_rays = 0, cut_rays = 0, doubtful_rays = 0;
+  const Eigen::VectorXd exact = model_term_at_truth(scene.views, exact_rays);
+  // The lower 40 % of the person's rows in cameras 0 and 1.
+  const auto cut = [&](std::uint8_t value) {
+    std::vector<Image<std::uint8_t>> out;
+    int changed = 0;
+    for (std::size_t c = 0; c < scene.masks.size(); ++c) {
+      const auto& m = scene.masks[c];
+      out.emplace_back(m.width(), m.height());
+      int y0 = m.height(), y1 = -1;
+      for (int y = 0; y < m.height(); ++y)
+        for (int x = 0; x < m.width(); ++x) {
+          out.back().at(x, y) = m.at(x, y);
+          if (m.at(x, y)) y0 = std::min(y0, y), y1 = std::max(y1, y);
+        }
+      if (c > 1) continue;
+      const int from = y1 - (y1 - y0) * 2 / 5;
+      for (int y = from; y <= y1; ++y)
+        for (int x = 0; x < m.width(); ++x)
+          if (m.at(x, y)) out.back().at(x, y) = value, ++changed;
+    }
+    REQUIRE(changed > 500);
+    return out;
+  };
+  const auto as_background = cut(kBackground);
+  const auto as_doubtful = cut(kDoubtful);
+  std::vector<ConstMaskView> background_views, doubtful_views;
+  for (const auto& m : as_background) background_views.push_back(m.view());
+  for (const auto& m : as_doubtful) doubtful_views.push_back(m.view());
+  const Eigen::VectorXd cut_term = model_term_at_truth(background_views, cut_rays);
+  const Eigen::VectorXd doubtful_term = model_term_at_truth(doubtful_views, doubtful_rays);
+  INFO("model term at the truth, sum of squares: exact " << exact.squaredNorm() << ", legs cut as background "
+                                                          << cut_term.squaredNorm() << ", as doubtful "
+                                                          << doubtful_term.squaredNorm());
+  CHECK(cut_term.squaredNorm() > 20 * exact.squaredNorm() + 1e-6);
+  CHECK((doubtful_term - exact).cwiseAbs().maxCoeff() == 0.0);
+  // Rays: the cut legs' pixels cast none either way.
+  INFO("rays: exact " << exact_rays << ", cut " << cut_rays << ", doubtful " << doubtful_rays);
+  CHECK(doubtful_rays == cut_rays);
+  CHECK(cut_rays < exact_rays);
 }
 
 #else

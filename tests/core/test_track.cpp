@@ -276,6 +276,7 @@ TEST_CASE("with a budget larger than the whole search the budgeted initialisatio
     fit::FitConfig cfg;
     cfg.init_iterations_per_frame = k == 0 ? 0 : 1000000;
     cfg.init_budget_wide_starts = true;  // the same start set (crouched starts, arm restarts) as the one-frame search
+    cfg.init_limb_restarts = false;      // the tracker's restarts after a one-frame search are not the search's
     fit::PostureTracker tracker;
     REQUIRE(tracker.init(shape, cfg));
     REQUIRE(tracker.track(volume, out[k], report[k]));

@@ -56,6 +56,10 @@ std::array<double, 2> worst_errors(const std::string& sequence, int frames, int 
     // restarts on the tracked pose (18.6 mm without the re-seed change), so
     // the case this test is about no longer arises.
     run.fit_config.loss_cost_ratio = 2.5;
+    // And without the eleventh session's model-inside-the-silhouettes term
+    // (on in full mode): it keeps both arms out of these failures (linear
+    // walk 17.7 mm, circular walk 11.1 mm with the change off).
+    run.fit_config.silhouette_model_weight = 0;
     if (!with) change_off(run.fit_config);
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);

@@ -133,6 +133,12 @@ TEST_CASE("a loss where one limb went astray is repaired by restarting the track
     run.voxel_m = 0.035;
     run.mode = fit::FitMode::kFull;
     run.fit_config.loss_limb_restarts = restarts != 0;
+    // Without the eleventh session's model-inside-the-silhouettes term (on
+    // in full mode) and limb restarts after the first frame's search, as
+    // the case was found: with both (the defaults), frames 2-11 are at
+    // 28.4 mm without the restarts on a loss and 25.3 mm with them.
+    run.fit_config.silhouette_model_weight = 0;
+    run.fit_config.init_limb_restarts = false;
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);
     for (std::size_t k = 2; k < 12; ++k) mean_error[restarts] += result->frames[k].error_mm / 10.0;

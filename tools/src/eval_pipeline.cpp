@@ -212,7 +212,9 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
   // HULLCAP_EVAL_MASK_HIST: false foreground / misses by their distance to
   // the true silhouette's edge (1 = adjacent), summed over the sequence
   // (stderr); HULLCAP_EVAL_MASK_PNG=DIR: frame 10 of each camera, image and
-  // image with misses green, false foreground red (cropped, x3);
+  // image with misses green (cyan where marked doubtful), false foreground
+  // red, doubtful background blue (cropped, x3; HULLCAP_EVAL_MASK_PNG_FRAME=N:
+  // frame N instead);
   // HULLCAP_EVAL_MASK_ERRORS=fp|fn: keep only that kind of error (the
   // other taken from the truth); HULLCAP_BG_TWEAK="name=value,...": the
   // background model's settings. docs/fitting.md, "Mask errors, seventh session".
@@ -235,7 +237,7 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
         silhouette_ms += ms_since(t1);
         const std::uint8_t* a = truth_mask.data();
         const std::uint8_t* b = seq.masks[f][c].data();
-        for (long i = 0; i < static_cast<long>(w) * h; ++i) agree += (a[i] != 0) == (b[i] != 0) ? 1 : 0;
+        for (long i = 0; i < static_cast<long>(w) * h; ++i) agree += (a[i] != 0) == is_foreground(b[i]) ? 1 : 0;
         total += static_cast<long>(w) * h;
         if (mask_hist) {
           cv::Mat t(h, w, CV_8U, const_cast<std::uint8_t*>(a)), inv, din, dout;
@@ -245,20 +247,21 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
           for (int y = 0; y < h; ++y)
             for (int x = 0; x < w; ++x) {
               const long i = static_cast<long>(y) * w + x;
-              if (a[i] && !b[i]) ++hist_fn[std::min(7, static_cast<int>(din.at<float>(y, x)))];
-              if (!a[i] && b[i]) ++hist_fp[std::min(7, static_cast<int>(dout.at<float>(y, x)))];
-              if (!a[i] && b[i]) {
+              if (a[i] && !is_foreground(b[i])) ++hist_fn[std::min(7, static_cast<int>(din.at<float>(y, x)))];
+              if (!a[i] && is_foreground(b[i])) ++hist_fp[std::min(7, static_cast<int>(dout.at<float>(y, x)))];
+              if (!a[i] && is_foreground(b[i])) {
                 ++fp_total;
                 if (a[i ^ 1]) ++fp_partner;  // x ^ 1: the other pixel of the YUYV pair (even widths)
               }
-              if (a[i] && !b[i]) {
+              if (a[i] && !is_foreground(b[i])) {
                 ++fn_total;
                 if (!a[i ^ 1]) ++fn_partner;
               }
               if (b[i] == kFilledHole) ++(a[i] ? filled_body : filled_gap);
             }
         }
-        if (const char* dir = std::getenv("HULLCAP_EVAL_MASK_PNG"); dir && f == 10) {
+        const char* png_frame = std::getenv("HULLCAP_EVAL_MASK_PNG_FRAME");
+        if (const char* dir = std::getenv("HULLCAP_EVAL_MASK_PNG"); dir && f == (png_frame ? std::atoi(png_frame) : 10)) {
           cv::Mat yuyv_m(h, w, CV_8UC2, yuyv[c].data()), bgr;
           cv::cvtColor(yuyv_m, bgr, cv::COLOR_YUV2BGR_YUYV);
           cv::Mat over = bgr.clone();
@@ -267,8 +270,9 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
             for (int x = 0; x < w; ++x) {
               const long i = static_cast<long>(y) * w + x;
               if (a[i]) { x0 = std::min(x0, x); x1 = std::max(x1, x); y0 = std::min(y0, y); y1 = std::max(y1, y); }
-              if (a[i] && !b[i]) over.at<cv::Vec3b>(y, x) = {0, 255, 0};
-              if (!a[i] && b[i]) over.at<cv::Vec3b>(y, x) = {0, 0, 255};
+              if (a[i] && !is_foreground(b[i])) over.at<cv::Vec3b>(y, x) = b[i] == kDoubtful ? cv::Vec3b{255, 255, 0} : cv::Vec3b{0, 255, 0};
+              if (!a[i] && is_foreground(b[i])) over.at<cv::Vec3b>(y, x) = {0, 0, 255};
+              if (!a[i] && b[i] == kDoubtful) over.at<cv::Vec3b>(y, x) = {255, 0, 0};
             }
           if (x1 >= x0) {  // a silhouette in this view
             const int rx = std::max(0, x0 - 10), ry = std::max(0, y0 - 10);
@@ -284,7 +288,8 @@ Result<RenderedSequence> render_sequence(const Rig& rig, const sim::GroundTruthM
           std::uint8_t* m = seq.masks[f][c].data();
           for (long i = 0; i < static_cast<long>(w) * h; ++i)
             // (a filled hole's pixels keep their mark)
-            m[i] = keep_fp ? (m[i] ? m[i] : (a[i] ? kForeground : kBackground)) : ((a[i] && m[i]) ? m[i] : kBackground);
+            m[i] = keep_fp ? (is_foreground(m[i]) ? m[i] : (a[i] ? kForeground : kBackground))
+                           : ((a[i] && is_foreground(m[i])) ? m[i] : kBackground);
         }
       } else {
         seq.masks[f][c] = std::move(truth_mask);
@@ -354,6 +359,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
         else if (key == "loss_retry_fits") fc.loss_retry_fits = static_cast<int>(v);
         else if (key == "loss_limb_restarts") fc.loss_limb_restarts = v != 0;
+        else if (key == "init_limb_restarts") fc.init_limb_restarts = v != 0;
+        else if (key == "silhouette_model_full_mode_only") fc.silhouette_model_full_mode_only = v != 0;
         else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
         else if (key == "arm_reseed_refit") fc.arm_reseed_refit = v != 0;
         else if (key == "arm_reseed_refit_margin") fc.arm_reseed_refit_margin = v;
@@ -452,7 +459,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         const long n = static_cast<long>(src.width()) * src.height();
         for (long i = 0; i < n; ++i) {
           std::uint8_t v = src.data()[i];
-          if (rng.uniform() < options.mask_noise) v = v ? kBackground : kForeground;
+          if (rng.uniform() < options.mask_noise) v = is_foreground(v) ? kBackground : kForeground;
           dst.data()[i] = v;
         }
         SilhouetteStats stats;

@@ -285,6 +285,13 @@ struct FitConfig {
   // (docs/fitting.md, tenth session, "Limb restarts on the tracked pose
   // after a loss").
   bool loss_limb_restarts = true;
+  // The same limb restarts on the first frame's one-frame search result
+  // (init_iterations_per_frame = 0), the lower D kept: the search starts
+  // from standing poses, and a limb far from them (a forearm across the
+  // belly) can stay behind while the rest fits: the bend at 15 s, median
+  // over six learning lengths 11.9 -> 6.8 mm (docs/fitting.md, eleventh
+  // session).
+  bool init_limb_restarts = true;
   // A fit whose D per residual is above this factor times the median of the
   // last good frames' (up to 16, once there are 2) is lost too (0: off).
   // Right fits stay within 1.65 x on
@@ -319,21 +326,30 @@ struct FitConfig {
   // at the vertex's depth)^2. The rays above pull the model out to cover the
   // silhouettes; this keeps it from reaching where every camera sees
   // background (a forearm pointing forward where it lies across the belly,
-  // inside the hull's phantom volume). 0: off, the default: it needs masks
-  // that miss no part of the body (with the studio's exact masks 128 takes
-  // cmu_88_09 from 17.1 to 4.7 mm and the bend at 15 s from 9.3 to 5.1, but
-  // with the box's own masks the bend, the bow and the cartwheel got worse).
-  // docs/fitting.md, tenth session, "The model inside the silhouettes".
-  double silhouette_model_weight = 0.0;
+  // inside the hull's phantom volume). 0: off. It needs masks that miss no
+  // part of the body: the background model's doubtful pixels (kDoubtful:
+  // the shadow rule's and removed specks) count as inside here, and with
+  // them 64 (robust 2 cm) takes cmu_88_09 from 18.9 to 6.9 mm (medians over
+  // six learning lengths). docs/fitting.md, tenth session, "The model inside
+  // the silhouettes", and eleventh session, "Doubtful background".
+  double silhouette_model_weight = 64.0;
+  // ... in full mode only: in obe mode (the box's real-time loop) the term
+  // tripled the warm fit's time (bench, obe 40 mm: 1.3 -> 4.4 ms, against
+  // the 2 ms budget) for 0.5-0.8 mm on the paper sequences' obe 40 runs
+  // (docs/fitting.md, eleventh session, "Speed").
+  bool silhouette_model_full_mode_only = true;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
   // The excess e (metres) costs w e^2 / (1 + (e / silhouette_model_robust_m)^2)
   // (0: plain squares): a limb the masks lost (a skin-coloured forearm
   // against the beige floor, the bow's frame 21) is not pushed far.
-  double silhouette_model_robust_m = 0.015;
+  double silhouette_model_robust_m = 0.02;
   // The term also in the person search's own objective (screen, refine,
-  // limb restarts), not only in the tracking objective: without it the
-  // search keeps cmu_88_09's forearm pointing forward.
+  // limb restarts) in a third pass, after the voxels-alone and the rays
+  // passes (the lowest tracking objective of the three wins), not only in
+  // the tracking objective: without it the search keeps cmu_88_09's forearm
+  // pointing forward; in every pass it led the run's and the bend's first
+  // frames astray (docs/fitting.md, eleventh session).
   bool silhouette_model_in_search = true;
   int silhouette_grid_px = 2;             // foreground pixels sampled on this grid
   // Only grid pixels near the contour (a background pixel within
