@@ -49,9 +49,10 @@ constexpr double kPi = std::numbers::pi;
 //           the lowest on that objective wins;
 // run once on the voxels alone and, with silhouettes, once more with the
 // rays, and with the model-inside-the-silhouettes term on a third time with
-// it too; the lowest combined D of the passes wins. With an unlimited
-// budget on one frame the calls and their order are exactly those of the
-// one-frame search before the budget existed (bit-identical results).
+// it too (one-frame search only); the lowest combined D of the passes wins.
+// With an unlimited budget on one frame the calls and their order are
+// exactly those of the one-frame search before the budget existed
+// (bit-identical results), but for that third pass.
 
 namespace {
 
