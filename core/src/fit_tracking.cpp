@@ -962,8 +962,8 @@ void PostureTracker::reseed_legs(std::span<const Eigen::Vector3f> voxels, Pose& 
   }
 }
 
-Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, const Pose& tracked, Pose& out,
-                                     FitReport& report) {
+Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, const Pose& from, Pose& out,
+                                     FitReport& report, int& iterations) {
   // Each limb start of the search on the tracked pose: a short fit of that
   // limb alone, screened on its D; the kScreened lowest get the whole warm
   // fit (both stages in full mode), the lowest of those is the result.
@@ -971,6 +971,7 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
   std::array<Pose, kScreened> kept;
   std::array<double, kScreened> kept_cost;
   kept_cost.fill(std::numeric_limits<double>::infinity());
+  const Pose tracked = from;  // from may be out itself
   int it = 0;
   for (const LimbStart& start : kLimbStarts) {
     Pose q = tracked;
@@ -989,8 +990,6 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
       kept[std::size_t(worst - kept_cost.begin())] = q;
     }
   }
-  report = FitReport{};
-  report.cost = std::numeric_limits<double>::infinity();
   for (int i = 0; i < kScreened; ++i) {
     if (!std::isfinite(kept_cost[std::size_t(i)])) continue;
     Pose q;
@@ -1002,7 +1001,7 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
       report = r;
     }
   }
-  report.iterations = it;
+  iterations += it;
   return {};
 }
 
@@ -1214,16 +1213,10 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
   } else if (!have_previous_) {
     if (auto st = fitter_.initialize(voxels, out, report); !st) return st;
     if (cfg.init_limb_restarts) {
-      Pose restarted;
-      FitReport restarted_report;
-      if (auto st = restart_limbs(voxels, out, restarted, restarted_report); !st) return st;
-      const int it = report.iterations + restarted_report.iterations;
-      if (restarted_report.cost < report.cost) {
-        out = restarted;
-        restarted_report.initialized = report.initialized;
-        report = restarted_report;
-      }
+      int it = report.iterations;
+      if (auto st = restart_limbs(voxels, out, out, report, it); !st) return st;
       report.iterations = it;
+      report.initialized = true;
     }
   } else {
     Pose start = previous_;
@@ -1326,15 +1319,8 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
         out = again;
         report = again_report;
       }
-      if (cfg.loss_limb_restarts) {
-        FitReport restarted_report;
-        if (auto st = restart_limbs(voxels, tracked, again, restarted_report); !st) return st;
-        it += restarted_report.iterations;
-        if (restarted_report.cost < report.cost) {
-          out = again;
-          report = restarted_report;
-        }
-      }
+      if (cfg.loss_limb_restarts)
+        if (auto st = restart_limbs(voxels, tracked, out, report, it); !st) return st;
       report.iterations = it;
       report.initialized = true;
       report.lost = true;  // a loss was detected on this frame

@@ -86,6 +86,23 @@ void init_two_fitters(const body::BodyShape& shape, const Scene& scene, const fi
   REQUIRE(fb.set_cameras(scene.rig.cameras));
 }
 
+// The model-inside-the-silhouettes term's tests: on at 16, in the obe stage
+// too (off there by default), 5 cm voxels.
+fit::FitConfig model_term_config() {
+  fit::FitConfig cfg;
+  cfg.voxel_size_m = 0.05;
+  cfg.silhouette_model_weight = 16;
+  cfg.silhouette_model_full_mode_only = false;
+  return cfg;
+}
+
+// The term's rows: one per silhouette_model_vertex_stride-th mesh vertex.
+int model_term_rows(const fit::FitConfig& cfg) {
+  body::BodyMesh mesh;
+  body::build_mesh(body::default_body_shape(), mesh);
+  return (mesh.vertex_count + cfg.silhouette_model_vertex_stride - 1) / cfg.silhouette_model_vertex_stride;
+}
+
 }  // namespace
 
 TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
@@ -138,10 +155,7 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
   const body::Pose truth = fit_test::walking_pose();
   REQUIRE(scene.show(truth, 0));
   const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
-  fit::FitConfig cfg;
-  cfg.voxel_size_m = 0.05;
-  cfg.silhouette_model_weight = 16;
-  cfg.silhouette_model_full_mode_only = false;  // the obe stage's rows
+  const fit::FitConfig cfg = model_term_config();
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(body::default_body_shape(), cfg));
   REQUIRE(fitter.set_cameras(scene.rig.cameras));
@@ -155,9 +169,7 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
   Eigen::VectorXd r;
   Eigen::MatrixXd j;
   const int n = fitter.residuals_and_jacobian(Stage::kObe, voxels, q, r, j);
-  body::BodyMesh mesh;
-  body::build_mesh(body::default_body_shape(), mesh);
-  const int rows = (mesh.vertex_count + cfg.silhouette_model_vertex_stride - 1) / cfg.silhouette_model_vertex_stride;
+  const int rows = model_term_rows(cfg);
   REQUIRE(n == static_cast<int>(voxels.size()) + rays + rows);
   int outside = 0;
   for (int i = 0; i < rows; ++i) outside += r.tail(rows)[i] > 0 ? 1 : 0;
@@ -580,16 +592,11 @@ TEST_CASE("doubtful background costs the model-inside-the-silhouettes term nothi
   const body::Pose truth = fit_test::walking_pose();
   REQUIRE(scene.show(truth, 0));
   const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
-  fit::FitConfig cfg;
-  cfg.voxel_size_m = 0.05;
-  cfg.silhouette_model_weight = 16;
-  cfg.silhouette_model_full_mode_only = false;  // the obe stage's rows
+  const fit::FitConfig cfg = model_term_config();
   fit::PoseFitter fitter;
   REQUIRE(fitter.init(body::default_body_shape(), cfg));
   REQUIRE(fitter.set_cameras(scene.rig.cameras));
-  body::BodyMesh mesh;
-  body::build_mesh(body::default_body_shape(), mesh);
-  const int rows = (mesh.vertex_count + cfg.silhouette_model_vertex_stride - 1) / cfg.silhouette_model_vertex_stride;
+  const int rows = model_term_rows(cfg);
   const auto model_term_at_truth = [&](const std::vector<ConstMaskView>& views, int& rays) {
     rays = fitter.set_silhouettes(views, scene.all);
     Eigen::VectorXd r;

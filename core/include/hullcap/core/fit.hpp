@@ -600,8 +600,10 @@ class PostureTracker {
  private:
   void reseed_arms(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   void reseed_legs(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
-  Status restart_limbs(std::span<const Eigen::Vector3f> voxels, const body::Pose& tracked, body::Pose& out,
-                       FitReport& report);
+  // Each limb of `from` restarted in turn; the lowest result replaces
+  // out / report when its D is lower. `iterations` gets the restarts' own.
+  Status restart_limbs(std::span<const Eigen::Vector3f> voxels, const body::Pose& from, body::Pose& out,
+                       FitReport& report, int& iterations);
   Status track_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
