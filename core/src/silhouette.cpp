@@ -763,7 +763,16 @@ void BackgroundModel::mark_doubtful_shadows(MaskView mask) const {
     if (!shadow_rows_[y]) continue;
     const std::uint8_t* sh = shadow_.data() + static_cast<std::size_t>(y) * width_;
     std::uint8_t* m = mask.row(y);
-    for (int x = 0; x < width_; ++x)
+    // Shadow marks are sparse: skip 8 unmarked pixels at a time.
+    int x = 0;
+    for (; x + 8 <= width_; x += 8) {
+      std::uint64_t word;
+      std::memcpy(&word, sh + x, sizeof word);
+      if (word == 0) continue;
+      for (int k = x; k < x + 8; ++k)
+        if (sh[k] && m[k] == kBackground) m[k] = kDoubtful;
+    }
+    for (; x < width_; ++x)
       if (sh[x] && m[x] == kBackground) m[x] = kDoubtful;
   }
 }
