@@ -442,7 +442,7 @@ Status PoseFitter::search_step(InitSearchState& s, std::span<const Eigen::Vector
       const int h = i - standing - s.axis_hypotheses;
       set_crouch(q);
       q[body::kRootZ] = s.crouch_root_z;
-      q[body::kPelvisRotation] = -kPi + 2 * kPi * (h + 0.5) / std::max(1, crouched);
+      q[body::kPelvisRotation] = -0.75 * kPi + 2 * kPi * h / std::max(1, crouched);
       return;
     }
     // A whole-body orientation (moved with the centroid since), limbs

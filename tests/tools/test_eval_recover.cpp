@@ -148,3 +148,38 @@ TEST_CASE("a loss where one limb went astray is repaired by restarting the track
   CHECK(mean_error[1] < 35.0);
   CHECK(mean_error[0] > 1.4 * mean_error[1]);
 }
+
+TEST_CASE("a squat between two of the four former crouched headings is found on the first frame") {
+  // `hullcap eval --motion cmu_02_06_bend_scoop_lift_arm.bvh --start 15.0
+  // --frames 30 --voxel-mm 35 --mode full --learn-frames 66`: the performer
+  // squats at a 39 deg heading, between two of the 4 crouched starts
+  // (-135, -45, 45, 135 deg); no start came near, and the first frame was
+  // 123 mm off (D 2.71 against the truth's 0.60). With 8 headings (the 4
+  // among them) and the 4 lowest of them refined: 9 mm (measured
+  // 2026-12-25).
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30);
+  REQUIRE(motion);
+  tools::eval::RenderOptions render;
+  render.learn_frames = 66;
+  auto seq = tools::eval::render_sequence(*rig, *motion, render, nullptr);
+  REQUIRE(seq);
+  // The first frame alone is what the search decides (the rendering of all
+  // 30 keeps the masks those of the measured run).
+  seq->truth.resize(1);
+  seq->masks.resize(1);
+  double first_error[2] = {0, 0};
+  for (int eight = 0; eight < 2; ++eight) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    if (!eight) run.fit_config.init_crouch_headings = 4;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    first_error[eight] = result->frames.front().error_mm;
+  }
+  INFO("first frame: " << first_error[0] << " mm with 4 crouched headings, " << first_error[1] << " mm with 8");
+  CHECK(first_error[0] > 50.0);
+  CHECK(first_error[1] < 20.0);
+}

@@ -230,8 +230,13 @@ struct FitConfig {
   double init_low_volume_share = 0.0;
   // Crouched starts (hips and knees folded, trunk forward, the feet on the
   // lowest voxel) at this many headings, screened beside the standing ones
-  // in their own kept list (a squat, a crouch before a jump); 0: off.
-  int init_crouch_headings = 4;
+  // in their own kept list (a squat, a crouch before a jump); 0: off. The
+  // headings start at -3/4 pi, so 8 holds the 4 used before. 8
+  // since the twelfth session: the bend at 15 s squats at a 39 deg heading,
+  // between two of the 4, and its first frame was 26-123 mm off at 4 of
+  // six learning lengths (6-9 mm with 8; the clip's median 7.5 -> 6.0 mm,
+  // docs/fitting.md, twelfth session).
+  int init_crouch_headings = 8;
   // Arm restarts in the search: after the refinement, the best standing and
   // the best crouched hypothesis try each forearm across the trunk, each
   // arm raised forward, raised up and out to the side (a short fit of the
@@ -432,7 +437,7 @@ struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
 struct InitSearchState {
   static constexpr int kKeep = 3;        // standing hypotheses refined per pass
   static constexpr int kKeepAxis = 2;    // whole-body orientation hypotheses refined per pass
-  static constexpr int kKeepCrouch = 2;  // crouched hypotheses refined per pass
+  static constexpr int kKeepCrouch = 4;  // crouched hypotheses refined per pass (2 of 8: the bend at 15 s, learning length 60, 7 -> 33 mm)
   static constexpr int kKeepAll = kKeep + kKeepAxis + kKeepCrouch;
   static constexpr int kLimbCandidates = 4;  // kept hypotheses that get the limb restarts (the best standing and crouched one, the two best whole-body ones)
   static constexpr int kMaxAxisHypotheses = 72;
