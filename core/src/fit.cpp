@@ -627,7 +627,9 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
   }
   if (model_silhouette_on(ws)) {
     const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+    if (ws.partial) cost += ws.fixed_model_silhouette_cost;
     for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
+      if (ws.partial && !ws.moving[ws.mesh->vertex_segment[v]]) continue;  // in the constant above
       const double r = vertex_silhouette_residual(ws, ws.vertices[v], nullptr);
       cost += r * r;
     }
@@ -732,11 +734,12 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
   if (model_silhouette_on(ws)) {
     const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
     for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
+      const int s = ws.mesh->vertex_segment[v];
+      if (ws.partial && !ws.moving[s]) continue;  // a frozen segment: no gradient on a free DOF
       const Vector3d& p = ws.vertices[v];
       Vector3d grad;
       const double r = vertex_silhouette_residual(ws, p, &grad);
       if (r <= 0) continue;
-      const int s = ws.mesh->vertex_segment[v];
       Vec6 phi;
       phi.head<3>() = grad;
       phi.tail<3>() = p.cross(grad);
@@ -837,7 +840,7 @@ class PartialFit {
   PartialFit(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> voxels, const Pose& q,
              const std::array<bool, kDofs>* mask)
       : ws_(ws) {
-    if (!mask || ws.config.model_weight > 0 || model_silhouette_on(ws)) return;  // the term is over every vertex
+    if (!mask || ws.config.model_weight > 0) return;  // the hull term is over every vertex
     ws.moving_count = ws.fixed_count = 0;
     for (int s = 0; s < kSegments; ++s) {
       bool moves = false;
@@ -882,6 +885,15 @@ class PartialFit {
     if (silhouette_on(ws))
       stage_ray_cost(ws, stage, ws.fixed_list.data(), ws.fixed_count, nullptr, nullptr, ws.sil.fixed_score.data(),
                      ws.sil.fixed_segment.data());
+    ws.fixed_model_silhouette_cost = 0;
+    if (model_silhouette_on(ws)) {
+      const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+      for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
+        if (ws.moving[ws.mesh->vertex_segment[v]]) continue;
+        const double r = vertex_silhouette_residual(ws, ws.vertices[v], nullptr);
+        ws.fixed_model_silhouette_cost += r * r;
+      }
+    }
     ws.partial = true;
   }
   ~PartialFit() { ws_.partial = false; }

@@ -235,6 +235,9 @@ struct FitWorkspace {
   std::array<bool, body::kSegments> moving{};
   std::array<std::int8_t, body::kSegments> moving_list{}, fixed_list{};
   int moving_count = 0, fixed_count = 0;
+  // ... and the model-inside-the-silhouettes term over the frozen
+  // segments' vertices (they do not move: their sum is a constant).
+  double fixed_model_silhouette_cost = 0;
   std::vector<double> fixed_distance;        // per voxel (mesh stage)
   std::vector<float> fixed_distance_f;       // per voxel (OBE stage, the kernel's start)
   std::vector<std::uint8_t> fixed_segment;   // per voxel

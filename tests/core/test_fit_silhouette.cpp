@@ -200,6 +200,63 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
   }
 }
 
+TEST_CASE("an arm-only fit with the model-inside term on reports the D of the whole body (frozen segments' share kept)") {
+  // The arm re-seed fits 4 DOFs: the frozen segments' vertices do not move,
+  // so their share of the term is summed once (PartialFit) and only the
+  // arm's vertices are tested per pose. Its D must be what a whole-body
+  // evaluation gives at the pose it returns.
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  fit::FitConfig cfg = model_term_config();
+  cfg.mode = fit::FitMode::kFull;  // the mesh stage's tables too
+  fit::PoseFitter fitter;
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  REQUIRE(fitter.set_silhouettes(scene.views, scene.all) > 300);
+  // The legs and the trunk off (a share of the term the arm cannot change),
+  // the left arm raised forward out of the silhouettes.
+  body::Pose q = truth;
+  q[body::kHipLFlexion] += 0.5;
+  q[body::kHipRAbduction] += 0.3;
+  q[body::kLumbarLateralBending] += 0.2;
+  q[body::kShoulderLFlexion] = 1.5;
+  std::array<bool, body::kDofs> arm{};
+  for (int k : {body::kShoulderLFlexion, body::kShoulderLAbduction, body::kShoulderLRotation, body::kElbowLFlexion})
+    arm[k] = true;
+  for (Stage stage : {Stage::kObe, Stage::kMesh}) {
+    body::Pose p = q;
+    const double before = fitter.cost(stage, voxels, p);
+    const int it = fitter.fit_stage(stage, voxels, p, 8, &arm);
+    const double reported = fitter.last_stage_cost(), evaluated = fitter.cost(stage, voxels, p);
+    // The frozen DOFs stayed where they were.
+    for (int k = 0; k < body::kDofs; ++k)
+      if (!arm[k]) CHECK(p[k] == q[k]);
+    // The term at the frozen legs and trunk is part of D.
+    fit::FitConfig no_term = cfg;
+    no_term.silhouette_model_weight = 0;
+    fit::PoseFitter without;
+    REQUIRE(without.init(body::default_body_shape(), no_term));
+    REQUIRE(without.set_cameras(scene.rig.cameras));
+    REQUIRE(without.set_silhouettes(scene.views, scene.all) > 300);
+    const double term = evaluated - without.cost(stage, voxels, p);
+    INFO("stage " << (stage == Stage::kObe ? "obe" : "mesh") << ": " << it << " iterations, D " << before << " -> "
+                  << reported << " reported, " << evaluated << " evaluated, the term " << term);
+    CHECK(it > 0);
+    CHECK(reported < before);
+    CHECK(term > 0.1);
+    // Summation order and the mesh stage's single-precision distances aside
+    // (its partial fits differ by ~1e-8 of D without the term too), the same.
+    body::Pose p_without = q;
+    (void)without.fit_stage(stage, voxels, p_without, 8, &arm);
+    const double gap_without = std::abs(without.last_stage_cost() - without.cost(stage, voxels, p_without));
+    INFO("reported - evaluated: " << reported - evaluated << " with the term, " << gap_without << " without");
+    CHECK(std::abs(reported - evaluated) < 1e-7 * evaluated);
+  }
+}
+
 TEST_CASE("poses the voxel term prefers to the truth (phantom volumes) are rejected by the silhouette term") {
   // The gymnastic sequence (exact masks, 40 mm, obe): tracked on voxels
   // alone, the fit reaches poses 60-80 mm wrong (arms raised, trunk bent)
