@@ -201,6 +201,12 @@ inline double robust_residual(const FitWorkspace& ws, Stage stage, int s, double
 bool silhouette_on(const FitWorkspace& ws) { return ws.sil.active_count > 0 && ws.config.silhouette_weight > 0; }
 
 // The model -> silhouette term (FitConfig::silhouette_model_weight).
+// Its distance maps' plateau, in grid cells (set_silhouettes).
+constexpr int kChamferPlateauCells = 16;
+// Every how many mesh vertices the term tests, in this mode.
+int model_vertex_stride(const FitConfig& c) {
+  return std::max(1, c.mode == FitMode::kObe ? c.silhouette_model_obe_vertex_stride : c.silhouette_model_vertex_stride);
+}
 bool model_silhouette_on(const FitWorkspace& ws) {
   return ws.config.silhouette_model_weight > 0 && ws.sil.outside_cameras > 0;
 }
@@ -227,7 +233,19 @@ double model_silhouette_residual(const FitWorkspace& ws, int c, const Vector3d& 
   const int iu = static_cast<int>(u), iv = static_cast<int>(v);
   const double fu = u - iu, fv = v - iv;
   const float* d = r.outside_px.data() + r.first[c] + iv * cols + iu;
-  const double d00 = d[0], d10 = d[1], d01 = d[cols], d11 = d[cols + 1];
+  double d00, d10, d01, d11;
+  if (iv >= r.outside_row_lo[c] && iv + 1 <= r.outside_row_hi[c] && iu >= r.outside_col_lo[c] &&
+      iu + 1 <= r.outside_col_hi[c]) {
+    d00 = d[0], d10 = d[1], d01 = d[cols], d11 = d[cols + 1];
+  } else {  // at or beyond the window's edge: the cells outside it are at the plateau
+    const auto at = [&](int col, int row, const float* p) {
+      return row >= r.outside_row_lo[c] && row <= r.outside_row_hi[c] && col >= r.outside_col_lo[c] &&
+                     col <= r.outside_col_hi[c]
+                 ? double(*p)
+                 : double(r.outside_plateau_px);
+    };
+    d00 = at(iu, iv, d), d10 = at(iu + 1, iv, d + 1), d01 = at(iu, iv + 1, d + cols), d11 = at(iu + 1, iv + 1, d + cols + 1);
+  }
   const double dist = (1 - fv) * ((1 - fu) * d00 + fu * d10) + fv * ((1 - fu) * d01 + fu * d11);
   const double excess = dist - ws.config.silhouette_model_tolerance_px;
   if (excess <= 0) return 0.0;
@@ -626,7 +644,7 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
     cost += ws.config.model_weight * sum;
   }
   if (model_silhouette_on(ws)) {
-    const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+    const int stride = model_vertex_stride(ws.config);
     if (ws.partial) cost += ws.fixed_model_silhouette_cost;
     for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
       if (ws.partial && !ws.moving[ws.mesh->vertex_segment[v]]) continue;  // in the constant above
@@ -732,7 +750,7 @@ void assemble(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vector3f> vo
     }
   }
   if (model_silhouette_on(ws)) {
-    const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+    const int stride = model_vertex_stride(ws.config);
     for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
       const int s = ws.mesh->vertex_segment[v];
       if (ws.partial && !ws.moving[s]) continue;  // a frozen segment: no gradient on a free DOF
@@ -887,7 +905,7 @@ class PartialFit {
                      ws.sil.fixed_segment.data());
     ws.fixed_model_silhouette_cost = 0;
     if (model_silhouette_on(ws)) {
-      const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+      const int stride = model_vertex_stride(ws.config);
       for (int v = 0; v < ws.mesh->vertex_count; v += stride) {
         if (ws.moving[ws.mesh->vertex_segment[v]]) continue;
         const double r = vertex_silhouette_residual(ws, ws.vertices[v], nullptr);
@@ -1068,6 +1086,8 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
     return make_error("fit", "silhouette_model_weight", "weight, tolerance and robust scale must not be negative");
   if (config.silhouette_model_vertex_stride < 1)
     return make_error("fit", "silhouette_model_vertex_stride", "must be at least 1");
+  if (config.silhouette_model_obe_vertex_stride < 1)
+    return make_error("fit", "silhouette_model_obe_vertex_stride", "must be at least 1");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))
@@ -1301,7 +1321,7 @@ int PoseFitter::residuals_at(Stage stage, std::span<const Eigen::Vector3f> voxel
     residuals[n + m + i] =
         ray_residual(ws, stage, stage_ray_score(ws, stage, i, ws.sil.assignment[i], nullptr, nullptr), unused);
   }
-  const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+  const int stride = model_vertex_stride(ws.config);
   const int outside = model_silhouette_on(ws) ? (ws.mesh->vertex_count + stride - 1) / stride : 0;
   residuals.conservativeResize(n + m + rays + outside);
   for (int i = 0; i < outside; ++i)
@@ -1360,7 +1380,7 @@ int PoseFitter::residuals_and_jacobian(Stage stage, std::span<const Eigen::Vecto
       jacobian(n + m + i, k) = -scale * (grad.dot(ws.twist_v[k]) + xg.dot(ws.twist_w[k]));
     }
   }
-  const int stride = std::max(1, ws.config.silhouette_model_vertex_stride);
+  const int stride = model_vertex_stride(ws.config);
   const int outside = model_silhouette_on(ws) ? (ws.mesh->vertex_count + stride - 1) / stride : 0;
   if (outside > 0) {
     residuals.conservativeResize(n + m + rays + outside);
@@ -1526,39 +1546,92 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
       if (m.empty() || m.width != r.width[c] || m.height != r.height[c]) continue;
       float* d = r.outside_px.data() + r.first[c];
       const int cols = r.grid_cols[c], rows = r.grid_rows[c];
-      const float big = 1e6f, w1 = float(step), w2 = float(step * std::sqrt(2.0));
+      const float w1 = float(step), w2 = float(step * std::sqrt(2.0));
+      // Distances are kept up to a plateau kChamferPlateauCells grid cells
+      // out: the robust excess is saturated there (32 px is 20 cm at 4 m,
+      // 10 robust scales), and the passes then only need the window of
+      // foreground cells grown by that much. Beyond it every cell is at
+      // least that far (a chamfer distance is at least w1 times the
+      // Chebyshev one), so the map is min(chamfer distance, plateau) exactly.
+      const float plateau = float(kChamferPlateauCells) * w1;
+      r.outside_plateau_px = plateau;
+      // The foreground cells' bounding box: whole 8-byte words of the
+      // sampled rows tested at once (most of a frame is background).
+      int row_lo = rows, row_hi = -1, col_lo = cols, col_hi = -1;
       for (int row = 0; row < rows; ++row) {
         const std::uint8_t* line = m.row(step / 2 + row * step);
-        for (int col = 0; col < cols; ++col) d[row * cols + col] = line[step / 2 + col * step] != 0 ? 0.0f : big;
-      }
-      // Two-pass chamfer distance (8 neighbours), in pixels. Each pass takes
-      // a row's three neighbours in the finished row first (independent:
-      // vectorised), then runs along the row (the one serial dependency);
-      // min is exact, so this is the textbook two-pass result.
-      for (int row = 0; row < rows; ++row) {
-        float* line_d = d + row * cols;
-        if (row > 0) {
-          const float* up = line_d - cols;
-          line_d[0] = std::min(line_d[0], up[0] + w1);
-          if (cols > 1) line_d[0] = std::min(line_d[0], up[1] + w2);
-          for (int col = 1; col + 1 < cols; ++col)
-            line_d[col] = std::min(std::min(line_d[col], up[col] + w1), std::min(up[col - 1], up[col + 1]) + w2);
-          if (cols > 1) line_d[cols - 1] = std::min(std::min(line_d[cols - 1], up[cols - 1] + w1), up[cols - 2] + w2);
+        const int width = std::min(m.width, step / 2 + (cols - 1) * step + 1);
+        int first = -1, last = -1;
+        int x = 0;
+        for (; x + 8 <= width; x += 8) {
+          std::uint64_t word;
+          std::memcpy(&word, line + x, 8);
+          if (word == 0) continue;
+          for (int k = 0; k < 8; ++k)
+            if (line[x + k] != 0 && (x + k) % step == step / 2) {
+              if (first < 0) first = x + k;
+              last = x + k;
+            }
         }
-        for (int col = 1; col < cols; ++col) line_d[col] = std::min(line_d[col], line_d[col - 1] + w1);
-      }
-      for (int row = rows - 1; row >= 0; --row) {
-        float* line_d = d + row * cols;
-        if (row + 1 < rows) {
-          const float* down = line_d + cols;
-          line_d[cols - 1] = std::min(line_d[cols - 1], down[cols - 1] + w1);
-          if (cols > 1) line_d[cols - 1] = std::min(line_d[cols - 1], down[cols - 2] + w2);
-          for (int col = cols - 2; col > 0; --col)
-            line_d[col] = std::min(std::min(line_d[col], down[col] + w1), std::min(down[col + 1], down[col - 1]) + w2);
-          if (cols > 1) line_d[0] = std::min(std::min(line_d[0], down[0] + w1), down[1] + w2);
+        for (; x < width; ++x)
+          if (line[x] != 0 && x % step == step / 2) {
+            if (first < 0) first = x;
+            last = x;
+          }
+        if (last >= 0) {
+          row_lo = std::min(row_lo, row);
+          row_hi = row;
+          col_lo = std::min(col_lo, (first - step / 2) / step);
+          col_hi = std::max(col_hi, (last - step / 2) / step);
         }
-        for (int col = cols - 2; col >= 0; --col) line_d[col] = std::min(line_d[col], line_d[col + 1] + w1);
       }
+      if (row_hi >= 0) {
+        row_lo = std::max(0, row_lo - kChamferPlateauCells);
+        row_hi = std::min(rows - 1, row_hi + kChamferPlateauCells);
+        col_lo = std::max(0, col_lo - kChamferPlateauCells);
+        col_hi = std::min(cols - 1, col_hi + kChamferPlateauCells);
+        for (int row = row_lo; row <= row_hi; ++row) {
+          const std::uint8_t* line = m.row(step / 2 + row * step);
+          float* line_d = d + row * cols;
+          for (int col = col_lo; col <= col_hi; ++col) line_d[col] = line[step / 2 + col * step] != 0 ? 0.0f : plateau;
+        }
+        // Two-pass chamfer distance (8 neighbours), in pixels, over the
+        // window. Each pass takes a row's three neighbours in the finished
+        // row first (independent: vectorised), then runs along the row (the
+        // one serial dependency); min is exact, so this is the textbook
+        // two-pass result (a shortest 8-neighbour path between two cells
+        // of a rectangle stays in it).
+        for (int row = row_lo; row <= row_hi; ++row) {
+          float* line_d = d + row * cols;
+          if (row > row_lo) {
+            const float* up = line_d - cols;
+            line_d[col_lo] = std::min(line_d[col_lo], up[col_lo] + w1);
+            if (col_hi > col_lo) line_d[col_lo] = std::min(line_d[col_lo], up[col_lo + 1] + w2);
+            for (int col = col_lo + 1; col < col_hi; ++col)
+              line_d[col] = std::min(std::min(line_d[col], up[col] + w1), std::min(up[col - 1], up[col + 1]) + w2);
+            if (col_hi > col_lo)
+              line_d[col_hi] = std::min(std::min(line_d[col_hi], up[col_hi] + w1), up[col_hi - 1] + w2);
+          }
+          for (int col = col_lo + 1; col <= col_hi; ++col) line_d[col] = std::min(line_d[col], line_d[col - 1] + w1);
+        }
+        for (int row = row_hi; row >= row_lo; --row) {
+          float* line_d = d + row * cols;
+          if (row < row_hi) {
+            const float* down = line_d + cols;
+            line_d[col_hi] = std::min(line_d[col_hi], down[col_hi] + w1);
+            if (col_hi > col_lo) line_d[col_hi] = std::min(line_d[col_hi], down[col_hi - 1] + w2);
+            for (int col = col_hi - 1; col > col_lo; --col)
+              line_d[col] = std::min(std::min(line_d[col], down[col] + w1), std::min(down[col + 1], down[col - 1]) + w2);
+            if (col_hi > col_lo)
+              line_d[col_lo] = std::min(std::min(line_d[col_lo], down[col_lo] + w1), down[col_lo + 1] + w2);
+          }
+          for (int col = col_hi - 1; col >= col_lo; --col) line_d[col] = std::min(line_d[col], line_d[col + 1] + w1);
+        }
+      }
+      r.outside_row_lo[c] = row_lo;
+      r.outside_row_hi[c] = row_hi;
+      r.outside_col_lo[c] = col_lo;
+      r.outside_col_hi[c] = col_hi;
       r.outside_valid[c] = true;
       ++r.outside_cameras;
     }

@@ -156,6 +156,10 @@ struct SilhouetteRays {
   std::array<int, kMaxFitCameras> grid_rows{};
   std::vector<float> outside_px;
   std::array<bool, kMaxFitCameras> outside_valid{};
+  // The grid window each map was computed over (inclusive; empty when lo >
+  // hi): every cell outside it is at the plateau (set_silhouettes).
+  std::array<int, kMaxFitCameras> outside_row_lo{}, outside_row_hi{}, outside_col_lo{}, outside_col_hi{};
+  float outside_plateau_px = 0;
   int outside_cameras = 0;  // cameras with a valid map this frame
 };
 

@@ -86,13 +86,13 @@ void init_two_fitters(const body::BodyShape& shape, const Scene& scene, const fi
   REQUIRE(fb.set_cameras(scene.rig.cameras));
 }
 
-// The model-inside-the-silhouettes term's tests: on at 16, in the obe stage
-// too (off there by default), 5 cm voxels.
+// The model-inside-the-silhouettes term's tests: on at 16, every 4th vertex
+// in obe mode too, 5 cm voxels.
 fit::FitConfig model_term_config() {
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
   cfg.silhouette_model_weight = 16;
-  cfg.silhouette_model_full_mode_only = false;
+  cfg.silhouette_model_obe_vertex_stride = cfg.silhouette_model_vertex_stride;  // every 4th vertex in both modes
   return cfg;
 }
 
@@ -197,6 +197,33 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
     INFO("DOF " << body::kDofTable[k].name);
     const double scale = std::max(1e-9, num.norm());
     CHECK((ana - num).norm() / scale < 1e-3);
+  }
+}
+
+TEST_CASE("obe mode's defaults have the model-inside term at every 16th vertex, full mode's at every 4th") {
+  // Its time in obe mode: every 4th vertex cost 2.3-2.4 ms per frame
+  // against the 2 ms budget (docs/fitting.md, twelfth session).
+  Scene scene;
+  REQUIRE(scene.init(0.05));
+  const body::Pose truth = fit_test::walking_pose();
+  REQUIRE(scene.show(truth, 0));
+  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  body::BodyMesh mesh;
+  body::build_mesh(body::default_body_shape(), mesh);
+  for (fit::FitMode mode : {fit::FitMode::kObe, fit::FitMode::kFull}) {
+    fit::FitConfig cfg;
+    cfg.mode = mode;
+    fit::PoseFitter fitter;
+    REQUIRE(fitter.init(body::default_body_shape(), cfg));
+    REQUIRE(fitter.set_cameras(scene.rig.cameras));
+    const int rays = fitter.set_silhouettes(scene.views, scene.all);
+    REQUIRE(rays > 300);
+    Eigen::VectorXd r;
+    Eigen::MatrixXd j;
+    const int n = fitter.residuals_and_jacobian(Stage::kObe, voxels, truth, r, j);
+    const int stride = mode == fit::FitMode::kObe ? 16 : 4;
+    INFO((mode == fit::FitMode::kObe ? "obe" : "full") << ": " << n << " rows");
+    CHECK(n == static_cast<int>(voxels.size()) + rays + (mesh.vertex_count + stride - 1) / stride);
   }
 }
 

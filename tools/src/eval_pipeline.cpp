@@ -344,6 +344,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "silhouette_model_in_search") fc.silhouette_model_in_search = v != 0;
         else if (key == "silhouette_model_tolerance_px") fc.silhouette_model_tolerance_px = v;
         else if (key == "silhouette_model_vertex_stride") fc.silhouette_model_vertex_stride = static_cast<int>(v);
+        else if (key == "silhouette_model_obe_vertex_stride") fc.silhouette_model_obe_vertex_stride = static_cast<int>(v);
         else if (key == "axial_prior_weight") fc.axial_prior_weight = v;
         else if (key == "neck_axial_prior_weight") fc.neck_axial_prior_weight = v;
         else if (key == "temporal_prior_weight") fc.temporal_prior_weight = v;

@@ -338,13 +338,17 @@ struct FitConfig {
   // six learning lengths). docs/fitting.md, tenth session, "The model inside
   // the silhouettes", and eleventh session, "Doubtful background".
   double silhouette_model_weight = 64.0;
-  // ... in full mode only: in obe mode (the box's real-time loop) the term
-  // tripled the warm fit's time (bench, obe 40 mm: 1.3 -> 4.4 ms, against
-  // the 2 ms budget) for 0.5-0.8 mm on the paper sequences' obe 40 runs
-  // (docs/fitting.md, eleventh session, "Speed").
-  bool silhouette_model_full_mode_only = true;
+  // true: in full mode only. In obe mode too since the twelfth session:
+  // with its distance maps kept only up to a plateau (set_silhouettes) and
+  // every 16th vertex it costs obe mode 0.4-0.5 ms per frame (bench, obe
+  // 40 mm), and cmu_88_09's obe 40 run went from 20.8 to 17.5 mm (median
+  // over six learning lengths; docs/fitting.md, twelfth session).
+  bool silhouette_model_full_mode_only = false;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
+  // ... in obe mode (its 2 ms budget: every 4th vertex cost 2.3-2.4 ms per
+  // frame, every 8th 2.0-2.5).
+  int silhouette_model_obe_vertex_stride = 16;
   // The excess e (metres) costs w e^2 / (1 + (e / silhouette_model_robust_m)^2)
   // (0: plain squares): a limb the masks lost (a skin-coloured forearm
   // against the beige floor, the bow's frame 21) is not pushed far.
