@@ -86,12 +86,13 @@ void init_two_fitters(const body::BodyShape& shape, const Scene& scene, const fi
   REQUIRE(fb.set_cameras(scene.rig.cameras));
 }
 
-// The model-inside-the-silhouettes term's tests: on at 16, every 4th vertex
-// in obe mode too, 5 cm voxels.
+// The model-inside-the-silhouettes term's tests: on at 16, in obe mode too
+// (off there by default) at every 4th vertex, 5 cm voxels.
 fit::FitConfig model_term_config() {
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
   cfg.silhouette_model_weight = 16;
+  cfg.silhouette_model_full_mode_only = false;
   cfg.silhouette_model_obe_vertex_stride = cfg.silhouette_model_vertex_stride;  // every 4th vertex in both modes
   return cfg;
 }
@@ -200,7 +201,7 @@ TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric diff
   }
 }
 
-TEST_CASE("obe mode's defaults have the model-inside term at every 16th vertex, full mode's at every 4th") {
+TEST_CASE("with the model-inside term on in obe mode it tests every 16th vertex, full mode every 4th") {
   // Its time in obe mode: every 4th vertex cost 2.3-2.4 ms per frame
   // against the 2 ms budget (docs/fitting.md, twelfth session).
   Scene scene;
@@ -213,6 +214,7 @@ TEST_CASE("obe mode's defaults have the model-inside term at every 16th vertex, 
   for (fit::FitMode mode : {fit::FitMode::kObe, fit::FitMode::kFull}) {
     fit::FitConfig cfg;
     cfg.mode = mode;
+    cfg.silhouette_model_full_mode_only = false;
     fit::PoseFitter fitter;
     REQUIRE(fitter.init(body::default_body_shape(), cfg));
     REQUIRE(fitter.set_cameras(scene.rig.cameras));

@@ -338,12 +338,15 @@ struct FitConfig {
   // six learning lengths). docs/fitting.md, tenth session, "The model inside
   // the silhouettes", and eleventh session, "Doubtful background".
   double silhouette_model_weight = 64.0;
-  // true: in full mode only. In obe mode too since the twelfth session:
-  // with its distance maps kept only up to a plateau (set_silhouettes) and
-  // every 16th vertex it costs obe mode 0.4-0.5 ms per frame (bench, obe
-  // 40 mm), and cmu_88_09's obe 40 run went from 20.8 to 17.5 mm (median
-  // over six learning lengths; docs/fitting.md, twelfth session).
-  bool silhouette_model_full_mode_only = false;
+  // ... in full mode only. In obe mode (false) at every 16th vertex it
+  // takes cmu_88_09's obe 40 run from 20.8 to 17.5 mm (median over six
+  // learning lengths) and lowers every clip's median, but costs the box
+  // 2.4 ms per set (pipeline bench: latency 10.6-11.0 -> 13.2-13.3 ms):
+  // the background model's masks keep stray foreground across the image,
+  // so the distance maps' window is the whole image (2.5 ms per set).
+  // The fit bench's exact masks showed only 0.44 ms (docs/fitting.md,
+  // twelfth session).
+  bool silhouette_model_full_mode_only = true;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
   // ... in obe mode (its 2 ms budget: every 4th vertex cost 2.3-2.4 ms per
