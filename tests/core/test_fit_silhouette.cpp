@@ -61,6 +61,20 @@ struct Scene {
 };
 
 
+// The paper rig's exact silhouettes of `pose` at 5 cm voxels: the carved voxels.
+std::vector<Eigen::Vector3f> shown_at_5cm(Scene& scene, const body::Pose& pose) {
+  REQUIRE(scene.init(0.05));
+  REQUIRE(scene.show(pose, 0));
+  return {scene.voxels.centers().begin(), scene.voxels.centers().end()};
+}
+
+// A fitter or tracker with `cfg` (the default shape) on the scene's cameras.
+template <class Fitter>
+void init_fitter(const Scene& scene, const fit::FitConfig& cfg, Fitter& fitter) {
+  REQUIRE(fitter.init(body::default_body_shape(), cfg));
+  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+}
+
 // The scene at `voxel_m` and a fitter with the default configuration on it.
 bool init_scene_and_fitter(double voxel_m, const body::BodyShape& shape, Scene& scene, fit::PoseFitter& fitter) {
   return scene.init(voxel_m, shape) && fitter.init(shape, fit::FitConfig{}) && fitter.set_cameras(scene.rig.cameras);
@@ -108,16 +122,13 @@ int model_term_rows(const fit::FitConfig& cfg) {
 
 TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
   cfg.silhouette_model_weight = 0;  // the rays' rows alone
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(body::default_body_shape(), cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, fitter);
   const int rays = fitter.set_silhouettes(scene.views, scene.all);
   REQUIRE(rays > 300);
   // A pose away from the truth so that many rays miss: arms and legs moved.
@@ -152,14 +163,11 @@ TEST_CASE("silhouette term Jacobian matches numeric differentiation") {
 
 TEST_CASE("the model-inside-the-silhouettes term's Jacobian matches numeric differentiation") {
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   const fit::FitConfig cfg = model_term_config();
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(body::default_body_shape(), cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, fitter);
   const int rays = fitter.set_silhouettes(scene.views, scene.all);
   REQUIRE(rays > 300);
   // Arms and legs moved out of the silhouettes.
@@ -205,10 +213,8 @@ TEST_CASE("with the model-inside term on in obe mode it tests every 16th vertex,
   // Its time in obe mode: every 4th vertex cost 2.3-2.4 ms per frame
   // against the 2 ms budget (docs/fitting.md, twelfth session).
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   body::BodyMesh mesh;
   body::build_mesh(body::default_body_shape(), mesh);
   for (fit::FitMode mode : {fit::FitMode::kObe, fit::FitMode::kFull}) {
@@ -216,8 +222,7 @@ TEST_CASE("with the model-inside term on in obe mode it tests every 16th vertex,
     cfg.mode = mode;
     cfg.silhouette_model_full_mode_only = false;
     fit::PoseFitter fitter;
-    REQUIRE(fitter.init(body::default_body_shape(), cfg));
-    REQUIRE(fitter.set_cameras(scene.rig.cameras));
+    init_fitter(scene, cfg, fitter);
     const int rays = fitter.set_silhouettes(scene.views, scene.all);
     REQUIRE(rays > 300);
     Eigen::VectorXd r;
@@ -235,15 +240,12 @@ TEST_CASE("an arm-only fit with the model-inside term on reports the D of the wh
   // arm's vertices are tested per pose. Its D must be what a whole-body
   // evaluation gives at the pose it returns.
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   fit::FitConfig cfg = model_term_config();
   cfg.mode = fit::FitMode::kFull;  // the mesh stage's tables too
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(body::default_body_shape(), cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, fitter);
   REQUIRE(fitter.set_silhouettes(scene.views, scene.all) > 300);
   // The legs and the trunk off (a share of the term the arm cannot change),
   // the left arm raised forward out of the silhouettes.
@@ -267,8 +269,7 @@ TEST_CASE("an arm-only fit with the model-inside term on reports the D of the wh
     fit::FitConfig no_term = cfg;
     no_term.silhouette_model_weight = 0;
     fit::PoseFitter without;
-    REQUIRE(without.init(body::default_body_shape(), no_term));
-    REQUIRE(without.set_cameras(scene.rig.cameras));
+    init_fitter(scene, no_term, without);
     REQUIRE(without.set_silhouettes(scene.views, scene.all) > 300);
     const double term = evaluated - without.cost(stage, voxels, p);
     INFO("stage " << (stage == Stage::kObe ? "obe" : "mesh") << ": " << it << " iterations, D " << before << " -> "
@@ -361,8 +362,7 @@ TEST_CASE("tracking with silhouettes allocates nothing per frame and follows the
   INFO("mode " << (cfg.mode == fit::FitMode::kFull ? "full" : "obe") << ", silhouette_model_weight "
                << cfg.silhouette_model_weight);
   fit::PostureTracker tracker;
-  REQUIRE(tracker.init(body::default_body_shape(), cfg));
-  REQUIRE(tracker.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, tracker);
   const int frames = 6;
   std::vector<std::vector<Eigen::Vector3f>> volumes;
   std::vector<std::vector<Image<std::uint8_t>>> masks(frames);
@@ -489,18 +489,15 @@ TEST_CASE("mesh-tight ray Jacobian matches numeric differentiation") {
   // derivative is the table's gradient at the minimising point moved with the
   // segment (the voxel rows' form), which central differences must confirm.
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;
   cfg.mode = fit::FitMode::kFull;
   cfg.silhouette_mesh_rays = true;
   cfg.silhouette_model_weight = 0;  // the rays' rows alone
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(body::default_body_shape(), cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, fitter);
   const int rays = fitter.set_silhouettes(scene.views, scene.all);
   REQUIRE(rays > 300);
   body::Pose q = truth;
@@ -674,14 +671,11 @@ TEST_CASE("doubtful background costs the model-inside-the-silhouettes term nothi
   // background, the term is what it is on the exact masks, to the bit, and
   // no ray is cast through the doubtful pixels.
   Scene scene;
-  REQUIRE(scene.init(0.05));
   const body::Pose truth = fit_test::walking_pose();
-  REQUIRE(scene.show(truth, 0));
-  const std::vector<Eigen::Vector3f> voxels(scene.voxels.centers().begin(), scene.voxels.centers().end());
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
   const fit::FitConfig cfg = model_term_config();
   fit::PoseFitter fitter;
-  REQUIRE(fitter.init(body::default_body_shape(), cfg));
-  REQUIRE(fitter.set_cameras(scene.rig.cameras));
+  init_fitter(scene, cfg, fitter);
   const int rows = model_term_rows(cfg);
   const auto model_term_at_truth = [&](const std::vector<ConstMaskView>& views, int& rays) {
     rays = fitter.set_silhouettes(views, scene.all);

@@ -349,8 +349,9 @@ struct FitConfig {
   bool silhouette_model_full_mode_only = true;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
-  // ... in obe mode (its 2 ms budget: every 4th vertex cost 2.3-2.4 ms per
-  // frame, every 8th 2.0-2.5).
+  // ... in obe mode when the term is on there (its 2 ms budget: on the fit
+  // bench's exact masks every 4th vertex cost 2.3-2.4 ms per frame, every
+  // 8th 2.0-2.5).
   int silhouette_model_obe_vertex_stride = 16;
   // The excess e (metres) costs w e^2 / (1 + (e / silhouette_model_robust_m)^2)
   // (0: plain squares): a limb the masks lost (a skin-coloured forearm
