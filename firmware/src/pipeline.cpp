@@ -551,7 +551,10 @@ void Pipeline::capture_loop() {
             HLOG(Camera, Info, "%s: frames again after a stall", cam.name().c_str());
           camera_stalled_[ki] = stalled;
         }
-        if (rc == -ENODEV) {
+        // Lost in dequeue (-ENODEV) or in requeue: a device removed between
+        // DQBUF and QBUF fails the QBUF only, after a good frame (seen on
+        // the emulated board, where that window is wide).
+        if (cam.state() == hal::CameraState::kLost) {
           HLOG(Camera, Warning, "%s: lost (%s); carving with the others", cam.name().c_str(), cam.last_error().c_str());
           grouper_.set_expected(grouper_.expected() & ~(1u << k));
           next_retry[ki] = now + std::int64_t(config_.reconnect_interval_ms) * 1'000'000;

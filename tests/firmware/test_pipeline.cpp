@@ -32,6 +32,7 @@
 #include "hullcap/hal/rig_file.hpp"
 #include "hullcap/sim/virtual_camera.hpp"
 #include "box_console.hpp"
+#include "log.hpp"
 #include "pipeline.hpp"
 
 using namespace hullcap;
@@ -591,6 +592,52 @@ TEST_CASE("a camera lost and restored mid-run: degraded on CAN, carving goes on,
   CHECK(saw_degraded);
   CHECK(degraded_poses > 0);
   CHECK(tracking_after);
+}
+
+TEST_CASE("a camera lost at requeue (removed between DQBUF and QBUF) is logged lost, left out, and reconnected") {
+  auto feed = shared_feed(1.0);
+  const std::string log_path = tmp("fw_lost_at_requeue.log");
+  const int log_fd = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  REQUIRE(log_fd >= 0);
+  fw::set_log_fd(log_fd);
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.reconnect_interval_ms = 100;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, nullptr, &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  auto wait_until = [&](auto done) {
+    const std::int64_t until = hal::monotonic_ns() + std::int64_t(40e9);
+    fw::PipelineStatus st;
+    do {
+      hal::sleep_for_ns(10'000'000);
+      box.snapshot(st);
+    } while (hal::monotonic_ns() < until && !done(st));
+    return st;
+  };
+  wait_until([](const fw::PipelineStatus& st) { return st.cameras[3].frames > 20; });
+  feed->unplug_after_next_frame(3);
+  fw::PipelineStatus lost =
+      wait_until([](const fw::PipelineStatus& st) { return st.cameras[3].state == hal::CameraState::kLost; });
+  CHECK(lost.cameras[3].state == hal::CameraState::kLost);
+  CHECK(lost.cameras[3].lost_events == 1);
+  // Left out of the sets (not waited for): sets keep closing complete.
+  const std::uint64_t incomplete_at_loss = lost.sets_incomplete;
+  hal::sleep_for_ns(1'000'000'000);
+  fw::PipelineStatus later;
+  box.snapshot(later);
+  CHECK(later.sets_incomplete - incomplete_at_loss <= 2);
+  feed->set_unplugged(3, false);
+  fw::PipelineStatus back =
+      wait_until([](const fw::PipelineStatus& st) { return st.cameras[3].state == hal::CameraState::kStreaming; });
+  box.stop();
+  fw::set_log_fd(-1);
+  ::close(log_fd);
+  CHECK(back.cameras[3].reconnects == 1);
+  auto read = hal::read_file(log_path);
+  REQUIRE(read.ok());
+  const std::string& text = *read;
+  CHECK(text.find("virtual:3: lost (device lost: unplugged (simulated, at requeue))") != std::string::npos);
+  CHECK(text.find("virtual:3: streaming again") != std::string::npos);
 }
 
 TEST_CASE("a frame set with a missing camera is closed after the wait, counted, and carved with the rest") {

@@ -42,6 +42,7 @@ struct VirtualFeed::Impl {
   std::atomic<std::uint64_t> empty_from{0};
   std::atomic<int> empty_count{0};
   std::array<std::atomic<bool>, kMaxFeedCameras> unplugged{};
+  std::array<std::atomic<bool>, kMaxFeedCameras> unplug_after_frame{};
   std::array<std::atomic<std::uint64_t>, kMaxFeedCameras> skip_from{};
   std::array<std::atomic<int>, kMaxFeedCameras> skip_count{};
 };
@@ -127,6 +128,7 @@ Status VirtualFeed::init(const VirtualFeedOptions& options, const Rig* rig, cons
   if (!first_error.ok()) return first_error;
   m.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   for (auto& u : m.unplugged) u = false;
+  for (auto& u : m.unplug_after_frame) u = false;
   for (auto& s : m.skip_count) s = 0;
   m.empty_count = 0;
   start_ns_ = 0;
@@ -188,6 +190,12 @@ void VirtualFeed::show_empty(std::uint64_t from, int count) {
 
 void VirtualFeed::set_unplugged(int camera, bool u) {
   if (camera >= 0 && camera < kMaxFeedCameras) impl_->unplugged[std::size_t(camera)] = u;
+}
+void VirtualFeed::unplug_after_next_frame(int camera) {
+  if (camera >= 0 && camera < kMaxFeedCameras) impl_->unplug_after_frame[std::size_t(camera)] = true;
+}
+bool VirtualFeed::take_unplug_after_frame(int camera) {
+  return camera >= 0 && camera < kMaxFeedCameras && impl_->unplug_after_frame[std::size_t(camera)].exchange(false);
 }
 bool VirtualFeed::unplugged(int camera) const {
   return camera >= 0 && camera < kMaxFeedCameras && impl_->unplugged[std::size_t(camera)].load();
@@ -298,10 +306,20 @@ class VirtualCamera final : public hal::CameraSource {
     out.bytes_used = std::uint32_t(config_.width * config_.height * 2);
     ++next_;
     ++counters_.frames;
+    if (feed_->take_unplug_after_frame(camera_)) feed_->set_unplugged(camera_, true);
     return 0;
   }
 
-  void requeue(const hal::CameraFrame&) override {}
+  // As V4L2's QBUF on a removed device: the frame was good, the camera is
+  // lost now.
+  void requeue(const hal::CameraFrame&) override {
+    if (state_ == hal::CameraState::kStreaming && feed_->unplugged(camera_)) {
+      state_ = hal::CameraState::kLost;
+      ++counters_.lost_events;
+      ++counters_.requeue_failures;
+      last_error_ = "device lost: unplugged (simulated, at requeue)";
+    }
+  }
 
   std::int64_t next_frame_ns() const override {
     if (state_ != hal::CameraState::kStreaming) return -1;

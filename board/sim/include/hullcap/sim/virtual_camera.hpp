@@ -90,6 +90,10 @@ class VirtualFeed {
   // Fault injection.
   void set_unplugged(int camera, bool unplugged);
   bool unplugged(int camera) const;
+  // Unplugs the camera right after its next frame is delivered, before the
+  // frame is given back: the device lost at requeue, not at dequeue.
+  void unplug_after_next_frame(int camera);
+  bool take_unplug_after_frame(int camera);  // the camera's side of it
   // Camera skips frames [from, from + count) (they never arrive).
   void skip_frames(int camera, std::uint64_t from, int count);
   bool skipped(int camera, std::uint64_t frame_number) const;
