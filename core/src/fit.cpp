@@ -211,6 +211,27 @@ bool model_silhouette_on(const FitWorkspace& ws) {
   return ws.config.silhouette_model_weight > 0 && ws.sil.outside_cameras > 0;
 }
 
+// A world point in camera c's image, with the intermediate terms the
+// term's gradient needs; false behind (or within 10 cm of) the camera.
+struct ImagePoint {
+  Vector3d pc;               // camera frame
+  double iz, x, y, r2, radial;  // normalised, before distortion
+  double px, py;             // pixels
+};
+bool project_point(const SilhouetteRays& r, int c, const Vector3d& p, ImagePoint& q) {
+  const Intrinsics& k = r.intrinsics[c];
+  q.pc = r.camera_R_world[c] * (p - r.centre[c]);
+  if (q.pc.z() < 0.1) return false;
+  q.iz = 1.0 / q.pc.z(), q.x = q.pc.x() * q.iz, q.y = q.pc.y() * q.iz;
+  const double x = q.x, y = q.y, r2 = x * x + y * y;
+  q.r2 = r2;
+  q.radial = 1 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
+  const double xd = x * q.radial + 2 * k.p1 * x * y + k.p2 * (r2 + 2 * x * x);
+  const double yd = y * q.radial + k.p1 * (r2 + 2 * y * y) + 2 * k.p2 * x * y;
+  q.px = k.fx * xd + k.cx, q.py = k.fy * yd + k.cy;
+  return true;
+}
+
 // The residual of world point p in camera c (metres at p's depth, weighted)
 // and, with grad, its gradient in p; 0 when p projects within the tolerance
 // of the silhouette, behind the camera or outside the image.
@@ -218,14 +239,10 @@ double model_silhouette_residual(const FitWorkspace& ws, int c, const Vector3d& 
   const SilhouetteRays& r = ws.sil;
   const Intrinsics& k = r.intrinsics[c];
   const Eigen::Matrix3d& rot = r.camera_R_world[c];
-  const Vector3d pc = rot * (p - r.centre[c]);
-  if (pc.z() < 0.1) return 0.0;
-  const double iz = 1.0 / pc.z(), x = pc.x() * iz, y = pc.y() * iz;
-  const double r2 = x * x + y * y;
-  const double radial = 1 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
-  const double xd = x * radial + 2 * k.p1 * x * y + k.p2 * (r2 + 2 * x * x);
-  const double yd = y * radial + k.p1 * (r2 + 2 * y * y) + 2 * k.p2 * x * y;
-  const double px = k.fx * xd + k.cx, py = k.fy * yd + k.cy;
+  ImagePoint q;
+  if (!project_point(r, c, p, q)) return 0.0;
+  const Vector3d& pc = q.pc;
+  const double iz = q.iz, x = q.x, y = q.y, r2 = q.r2, radial = q.radial, px = q.px, py = q.py;
   const int step = ws.config.silhouette_grid_px;
   const double u = (px - step / 2) / step, v = (py - step / 2) / step;
   const int cols = r.grid_cols[c], rows = r.grid_rows[c];
@@ -1463,7 +1480,8 @@ Status PoseFitter::set_cameras(std::span<const Camera> cameras) {
   return {};
 }
 
-int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled) {
+int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled,
+                                const Eigen::AlignedBox3f* person) {
   if (!ws_) return 0;
   SilhouetteRays& r = ws_->sil;
   int n = 0;
@@ -1555,14 +1573,40 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
       // Chebyshev one), so the map is min(chamfer distance, plateau) exactly.
       const float plateau = float(kChamferPlateauCells) * w1;
       r.outside_plateau_px = plateau;
-      // The foreground cells' bounding box: whole 8-byte words of the
+      // Where foreground counts: the person's box in this image (its 8
+      // corners' cells, grown by a cell for the distortion between them),
+      // or the whole image. The background model's masks keep stray
+      // foreground across the image, which the carving does not keep: a
+      // window grown around it was the whole grid (2.5 ms per set of 5).
+      int use_row_lo = 0, use_row_hi = rows - 1, use_col_lo = 0, use_col_hi = cols - 1;
+      if (person != nullptr && !person->isEmpty()) {
+        double u_lo = 1e30, u_hi = -1e30, v_lo = 1e30, v_hi = -1e30;
+        bool all_in_front = true;
+        for (int corner = 0; corner < 8 && all_in_front; ++corner) {
+          ImagePoint q;
+          all_in_front = project_point(r, c, person->corner(Eigen::AlignedBox3f::CornerType(corner)).cast<double>(), q);
+          const double u = (q.px - step / 2) / step, v = (q.py - step / 2) / step;
+          u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u), v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
+        }
+        if (all_in_front) {
+          const auto clamp_cell = [](double t, int n) { return int(std::clamp(t, -1.0, double(n))); };
+          use_col_lo = std::max(0, clamp_cell(std::floor(u_lo), cols) - 1);
+          use_col_hi = std::min(cols - 1, clamp_cell(std::ceil(u_hi), cols) + 1);
+          use_row_lo = std::max(0, clamp_cell(std::floor(v_lo), rows) - 1);
+          use_row_hi = std::min(rows - 1, clamp_cell(std::ceil(v_hi), rows) + 1);
+        }
+      }
+      const auto used = [&](int row, int col) {
+        return row >= use_row_lo && row <= use_row_hi && col >= use_col_lo && col <= use_col_hi;
+      };
+      // The foreground cells' bounding box there: whole 8-byte words of the
       // sampled rows tested at once (most of a frame is background).
       int row_lo = rows, row_hi = -1, col_lo = cols, col_hi = -1;
-      for (int row = 0; row < rows; ++row) {
+      for (int row = use_row_lo; row <= use_row_hi && use_col_lo <= use_col_hi; ++row) {
         const std::uint8_t* line = m.row(step / 2 + row * step);
-        const int width = std::min(m.width, step / 2 + (cols - 1) * step + 1);
+        const int width = std::min(m.width, step / 2 + use_col_hi * step + 1);
         int first = -1, last = -1;
-        int x = 0;
+        int x = use_col_lo * step;
         for (; x + 8 <= width; x += 8) {
           std::uint64_t word;
           std::memcpy(&word, line + x, 8);
@@ -1593,7 +1637,8 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
         for (int row = row_lo; row <= row_hi; ++row) {
           const std::uint8_t* line = m.row(step / 2 + row * step);
           float* line_d = d + row * cols;
-          for (int col = col_lo; col <= col_hi; ++col) line_d[col] = line[step / 2 + col * step] != 0 ? 0.0f : plateau;
+          for (int col = col_lo; col <= col_hi; ++col)
+            line_d[col] = line[step / 2 + col * step] != 0 && used(row, col) ? 0.0f : plateau;
         }
         // Two-pass chamfer distance (8 neighbours), in pixels, over the
         // window. Each pass takes a row's three neighbours in the finished

@@ -1027,6 +1027,7 @@ Status PostureTracker::set_cameras(std::span<const Camera> cameras) {
 void PostureTracker::freeze_frame(std::span<const Eigen::Vector3f> voxels) {
   frozen_count_ = int(std::min(voxels.size(), frozen_voxels_.size()));
   std::copy_n(voxels.begin(), frozen_count_, frozen_voxels_.begin());
+  frozen_box_ = live_box_;
   frozen_cameras_ = 0;
   frozen_has_masks_ = !live_masks_.empty() && fitter_.camera_count() > 0;
   if (frozen_has_masks_) {
@@ -1043,7 +1044,7 @@ void PostureTracker::freeze_frame(std::span<const Eigen::Vector3f> voxels) {
 
 void PostureTracker::use_live_silhouettes() {
   if (!live_masks_.empty() && fitter_.camera_count() > 0)
-    fitter_.set_silhouettes(live_masks_, live_cameras_);
+    fitter_.set_silhouettes(live_masks_, live_cameras_, &live_box_);
   else
     fitter_.clear_silhouettes();
 }
@@ -1094,7 +1095,8 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
   search_.same_frame = use_frozen;
   if (use_frozen) {
     if (frozen_has_masks_)
-      fitter_.set_silhouettes(std::span<const ConstMaskView>(frozen_views_.data(), frozen_views_.size()), frozen_cameras_);
+      fitter_.set_silhouettes(std::span<const ConstMaskView>(frozen_views_.data(), frozen_views_.size()), frozen_cameras_,
+                              &frozen_box_);
     else
       fitter_.clear_silhouettes();
   }
@@ -1180,7 +1182,18 @@ Status PostureTracker::track(const FitInput& input, Pose& out, FitReport& report
     live_masks_ = {};
     live_cameras_ = 0;
   } else {
-    fitter_.set_silhouettes(input.masks, input.cameras);
+    // An empty box: the whole images (full mode, a negative margin).
+    live_box_.setEmpty();
+    const FitConfig& fc = fitter_.config();
+    const float margin = float(fc.silhouette_model_obe_person_margin_m);
+    if (fc.mode == FitMode::kObe && margin >= 0) {
+      for (const Eigen::Vector3f& v : input.voxels) live_box_.extend(v);
+      if (!live_box_.isEmpty()) {
+        live_box_.min().array() -= margin;
+        live_box_.max().array() += margin;
+      }
+    }
+    fitter_.set_silhouettes(input.masks, input.cameras, &live_box_);
     live_masks_ = input.masks;
     live_cameras_ = input.cameras;
   }

@@ -725,6 +725,77 @@ TEST_CASE("doubtful background costs the model-inside-the-silhouettes term nothi
   CHECK(cut_rays < exact_rays);
 }
 
+TEST_CASE("stray foreground outside the voxels' bounds costs the model-inside term nothing when the bounds are given") {
+  // The background model's masks keep stray foreground across the image,
+  // which the carving does not keep. Here it is drawn where a wrong pose's
+  // raised arm projects, outside the projection of the voxels' bounds
+  // (grown by the obe margin): given the bounds, the term at the wrong pose
+  // is the exact masks' to the bit; without them the stray pixels take the
+  // wrong arm's cost away (the hand above the head, outside the box).
+  Scene scene;
+  const body::Pose truth = fit_test::walking_pose();
+  const std::vector<Eigen::Vector3f> voxels = shown_at_5cm(scene, truth);
+  const fit::FitConfig cfg = model_term_config();
+  fit::PoseFitter fitter;
+  init_fitter(scene, cfg, fitter);
+  body::Pose wrong = truth;
+  wrong[body::kShoulderLFlexion] = 170 * body::kDeg;  // straight up, above the head
+  wrong[body::kElbowLFlexion] = 0;
+  Eigen::AlignedBox3f person;
+  for (const Eigen::Vector3f& v : voxels) person.extend(v);
+  person.min().array() -= float(cfg.silhouette_model_obe_person_margin_m);
+  person.max().array() += float(cfg.silhouette_model_obe_person_margin_m);
+  // The stray masks: the exact ones plus the wrong pose's pixels 8 px or
+  // more outside the box's image rectangle (its corners').
+  std::vector<Image<std::uint8_t>> stray;
+  std::vector<ConstMaskView> stray_views;
+  Image<std::uint8_t> wrong_mask;
+  int stray_pixels = 0;
+  for (int c = 0; c < scene.studio.camera_count(); ++c) {
+    const Camera& cam = scene.rig.cameras[std::size_t(c)];
+    Eigen::AlignedBox2d rect;
+    for (int k = 0; k < 8; ++k) {
+      Eigen::Vector2d px;
+      REQUIRE(cam.project(person.corner(Eigen::AlignedBox3f::CornerType(k)).cast<double>(), px));
+      rect.extend(px);
+    }
+    rect.min().array() -= 8.0;
+    rect.max().array() += 8.0;
+    const auto& m = scene.masks[std::size_t(c)];
+    wrong_mask.reset(m.width(), m.height(), 0);
+    scene.studio.render(c, wrong, 0, scene.yuyv.data(), wrong_mask.view(), {});
+    stray.emplace_back(m.width(), m.height());
+    for (int y = 0; y < m.height(); ++y)
+      for (int x = 0; x < m.width(); ++x) {
+        const bool add = wrong_mask.at(x, y) != 0 && !rect.contains(Eigen::Vector2d(x, y));
+        stray.back().at(x, y) = add ? kForeground : m.at(x, y);
+        stray_pixels += add;
+      }
+  }
+  for (const auto& m : stray) stray_views.push_back(m.view());
+  INFO("stray pixels: " << stray_pixels);
+  REQUIRE(stray_pixels > 150);
+  const int rows = model_term_rows(cfg);
+  const auto term_at_wrong = [&](const std::vector<ConstMaskView>& views, const Eigen::AlignedBox3f* box) {
+    fitter.set_silhouettes(views, scene.all, box);
+    Eigen::VectorXd r;
+    fitter.residuals_at(Stage::kObe, voxels, wrong, wrong, r);
+    return Eigen::VectorXd(r.tail(rows));
+  };
+  const Eigen::VectorXd exact = term_at_wrong(scene.views, &person);
+  const Eigen::VectorXd exact_whole = term_at_wrong(scene.views, nullptr);
+  const Eigen::VectorXd stray_boxed = term_at_wrong(stray_views, &person);
+  const Eigen::VectorXd stray_whole = term_at_wrong(stray_views, nullptr);
+  INFO("model term at the wrong pose, sum of squares: exact " << exact.squaredNorm() << " (whole images "
+                                                              << exact_whole.squaredNorm() << "), stray with the box "
+                                                              << stray_boxed.squaredNorm() << ", without "
+                                                              << stray_whole.squaredNorm());
+  CHECK(exact.squaredNorm() > 1e-3);  // the raised arm is outside the silhouettes
+  CHECK((exact_whole - exact).cwiseAbs().maxCoeff() == 0.0);
+  CHECK((stray_boxed - exact).cwiseAbs().maxCoeff() == 0.0);
+  CHECK(stray_whole.squaredNorm() < 0.75 * exact.squaredNorm());  // 0.15 against 0.26
+}
+
 #else
 TEST_CASE("silhouette term tests need the studio") { SUCCEED("core-only build: skipped"); }
 #endif

@@ -362,6 +362,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
         else if (key == "loss_limb_restarts") fc.loss_limb_restarts = v != 0;
         else if (key == "init_limb_restarts") fc.init_limb_restarts = v != 0;
         else if (key == "silhouette_model_full_mode_only") fc.silhouette_model_full_mode_only = v != 0;
+        else if (key == "silhouette_model_obe_person_margin_m") fc.silhouette_model_obe_person_margin_m = v;
         else if (key == "arm_reseed_margin") fc.arm_reseed_margin = v;
         else if (key == "arm_reseed_refit") fc.arm_reseed_refit = v != 0;
         else if (key == "arm_reseed_refit_margin") fc.arm_reseed_refit_margin = v;

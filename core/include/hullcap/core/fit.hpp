@@ -60,6 +60,7 @@
 // and fit() allocate nothing (a test counts operator new).
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
 #include <memory>
@@ -338,15 +339,15 @@ struct FitConfig {
   // six learning lengths). docs/fitting.md, tenth session, "The model inside
   // the silhouettes", and eleventh session, "Doubtful background".
   double silhouette_model_weight = 64.0;
-  // ... in full mode only. In obe mode (false) at every 16th vertex it
-  // takes cmu_88_09's obe 40 run from 20.8 to 17.5 mm (median over six
-  // learning lengths) and lowers every clip's median, but costs the box
-  // 2.4 ms per set (pipeline bench: latency 10.6-11.0 -> 13.2-13.3 ms):
-  // the background model's masks keep stray foreground across the image,
-  // so the distance maps' window is the whole image (2.5 ms per set).
-  // The fit bench's exact masks showed only 0.44 ms (docs/fitting.md,
-  // twelfth session).
-  bool silhouette_model_full_mode_only = true;
+  // ... in full mode only (true), or in obe mode too (false, the default
+  // since the thirteenth session). In obe mode at every 16th vertex it
+  // lowers every clip's median over six learning lengths, cmu_88_09's obe
+  // 40 run from 20.8 to 19.1 mm. Its maps cost the box 2.4 ms per set
+  // while they took the whole image (the background model's stray
+  // foreground); within the voxels' bounds
+  // (silhouette_model_obe_person_margin_m) about 1 ms (pipeline bench,
+  // median latency 10.6 -> 11.7 ms; docs/fitting.md, thirteenth session).
+  bool silhouette_model_full_mode_only = false;
   double silhouette_model_tolerance_px = 1.5;
   int silhouette_model_vertex_stride = 4;
   // ... in obe mode when the term is on there (its 2 ms budget: on the fit
@@ -357,6 +358,15 @@ struct FitConfig {
   // (0: plain squares): a limb the masks lost (a skin-coloured forearm
   // against the beige floor, the bow's frame 21) is not pushed far.
   double silhouette_model_robust_m = 0.02;
+  // In obe mode the term's maps count foreground only within the
+  // projection of the voxels' bounds grown by this much (PostureTracker;
+  // then the maps' plateau around it): the background model's stray
+  // foreground elsewhere, which the carving does not keep, costs nothing
+  // (the box's maps: the whole image, 2.5 ms per set, before). Negative:
+  // the whole images, as full mode always does (there the window cost
+  // held-out clips 0.1-0.4 mm, why not investigated; docs/fitting.md,
+  // thirteenth session).
+  double silhouette_model_obe_person_margin_m = 0.1;
   // The term also in the person search's own objective (screen, refine,
   // limb restarts) in a third pass, after the voxels-alone and the rays
   // passes (the lowest tracking objective of the three wins), not only in
@@ -567,9 +577,14 @@ class PoseFitter {
   // sampled pixel grid of every camera (at start-up: allocates). Then per
   // frame set_silhouettes() selects the rays of foreground pixels (no
   // allocation); every cost, fit and report includes the term until
-  // clear_silhouettes(). Returns the number of rays selected.
+  // clear_silhouettes(). Returns the number of rays selected. `person`
+  // (optional, world metres): the model -> silhouette term's maps take
+  // foreground only within its projection (with the maps' plateau around
+  // it): stray foreground elsewhere, which the volume does not keep, costs
+  // nothing and pulls nothing.
   Status set_cameras(std::span<const Camera> cameras);
-  int set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled);
+  int set_silhouettes(std::span<const ConstMaskView> masks, std::uint32_t enabled,
+                      const Eigen::AlignedBox3f* person = nullptr);
   void clear_silhouettes();
   int camera_count() const;
 
@@ -661,6 +676,10 @@ class PostureTracker {
   bool frozen_has_masks_ = false;
   std::span<const ConstMaskView> live_masks_;  // this call's input (valid during track())
   std::uint32_t live_cameras_ = 0;
+  // The voxels' bounds (grown by silhouette_model_obe_person_margin_m),
+  // for the silhouette maps' window (PoseFitter::set_silhouettes); empty:
+  // the whole images.
+  Eigen::AlignedBox3f live_box_, frozen_box_;
   // Prediction by elapsed frames (set_frame_step).
   double pending_step_ = 1.0;
   double previous_step_ = 1.0;
