@@ -101,7 +101,7 @@ void init_two_fitters(const body::BodyShape& shape, const Scene& scene, const fi
 }
 
 // The model-inside-the-silhouettes term's tests: on at 16, in obe mode too
-// (off there by default) at every 4th vertex, 5 cm voxels.
+// (as by default) at every 4th vertex (obe's default: every 16th), 5 cm voxels.
 fit::FitConfig model_term_config() {
   fit::FitConfig cfg;
   cfg.voxel_size_m = 0.05;

@@ -111,6 +111,45 @@ TEST_CASE("a re-initialised pose that costs twice the frames before the loss is 
   CHECK(error_at_end[1] < 30);
 }
 
+TEST_CASE("a re-initialised pose that costs 1.5 x the frames before the loss is searched again (obe)") {
+  // The held-out bend from 2 s, obe 40 mm, background learned from 56
+  // frames, the loss induced at frame 10: the search leaves the left arm
+  // up (hand 0.68 m off) at D 2.64 against the truth's 1.83 and the good
+  // frames' 1.6-1.7 before the loss; the loss test (2 x) passes it, and
+  // with reinit_suspect_cost_ratio 2.0 the tracker kept it for 18 frames.
+  // At 1.3 the next frame searches again and finds the arm (measured
+  // 2026-12-25: 18 -> 1 frames; docs/fitting.md, thirteenth session).
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  // Loaded and rendered as `hullcap eval --frames 50` does (the clip is
+  // centred in the studio over the whole window), then cut to 22 frames.
+  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 2.0, 50);
+  REQUIRE(motion);
+  tools::eval::RenderOptions render;
+  render.learn_frames = 56;
+  auto seq = tools::eval::render_sequence(*rig, *motion, render, nullptr);
+  REQUIRE(seq);
+  seq->truth.resize(22);
+  seq->masks.resize(22);
+  int recovery[2] = {0, 0};
+  for (int low = 0; low < 2; ++low) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.040;
+    run.mode = fit::FitMode::kObe;
+    run.induce_loss_frame = 10;
+    run.fit_config.reinit_suspect_cost_ratio = low ? fit::FitConfig{}.reinit_suspect_cost_ratio : 2.0;
+    auto result = tools::eval::run_fit(*rig, *seq, run);
+    REQUIRE(result);
+    recovery[low] = result->recovery_frames;
+  }
+  INFO("frames to recover (-1: not within the window's 11 frames after the loss): " << recovery[0] << " at 2.0, "
+                                                                                   << recovery[1] << " at the default");
+  CHECK(fit::FitConfig{}.reinit_suspect_cost_ratio < 1.5);
+  CHECK(recovery[0] < 0);
+  CHECK(recovery[1] >= 0);
+  CHECK(recovery[1] <= 2);
+}
+
 TEST_CASE("a loss where one limb went astray is repaired by restarting the tracked pose's limbs") {
   // `hullcap eval --sequence cartwheel --mode full --voxel-mm 35`, frames
   // 0-11: the rise onto the hands. The left leg swings up fast (the

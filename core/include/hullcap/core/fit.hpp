@@ -315,8 +315,12 @@ struct FitConfig {
   // reinit_suspect_frames) search again, keeping the lower D. The loss test
   // passes a body turned round 0.5 m off (the bend at 15 s, frame 25: D per
   // residual 3.5 against 1.6 before the loss); 0: off. docs/fitting.md,
-  // sixth session.
-  double reinit_suspect_cost_ratio = 2.0;
+  // sixth session. 1.3 since the thirteenth session: the bend at 2 s (obe
+  // 40, learning length 56, loss at 10) came back with the left arm up at
+  // 1.55 x and kept it 18 frames (now 1); no other induced loss measured
+  // changed its frames to recover, and the scatters' medians moved by at
+  // most 0.05 mm (docs/fitting.md, thirteenth session).
+  double reinit_suspect_cost_ratio = 1.3;
   int reinit_suspect_frames = 10;
   double coverage_radius_m = 0.03;
   // Mesh stage distance tables.
