@@ -23,6 +23,22 @@ static tools::eval::RenderOptions sixth_session_masks() {
   return o;
 }
 
+// A window of a shared clip rendered as `hullcap eval --motion CLIP
+// --start S --frames N --learn-frames L` renders it (the clip is centred in
+// the studio over all N frames), then cut to its first `keep` frames.
+static tools::eval::RenderedSequence clip_window(const Rig& rig, const std::string& clip, double start_s, int frames,
+                                                 int learn_frames, int keep) {
+  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/" + clip, start_s, frames);
+  REQUIRE(motion);
+  tools::eval::RenderOptions render;
+  render.learn_frames = learn_frames;
+  auto seq = tools::eval::render_sequence(rig, *motion, render, nullptr);
+  REQUIRE(seq);
+  seq->truth.resize(std::size_t(keep));
+  seq->masks.resize(std::size_t(keep));
+  return std::move(*seq);
+}
+
 TEST_CASE("the bow's induced loss is recovered at once: the search's families compared on the tracking objective") {
   // `hullcap eval --sequence bow --voxel-mm 40 --mode obe --induce-loss 10`:
   // the search's own cost (every voxel pulls, no rays on its first pass)
@@ -121,16 +137,7 @@ TEST_CASE("a re-initialised pose that costs 1.5 x the frames before the loss is 
   // 2026-12-25: 18 -> 1 frames; docs/fitting.md, thirteenth session).
   auto rig = hal::load_rig_file(hal::default_rig_path());
   REQUIRE(rig);
-  // Loaded and rendered as `hullcap eval --frames 50` does (the clip is
-  // centred in the studio over the whole window), then cut to 22 frames.
-  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 2.0, 50);
-  REQUIRE(motion);
-  tools::eval::RenderOptions render;
-  render.learn_frames = 56;
-  auto seq = tools::eval::render_sequence(*rig, *motion, render, nullptr);
-  REQUIRE(seq);
-  seq->truth.resize(22);
-  seq->masks.resize(22);
+  const auto seq = clip_window(*rig, "cmu_02_06_bend_scoop_lift_arm.bvh", 2.0, 50, 56, 22);
   int recovery[2] = {0, 0};
   for (int low = 0; low < 2; ++low) {
     tools::eval::RunOptions run;
@@ -138,7 +145,7 @@ TEST_CASE("a re-initialised pose that costs 1.5 x the frames before the loss is 
     run.mode = fit::FitMode::kObe;
     run.induce_loss_frame = 10;
     run.fit_config.reinit_suspect_cost_ratio = low ? fit::FitConfig{}.reinit_suspect_cost_ratio : 2.0;
-    auto result = tools::eval::run_fit(*rig, *seq, run);
+    auto result = tools::eval::run_fit(*rig, seq, run);
     REQUIRE(result);
     recovery[low] = result->recovery_frames;
   }
@@ -198,23 +205,15 @@ TEST_CASE("a squat between two of the four former crouched headings is found on 
   // 2026-12-25).
   auto rig = hal::load_rig_file(hal::default_rig_path());
   REQUIRE(rig);
-  auto motion = sim::load_bvh_motion(std::string(HULLCAP_SHARED_DIR) + "/data/mocap/cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30);
-  REQUIRE(motion);
-  tools::eval::RenderOptions render;
-  render.learn_frames = 66;
-  auto seq = tools::eval::render_sequence(*rig, *motion, render, nullptr);
-  REQUIRE(seq);
-  // The first frame alone is what the search decides (the rendering of all
-  // 30 keeps the masks those of the measured run).
-  seq->truth.resize(1);
-  seq->masks.resize(1);
+  // The first frame alone is what the search decides.
+  const auto seq = clip_window(*rig, "cmu_02_06_bend_scoop_lift_arm.bvh", 15.0, 30, 66, 1);
   double first_error[2] = {0, 0};
   for (int eight = 0; eight < 2; ++eight) {
     tools::eval::RunOptions run;
     run.voxel_m = 0.035;
     run.mode = fit::FitMode::kFull;
     if (!eight) run.fit_config.init_crouch_headings = 4;
-    auto result = tools::eval::run_fit(*rig, *seq, run);
+    auto result = tools::eval::run_fit(*rig, seq, run);
     REQUIRE(result);
     first_error[eight] = result->frames.front().error_mm;
   }
