@@ -1585,6 +1585,7 @@ int PoseFitter::set_silhouettes(std::span<const ConstMaskView> masks, std::uint3
         for (int corner = 0; corner < 8 && all_in_front; ++corner) {
           ImagePoint q;
           all_in_front = project_point(r, c, person->corner(Eigen::AlignedBox3f::CornerType(corner)).cast<double>(), q);
+          if (!all_in_front) break;  // a corner behind the camera: the whole image
           const double u = (q.px - step / 2) / step, v = (q.py - step / 2) / step;
           u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u), v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
         }
