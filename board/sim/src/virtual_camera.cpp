@@ -271,11 +271,7 @@ class VirtualCamera final : public hal::CameraSource {
   }
 
   int dequeue(hal::CameraFrame& out, int timeout_ms) override {
-    if (state_ == hal::CameraState::kStreaming && feed_->unplugged(camera_)) {
-      state_ = hal::CameraState::kLost;
-      ++counters_.lost_events;
-      last_error_ = "device lost: unplugged (simulated)";
-    }
+    if (state_ == hal::CameraState::kStreaming && feed_->unplugged(camera_)) lose("device lost: unplugged (simulated)");
     if (state_ == hal::CameraState::kLost || state_ == hal::CameraState::kReconnecting) return -ENODEV;
     if (state_ != hal::CameraState::kStreaming) return -EINVAL;
     const std::int64_t period = feed_->period_ns();
@@ -314,10 +310,8 @@ class VirtualCamera final : public hal::CameraSource {
   // lost now.
   void requeue(const hal::CameraFrame&) override {
     if (state_ == hal::CameraState::kStreaming && feed_->unplugged(camera_)) {
-      state_ = hal::CameraState::kLost;
-      ++counters_.lost_events;
       ++counters_.requeue_failures;
-      last_error_ = "device lost: unplugged (simulated, at requeue)";
+      lose("device lost: unplugged (simulated, at requeue)");
     }
   }
 
@@ -340,6 +334,11 @@ class VirtualCamera final : public hal::CameraSource {
   }
 
  private:
+  void lose(const char* reason) {
+    state_ = hal::CameraState::kLost;
+    ++counters_.lost_events;
+    last_error_ = reason;
+  }
   std::int64_t current_frame(std::int64_t now) const {
     std::int64_t d = now - feed_->start_ns();
     return d < 0 ? 0 : d / feed_->period_ns();
