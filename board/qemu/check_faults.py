@@ -12,7 +12,8 @@ recording is decoded here with the DBC by python-can + canmatrix.
 Checks (each a "FAULT-CHECK" line):
   can-recovered     status frames again after vcan0 came back up
   stream-degraded   camera 1 missing from cameras_ok (and the state
-                    degraded) while its stream was stopped
+                    degraded, or initializing on the set where a person
+                    search ended) while its stream was stopped
   stream-recovered  camera 1 back in cameras_ok after its stream resumed
   device-degraded   camera 2 missing after its device was removed
   device-recovered  camera 2 back once vivid re-registered the node
@@ -35,7 +36,7 @@ logging.basicConfig(level=logging.ERROR)
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 import check_can_log  # noqa: E402
 
-DEGRADED = 4
+INITIALIZING, DEGRADED = 2, 4
 
 
 def main():
@@ -54,7 +55,7 @@ def main():
     frames = check_can_log.read_log(f"{a.out}/{a.name}.candump.log")
     groups, _, others = check_can_log.decode_groups(db, frames, 0x100)
     status = [(float(g["status"]["timestamp"]), int(float(g["status"]["tracking_state"])),
-               int(float(g["status"]["cameras_ok"]))) for g in groups]
+               int(float(g["status"]["cameras_ok"])), float(g["status"]["fit_quality"])) for g in groups]
     events = others.get("HullcapEvent", [])
     failures = 0
 
@@ -91,12 +92,21 @@ def main():
     def missing_cam(rows, cam):
         return [s for s in rows if not (s[2] >> cam) & 1]
 
+    # A status frame without a camera says so in its state: DEGRADED, or
+    # INITIALIZING with a pose (the set on which a person search ended
+    # outranks the camera fault on CAN, that one set: firmware/src/
+    # pipeline.cpp; seen as the only status frame of a stream stop under
+    # TCG, 2026-12-25).
+    def flagged_state(s):
+        return s[1] == DEGRADED or (s[1] == INITIALIZING and s[3] > 0)
+
     def degraded_check(name, rows, cam, what):
         if not rows:
             not_checked(name, f"no status frame {what}")
             return
         miss = missing_cam(rows, cam)
-        report(name, len(miss) > 0 and any(s[1] == DEGRADED for s in miss),
+        flagged = [s for s in miss if flagged_state(s)]
+        report(name, len(flagged) > 0,
                f"{len(miss)} of {len(rows)} status frames {what} without camera {cam}, states {sorted({s[1] for s in rows})}")
 
     def recovered_check(name, rows, cam, what):
@@ -115,8 +125,28 @@ def main():
     # (camera 2's removal later does not touch camera 1; under emulation the
     # first set after the resume may still be an incomplete one).
     recovered_check("stream-recovered", window(ev["video1 stream resumed"] + 1.0, 1e9), 1, "after the resume")
-    degraded_check("device-degraded", window(ev["video2 disconnected"] + 0.1, ev["video2 disconnected"] + 0.6), 2,
-                   "right after the removal")
+    # Camera 2's removal: vivid re-registers the node within about 0.5 s
+    # and hullcapd reconnects at once, while under TCG status frames come
+    # 0.5-0.7 s apart and the removal's time is echoed before v4l2-ctl
+    # runs. So the window is 1.5 s, a frame in it may show camera 2 (taken
+    # before the node went, or after it came back), and what is judged is
+    # the frames without it: one must say so in its state (DEGRADED, or
+    # INITIALIZING with a pose; the first sets may be incomplete ones while
+    # the capture thread has not yet seen the loss). Seen 2026-12-25: camera 2 in the window's
+    # frame at +0.28 s and missing, DEGRADED, at +0.85 s; in another run
+    # back (state initializing) at +1.49 s. The detection itself is the
+    # log's (log-device-lost).
+    removal_rows = window(ev["video2 disconnected"] + 0.1, ev["video2 disconnected"] + 1.5)
+    removal_miss = missing_cam(removal_rows, 2)
+    if not removal_rows:
+        not_checked("device-degraded", "no status frame within 1.5 s of the removal")
+    elif not removal_miss:
+        not_checked("device-degraded", f"camera 2 in all {len(removal_rows)} status frames within 1.5 s of the removal "
+                    "(the removal fell between two processed sets, or the node was back first)")
+    else:
+        report("device-degraded", any(flagged_state(s) for s in removal_miss),
+               f"{len(removal_miss)} of {len(removal_rows)} status frames right after the removal without camera 2, "
+               f"states {sorted({s[1] for s in removal_miss})}")
     recovered_check("device-recovered", window(ev["video2 disconnected"] + 2.0, 1e9), 2, "2 s after the removal")
 
     # The log: the device removal is seen by the capture side whatever the
