@@ -1112,6 +1112,16 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
     search_.active = false;
     catching_up_ = frozen_ = false;
     if (auto st = fitter_.initialize(voxels, candidate, report); !st) return st;
+    // As after the one-frame search (track_frame): a limb far from the
+    // search's starts can stay behind while the rest fits (the cartwheel in
+    // full mode, frame 17 after a loss induced at 10: the left hand 467 mm
+    // off at 16 x the truth's D, flagged lost again on the next frame).
+    if (fitter_.config().init_limb_restarts) {
+      int it = report.iterations;
+      if (auto st = restart_limbs(voxels, candidate, candidate, report, it); !st) return st;
+      report.iterations = it;
+      report.initialized = true;
+    }
     report.iterations += spent;
     have_out = done = true;
     return {};

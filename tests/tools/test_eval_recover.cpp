@@ -221,3 +221,40 @@ TEST_CASE("a squat between two of the four former crouched headings is found on 
   CHECK(first_error[0] > 50.0);
   CHECK(first_error[1] < 20.0);
 }
+
+TEST_CASE("the budgeted search's fall-back restarts the limbs of the one-frame search's result (the box's path)") {
+  // `hullcap eval --sequence cartwheel --voxel-mm 35 --mode full
+  // --induce-loss 10` with fit.init_iterations_per_frame = 90 (the box's
+  // budgeted search): the search frozen on frame 10 is carried to frame 17,
+  // its catch-up fails (the body turned too far meanwhile) and the tracker
+  // falls back to the one-frame search there. That search left the left arm
+  // behind (hand 467 mm off, D 16 x the truth's); flagged lost again on the
+  // next frame, a new budgeted search took to frame 26. The one-frame
+  // path's limb restarts (FitConfig::init_limb_restarts), now also after the
+  // fall-back, find the arm on frame 17 (measured 2026-12-25: 16 -> 7 frames).
+  auto rig = hal::load_rig_file(hal::default_rig_path());
+  REQUIRE(rig);
+  auto motion = sim::load_benchmark_sequence("cartwheel", HULLCAP_SHARED_DIR);
+  REQUIRE(motion);
+  auto rendered = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
+  REQUIRE(rendered);
+  rendered->truth.resize(20);  // the loss at 10 and 9 frames after it
+  rendered->masks.resize(20);
+  int recovery[2] = {0, 0};
+  for (int restarts = 0; restarts < 2; ++restarts) {
+    tools::eval::RunOptions run;
+    run.voxel_m = 0.035;
+    run.mode = fit::FitMode::kFull;
+    run.induce_loss_frame = 10;
+    run.fit_config.init_iterations_per_frame = 90;
+    run.fit_config.init_limb_restarts = restarts != 0;
+    auto result = tools::eval::run_fit(*rig, *rendered, run);
+    REQUIRE(result);
+    recovery[restarts] = result->recovery_frames;
+  }
+  INFO("frames to recover (-1: not within the window's 10 frames from the loss): " << recovery[0]
+       << " without the limb restarts after the fall-back, " << recovery[1] << " with");
+  CHECK(recovery[0] < 0);
+  CHECK(recovery[1] >= 0);
+  CHECK(recovery[1] <= 8);
+}

@@ -292,7 +292,9 @@ struct FitConfig {
   // after a loss").
   bool loss_limb_restarts = true;
   // The same limb restarts on the first frame's one-frame search result
-  // (init_iterations_per_frame = 0), the lower D kept: the search starts
+  // (init_iterations_per_frame = 0), and on the budgeted search's fall-back
+  // to the one-frame search (a catch-up that failed: the cartwheel's loss
+  // at 10 in full mode, 16 -> 7 frames), the lower D kept: the search starts
   // from standing poses, and a limb far from them (a forearm across the
   // belly) can stay behind while the rest fits: the bend at 15 s, median
   // over six learning lengths 11.9 -> 6.8 mm (docs/fitting.md, eleventh
