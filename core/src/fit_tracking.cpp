@@ -1005,6 +1005,19 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
   return {};
 }
 
+Status PostureTracker::search_one_frame(std::span<const Eigen::Vector3f> voxels, Pose& out, FitReport& report) {
+  if (auto st = fitter_.initialize(voxels, out, report); !st) return st;
+  // A limb far from the search's starts can stay behind while the rest
+  // fits (a forearm across the belly: the bend at 15 s).
+  if (fitter_.config().init_limb_restarts) {
+    int it = report.iterations;
+    if (auto st = restart_limbs(voxels, out, out, report, it); !st) return st;
+    report.iterations = it;
+    report.initialized = true;
+  }
+  return {};
+}
+
 Status PostureTracker::init(const body::BodyShape& shape, const FitConfig& config) {
   reset();
   frozen_masks_.clear();
@@ -1111,17 +1124,10 @@ Status PostureTracker::search_frame(std::span<const Eigen::Vector3f> voxels, int
     const int spent = report.iterations;
     search_.active = false;
     catching_up_ = frozen_ = false;
-    if (auto st = fitter_.initialize(voxels, candidate, report); !st) return st;
-    // As after the one-frame search (track_frame): a limb far from the
-    // search's starts can stay behind while the rest fits (the cartwheel in
-    // full mode, frame 17 after a loss induced at 10: the left hand 467 mm
-    // off at 16 x the truth's D, flagged lost again on the next frame).
-    if (fitter_.config().init_limb_restarts) {
-      int it = report.iterations;
-      if (auto st = restart_limbs(voxels, candidate, candidate, report, it); !st) return st;
-      report.iterations = it;
-      report.initialized = true;
-    }
+    // With the limb restarts, as on a first frame: the cartwheel in full
+    // mode, frame 17 after a loss induced at 10, left the left hand 467 mm
+    // off at 16 x the truth's D without them, lost again on the next frame.
+    if (auto st = search_one_frame(voxels, candidate, report); !st) return st;
     report.iterations += spent;
     have_out = done = true;
     return {};
@@ -1234,13 +1240,7 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
     if (auto st = search_frame(voxels, budget, out, report); !st) return st;
     if (report.searching) return {};
   } else if (!have_previous_) {
-    if (auto st = fitter_.initialize(voxels, out, report); !st) return st;
-    if (cfg.init_limb_restarts) {
-      int it = report.iterations;
-      if (auto st = restart_limbs(voxels, out, out, report, it); !st) return st;
-      report.iterations = it;
-      report.initialized = true;
-    }
+    if (auto st = search_one_frame(voxels, out, report); !st) return st;
   } else {
     Pose start = previous_;
     if (cfg.predict_constant_velocity && have_velocity_) {

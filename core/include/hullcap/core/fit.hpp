@@ -638,6 +638,10 @@ class PostureTracker {
   // out / report when its D is lower. `iterations` gets the restarts' own.
   Status restart_limbs(std::span<const Eigen::Vector3f> voxels, const body::Pose& from, body::Pose& out,
                        FitReport& report, int& iterations);
+  // The one-frame person search, then (FitConfig::init_limb_restarts) its
+  // result's limbs restarted: the first frame without a budget, and a
+  // budgeted search's fall-back.
+  Status search_one_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   Status track_frame(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
   PoseFitter fitter_;
   body::Pose previous_ = body::Pose::Zero();
