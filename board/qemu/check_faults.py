@@ -39,6 +39,25 @@ import check_can_log  # noqa: E402
 INITIALIZING, DEGRADED = 2, 4
 
 
+def camera2_back_s(path):
+    """Seconds from hullcapd's start to its first 'streaming again' on
+    /dev/video2 after a 'lost' (None when the log has no such pair)."""
+    lost = False
+    try:
+        lines = open(path, errors="replace").read().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        m = re.match(r"^\[\s*([0-9.]+)\] Camera \w: v4l2:/dev/video2: (lost|streaming again)", line)
+        if not m:
+            continue
+        if m.group(2) == "lost":
+            lost = True
+        elif lost:
+            return float(m.group(1))
+    return None
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True, help="the VM's share/out folder")
@@ -46,11 +65,15 @@ def main():
     ap.add_argument("--name", default="faults")
     a = ap.parse_args()
     ev = {}
+    hullcapd_start = None  # on the guest's clock, as the fault times
     with open(f"{a.out}/{a.name}.events") as f:
         for line in f:
             m = re.match(r"fault: (.*) at ([0-9.]+)", line.strip())
             if m:
                 ev[m.group(1)] = float(m.group(2))
+            m = re.match(r"box: hullcapd start at ([0-9.]+)", line.strip())
+            if m:
+                hullcapd_start = float(m.group(1))
     db = check_can_log.load_dbc(a.dbc)
     frames = check_can_log.read_log(f"{a.out}/{a.name}.candump.log")
     groups, _, others = check_can_log.decode_groups(db, frames, 0x100)
@@ -136,17 +159,33 @@ def main():
     # frame at +0.28 s and missing, DEGRADED, at +0.85 s; in another run
     # back (state initializing) at +1.49 s. The detection itself is the
     # log's (log-device-lost).
-    removal_rows = window(ev["video2 disconnected"] + 0.1, ev["video2 disconnected"] + 1.5)
+    # A set after hullcapd logged camera 2 streaming again may lack it too
+    # and say tracking: an incomplete set, the reconnected camera's first
+    # frame not in time (seen 2026-12-25: back at +0.61 s, a set at +0.87 s
+    # without cameras 2 and 4, tracking). Such sets are not held against
+    # it; hullcapd's log times count from its start, echoed just before it
+    # runs, so `back` is if anything early.
+    removal = ev["video2 disconnected"]
+    removal_rows = window(removal + 0.1, removal + 1.5)
     removal_miss = missing_cam(removal_rows, 2)
+    back_s = camera2_back_s(f"{a.out}/{a.name}.hullcapd.log")
+    back = hullcapd_start + back_s if hullcapd_start is not None and back_s is not None else 1e9
+    before_back = [s for s in removal_miss if s[0] < back]
+    states = sorted({s[1] for s in removal_miss})
     if not removal_rows:
         not_checked("device-degraded", "no status frame within 1.5 s of the removal")
     elif not removal_miss:
         not_checked("device-degraded", f"camera 2 in all {len(removal_rows)} status frames within 1.5 s of the removal "
                     "(the removal fell between two processed sets, or the node was back first)")
+    elif any(flagged_state(s) for s in removal_miss):
+        report("device-degraded", True, f"{len(removal_miss)} of {len(removal_rows)} status frames right after the "
+               f"removal without camera 2, states {states}")
+    elif before_back:
+        report("device-degraded", False, f"{len(before_back)} status frames without camera 2 before hullcapd logged it "
+               f"back ({back - removal:+.2f} s), none flagged, states {states}")
     else:
-        report("device-degraded", any(flagged_state(s) for s in removal_miss),
-               f"{len(removal_miss)} of {len(removal_rows)} status frames right after the removal without camera 2, "
-               f"states {sorted({s[1] for s in removal_miss})}")
+        not_checked("device-degraded", f"the {len(removal_miss)} status frames without camera 2 came after hullcapd "
+                    f"logged it back ({back - removal:+.2f} s): incomplete sets, states {states}")
     recovered_check("device-recovered", window(ev["video2 disconnected"] + 2.0, 1e9), 2, "2 s after the removal")
 
     # The log: the device removal is seen by the capture side whatever the

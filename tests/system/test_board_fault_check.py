@@ -5,7 +5,8 @@ a hullcapd log. The states a camera fault may show on CAN while a camera is
 missing (DEGRADED, or INITIALIZING on the set where a person search ended
 with a pose) must pass; TRACKING or a search without a pose must fail; a
 removal whose window shows camera 2 in every frame (the node back before
-the next processed set) is NOT-CHECKED. Runs in well under a second; no VM
+the next processed set), or lacks it only after hullcapd logged it back
+(incomplete sets), is NOT-CHECKED. Runs in well under a second; no VM
 needed."""
 import os
 import subprocess
@@ -55,6 +56,7 @@ def replace(rows, lo, hi, new):
 def run(rows):
     with tempfile.TemporaryDirectory() as d:
         with open(f"{d}/box.events", "w") as f:
+            f.write("box: hullcapd start at 10.00\n")  # the log's times below count from here
             for k, v in EVENTS.items():
                 f.write(f"fault: {k} at {v:.2f}\n")
         with open(f"{d}/box.candump.log", "w") as f:
@@ -63,8 +65,8 @@ def run(rows):
         with open(f"{d}/box.hullcapd.log", "w") as f:
             f.write("[  10.000000] Camera W: v4l2:/dev/video1: streaming but no frames for 1002 ms (stalled); carving with the others\n"
                     "[  15.000000] Camera I: v4l2:/dev/video1: frames again after a stall\n"
-                    "[  20.000000] Camera W: v4l2:/dev/video2: lost (device lost: No such device); carving with the others\n"
-                    "[  20.500000] Camera I: v4l2:/dev/video2: streaming again\n")
+                    "[  20.050000] Camera W: v4l2:/dev/video2: lost (device lost: No such device); carving with the others\n"
+                    "[  21.300000] Camera I: v4l2:/dev/video2: streaming again\n")
         out = subprocess.run([sys.executable, checker, "--out", d, "--dbc", DBC, "--name", "box"],
                              capture_output=True, text=True)
         verdicts = {}
@@ -103,6 +105,8 @@ def main():
     expect("camera 2 missing, state tracking", "device-degraded", "FAIL",
            replace(rows, 30.1, 31.5, [(30.9, TRACKING, 100.0, ALL & ~0b100)]))
     expect("no frame after the removal", "device-degraded", "NOT-CHECKED", replace(rows, 30.1, 31.5, []))
+    expect("camera 2 missing, state tracking, after hullcapd logged it back (an incomplete set)", "device-degraded",
+           "NOT-CHECKED", replace(rows, 30.1, 31.5, [(31.4, TRACKING, 100.0, ALL & ~0b100 & ~0b10000)]))
     return 1 if failures else 0
 
 
