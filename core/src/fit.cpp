@@ -669,8 +669,10 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
       cost += r * r;
     }
   }
+  ws.last_ray_cost = 0;
   if (silhouette_on(ws)) {
     SilhouetteRays& sil = ws.sil;
+    const double before_rays = cost;
     if (ws.partial) {
       cost += stage_ray_cost(ws, stage, ws.moving_list.data(), ws.moving_count, sil.fixed_score.data(),
                              sil.fixed_segment.data(), sil.score.data(), sil.assignment.data());
@@ -678,6 +680,7 @@ double evaluate_cost(FitWorkspace& ws, Stage stage, std::span<const Eigen::Vecto
       cost += stage_ray_cost(ws, stage, ws.all_segments.data(), kSegments, nullptr, nullptr, sil.score.data(),
                              sil.assignment.data());
     }
+    ws.last_ray_cost = cost - before_rays;
   }
   return cost;
 }
@@ -1268,6 +1271,7 @@ void PoseFitter::evaluate_built(Stage stage, std::span<const Eigen::Vector3f> vo
   }
   report.silhouette_rays = 0;
   report.silhouette_missed = 0;
+  report.silhouette_cost = ws.last_ray_cost;
   if (silhouette_on(ws)) {
     int missed = 0;
     for (int i = 0; i < ws.sil.active_count; ++i) missed += ws.sil.score[i] > ws.config.coverage_radius_m ? 1 : 0;

@@ -101,7 +101,11 @@ constexpr LimbStart kLimbStarts[] = {
     {2, {0.0, 0.1, 0, 0.0, 0}, true}, {2, {1.6, 0.1, 0, 0.0, 0}, true}, {2, {0.0, 0.1, 0, 1.8, 0}, true},
     {2, {1.6, 0.1, 0, 1.9, 0}, true}, {2, {0.3, 0.8, 0, 0.3, 0}, true}, {2, {-0.4, 0.1, 0, 0.3, 0}, true},
     {3, {0.0, 0.1, 0, 0.0, 0}, true}, {3, {1.6, 0.1, 0, 0.0, 0}, true}, {3, {0.0, 0.1, 0, 1.8, 0}, true},
-    {3, {1.6, 0.1, 0, 1.9, 0}, true}, {3, {0.3, 0.8, 0, 0.3, 0}, true}, {3, {-0.4, 0.1, 0, 0.3, 0}, true}};
+    {3, {1.6, 0.1, 0, 1.9, 0}, true}, {3, {0.3, 0.8, 0, 0.3, 0}, true}, {3, {-0.4, 0.1, 0, 0.3, 0}, true},
+    // Wide: each leg folded to the chest and across the body, at the hip's
+    // bounds (flexion, adduction and inward rotation near their limits: the
+    // cartwheel's tuck, where the source leg goes past the model's range).
+    {2, {2.6, -0.7, -1.0, 2.6, 0.3}, true}, {3, {2.6, -0.7, -1.0, 2.6, 0.3}, true}};
 constexpr int kLimbRestarts = static_cast<int>(sizeof kLimbStarts / sizeof kLimbStarts[0]);
 constexpr int kLimbRestartJobs = InitSearchState::kLimbCandidates * kLimbRestarts;
 constexpr int kAxisCandidate = 2;  // limb_slot[2], [3]: the two best whole-body hypotheses (wide restarts only)
@@ -963,7 +967,7 @@ void PostureTracker::reseed_legs(std::span<const Eigen::Vector3f> voxels, Pose& 
 }
 
 Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, const Pose& from, Pose& out,
-                                     FitReport& report, int& iterations) {
+                                     FitReport& report, int& iterations, double margin) {
   // Each limb start of the search on the tracked pose: a short fit of that
   // limb alone, screened on its D; the kScreened lowest get the whole warm
   // fit (both stages in full mode), the lowest of those is the result.
@@ -996,7 +1000,7 @@ Status PostureTracker::restart_limbs(std::span<const Eigen::Vector3f> voxels, co
     FitReport r;
     if (auto st = fitter_.fit(voxels, kept[std::size_t(i)], q, r); !st) return st;
     it += r.iterations;
-    if (r.cost < report.cost) {
+    if (r.cost < report.cost * (1.0 - margin)) {
       out = q;
       report = r;
     }
@@ -1292,6 +1296,33 @@ Status PostureTracker::track_frame(std::span<const Eigen::Vector3f> voxels, Pose
       } else {
         report.iterations = again_report.iterations;
       }
+    }
+    // A fit that ended far above the last frame's D is often still on its
+    // way (a fast limb): continue it while it keeps going down.
+    if (cfg.jump_continue_ratio > 0 && !report.lost && previous_cost_per_residual_ > 0) {
+      for (int again_i = 0; again_i < cfg.jump_continue_fits &&
+                            cost_per_residual(report) > cfg.jump_continue_ratio * previous_cost_per_residual_;
+           ++again_i) {
+        Pose again;
+        FitReport again_report;
+        if (auto st = fitter_.fit(voxels, out, again, again_report); !st) return st;
+        again_report.iterations += report.iterations;
+        if (again_report.cost < report.cost) {
+          out = again;
+          report = again_report;
+        } else {
+          report.iterations = again_report.iterations;
+          break;
+        }
+      }
+    }
+    // Rays that miss the model where the voxels are content: a limb fitted
+    // into the hull while its image is elsewhere. Restart the limbs.
+    if (cfg.ray_share_restart > 0 && !report.lost && report.silhouette_cost > cfg.ray_share_restart * report.cost) {
+      int it = report.iterations;
+      const Pose tracked = out;
+      if (auto st = restart_limbs(voxels, tracked, out, report, it, cfg.ray_share_restart_margin); !st) return st;
+      report.iterations = it;
     }
     if (!report.lost && cfg.loss_cost_ratio > 0) {
       const double reference = reference_cost_per_residual();

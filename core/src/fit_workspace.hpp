@@ -242,6 +242,7 @@ struct FitWorkspace {
   // ... and the model-inside-the-silhouettes term over the frozen
   // segments' vertices (they do not move: their sum is a constant).
   double fixed_model_silhouette_cost = 0;
+  double last_ray_cost = 0;  // the silhouette rays' part of the last evaluate_cost()
   std::vector<double> fixed_distance;        // per voxel (mesh stage)
   std::vector<float> fixed_distance_f;       // per voxel (OBE stage, the kernel's start)
   std::vector<std::uint8_t> fixed_segment;   // per voxel

@@ -153,6 +153,7 @@ TEST_CASE("the prediction is by elapsed frames when frames were skipped (Posture
     fit::FitConfig cfg;
     cfg.obe_iterations = 1;
     cfg.loss_retry_fits = 0;
+    cfg.jump_continue_ratio = 0;  // more fits on a frame would hide its start
     cfg.arm_reseed_iterations = 0;
     fit::PostureTracker tracker;
     REQUIRE(tracker.init(shape, cfg));

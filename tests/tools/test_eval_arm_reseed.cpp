@@ -60,6 +60,11 @@ std::array<double, 2> worst_errors(const std::string& sequence, int frames, int 
     // (on in full mode): it keeps both arms out of these failures (linear
     // walk 17.7 mm, circular walk 11.1 mm with the change off).
     run.fit_config.silhouette_model_weight = 0;
+    // And without the fifteenth session's continuation after a jump in D
+    // and limb restarts on the rays' share of D: they catch the stuck arm
+    // of the first case too (9.0 mm with the change off, 2026-12-25).
+    run.fit_config.jump_continue_ratio = 0;
+    run.fit_config.ray_share_restart = 0;
     if (!with) change_off(run.fit_config);
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);

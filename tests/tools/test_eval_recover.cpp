@@ -145,6 +145,12 @@ TEST_CASE("a re-initialised pose that costs 1.5 x the frames before the loss is 
     run.mode = fit::FitMode::kObe;
     run.induce_loss_frame = 10;
     run.fit_config.reinit_suspect_cost_ratio = low ? fit::FitConfig{}.reinit_suspect_cost_ratio : 2.0;
+    // Without the fifteenth session's limb restarts on the rays' share of
+    // D and continuation after a jump in D: they find the arm on the next
+    // frame at 2.0 too (1 frame, 2026-12-25), so the case this test is
+    // about no longer arises with them.
+    run.fit_config.ray_share_restart = 0;
+    run.fit_config.jump_continue_ratio = 0;
     auto result = tools::eval::run_fit(*rig, seq, run);
     REQUIRE(result);
     recovery[low] = result->recovery_frames;
@@ -185,6 +191,11 @@ TEST_CASE("a loss where one limb went astray is repaired by restarting the track
     // 28.4 mm without the restarts on a loss and 25.3 mm with them.
     run.fit_config.silhouette_model_weight = 0;
     run.fit_config.init_limb_restarts = false;
+    // ... and without the fifteenth session's continuation after a jump in
+    // D and limb restarts on the rays' share of D: with them frames 2-11
+    // are at 25.5 mm with or without the restarts on a loss (2026-12-25).
+    run.fit_config.jump_continue_ratio = 0;
+    run.fit_config.ray_share_restart = 0;
     auto result = tools::eval::run_fit(*rig, *seq, run);
     REQUIRE(result);
     for (std::size_t k = 2; k < 12; ++k) mean_error[restarts] += result->frames[k].error_mm / 10.0;

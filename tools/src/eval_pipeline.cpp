@@ -359,6 +359,10 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
           for (double& w : fc.segment_weights) w = 1.0 + (w - 1.0) * v;
         else if (key == "arm_reseed_iterations") fc.arm_reseed_iterations = static_cast<int>(v);
         else if (key == "loss_retry_fits") fc.loss_retry_fits = static_cast<int>(v);
+        else if (key == "jump_continue_ratio") fc.jump_continue_ratio = v;
+        else if (key == "jump_continue_fits") fc.jump_continue_fits = static_cast<int>(v);
+        else if (key == "ray_share_restart") fc.ray_share_restart = v;
+        else if (key == "ray_share_restart_margin") fc.ray_share_restart_margin = v;
         else if (key == "loss_limb_restarts") fc.loss_limb_restarts = v != 0;
         else if (key == "init_limb_restarts") fc.init_limb_restarts = v != 0;
         else if (key == "silhouette_model_full_mode_only") fc.silhouette_model_full_mode_only = v != 0;
@@ -571,6 +575,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       fr.silhouette_missed = report.silhouette_missed;
       fr.silhouette_rays = report.silhouette_rays;
       fr.truth_silhouette_missed = truth_report.silhouette_missed;
+      fr.ray_cost = report.silhouette_cost;
+      fr.truth_ray_cost = truth_report.silhouette_cost;
       if (const char* from_truth = std::getenv("HULLCAP_EVAL_FROM_TRUTH")) {
         // Developer aid (stderr): where the objective's minimum near the
         // truth is. N fits of the frame's budget chained from the true pose
@@ -709,7 +715,7 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
 std::string result_csv(const RunResult& r) {
   std::string s = "frame,error_mm,angle_deg,voxels,iterations,carve_ms,fit_ms,lost,initialized,rms_mm,coverage,truth_rms_mm,truth_coverage,fit_cost,truth_cost,silhouette_missed,truth_silhouette_missed";
   for (int j = 0; j < body::kSegments; ++j) s += ",err_" + std::string(body::kSegmentNames[j]) + "_mm";
-  s += "\n";
+  s += ",ray_cost,truth_ray_cost\n";
   char line[256];
   for (std::size_t i = 0; i < r.frames.size(); ++i) {
     const FrameResult& f = r.frames[i];
@@ -723,7 +729,8 @@ std::string result_csv(const RunResult& r) {
       std::snprintf(line, sizeof line, ",%.1f", f.segment_error_mm[j]);
       s += line;
     }
-    s += '\n';
+    std::snprintf(line, sizeof line, ",%.5f,%.5f\n", f.ray_cost, f.truth_ray_cost);
+    s += line;
   }
   return s;
 }

@@ -128,6 +128,7 @@ struct FrameResult {
   double truth_cost = 0, fit_cost = 0;
   double silhouette_missed = 0, truth_silhouette_missed = 0;  // share of silhouette rays missing the model
   int silhouette_rays = 0;
+  double ray_cost = 0, truth_ray_cost = 0;  // the silhouette rays' part of fit_cost / truth_cost
   // Mean vertex error of each segment (pelvis .. foot_r), mm: which part is off.
   std::array<double, body::kSegments> segment_error_mm{};
 };

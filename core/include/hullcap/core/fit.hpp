@@ -284,6 +284,28 @@ struct FitConfig {
   // ray threshold").
   double loss_max_silhouette_missed = 0.015;
   int loss_retry_fits = 2;                // continuation fits tried before a re-initialisation
+  // A warm fit (after the continuations above) whose D per residual rose by
+  // more than this factor over the last frame's is continued from where it
+  // stopped, up to jump_continue_fits more fits while it stays above, the
+  // lower D kept (0: off). A limb that moved fast (the cartwheel's legs,
+  // 40-60 deg per frame) is often still converging when the frame's budget
+  // ends: its frame 2 went 25 -> 6 mm, the full 35 scatter's worst
+  // cartwheel run 14.4 -> 9.1 mm; every other clip within 0.05 mm, the
+  // warm fit's iterations per frame 21.3 -> 21.4 on the paper sequences
+  // (docs/fitting.md, fifteenth session).
+  double jump_continue_ratio = 1.3;
+  int jump_continue_fits = 4;
+  // A tracked fit whose silhouette rays make more than this share of D
+  // gets the limb restarts of a loss (each limb of the tracked pose
+  // restarted from the search's limb starts), and the restart is kept when
+  // it lowers D by more than ray_share_restart_margin (0: off). Right fits
+  // keep the rays' share at 0.04-0.07 (medians), at most 0.25, on every
+  // shared clip; a limb fitted inside the hull while its image is
+  // elsewhere (the cartwheel's folded leg) raises it to 0.3-0.6. Without
+  // the margin a restart 3 % lower put cmu_88_09 at learning length 66
+  // 7.7 -> 10.2 mm (docs/fitting.md, fifteenth session).
+  double ray_share_restart = 0.2;
+  double ray_share_restart_margin = 0.1;
   // On a loss, in the one-frame search (init_iterations_per_frame = 0): the
   // tracked pose with each limb restarted in turn (the search's limb starts)
   // competes with the search's result and the warm fit, the lowest D wins.
@@ -450,6 +472,7 @@ struct FitReport {
   std::array<int, body::kSegments> voxels_per_segment{};
   int silhouette_rays = 0;     // silhouette rays used (0: no masks)
   double silhouette_missed = 0;  // share of them missing the model by > coverage_radius_m
+  double silhouette_cost = 0;    // the rays' part of cost
 };
 
 struct FitWorkspace;  // sized at init; definition in core/src/fit_workspace.hpp
@@ -637,7 +660,7 @@ class PostureTracker {
   // Each limb of `from` restarted in turn; the lowest result replaces
   // out / report when its D is lower. `iterations` gets the restarts' own.
   Status restart_limbs(std::span<const Eigen::Vector3f> voxels, const body::Pose& from, body::Pose& out,
-                       FitReport& report, int& iterations);
+                       FitReport& report, int& iterations, double margin = 0.0);
   // The one-frame person search, then (FitConfig::init_limb_restarts) its
   // result's limbs restarted: the first frame without a budget, and a
   // budgeted search's fall-back.
