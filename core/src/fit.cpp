@@ -1109,6 +1109,10 @@ Status PoseFitter::init(const body::BodyShape& shape, const FitConfig& config) {
   if (config.silhouette_model_obe_vertex_stride < 1)
     return make_error("fit", "silhouette_model_obe_vertex_stride", "must be at least 1");
   if (!(config.inside_weight >= 0)) return make_error("fit", "inside_weight", "must not be negative");
+  if (!(config.jump_continue_ratio >= 0) || config.jump_continue_fits < 0)
+    return make_error("fit", "jump_continue_ratio", "the ratio and the number of fits must not be negative");
+  if (!(config.ray_share_restart >= 0) || !(config.ray_share_restart_margin >= 0 && config.ray_share_restart_margin < 1))
+    return make_error("fit", "ray_share_restart", "the share must not be negative, the margin within 0 .. 1");
   for (int s = 0; s < kSegments; ++s)
     if (!(config.silhouette_segment_scale[s] >= 0.5 && config.silhouette_segment_scale[s] <= 2))
       return make_error("fit", "silhouette_segment_scale", "every factor must be within 0.5 .. 2");

@@ -279,6 +279,16 @@ TEST_CASE("bad configurations are refused with a reason") {
   st = fitter.init(body::default_body_shape(), cfg);
   REQUIRE_FALSE(st);
   CHECK(st.error().text().find("silhouette_model_vertex_stride") != std::string::npos);
+  for (int bad_field = 0; bad_field < 4; ++bad_field) {
+    cfg = fit::FitConfig{};
+    if (bad_field == 0) cfg.jump_continue_ratio = -1;
+    if (bad_field == 1) cfg.jump_continue_fits = -1;
+    if (bad_field == 2) cfg.ray_share_restart = -0.1;
+    if (bad_field == 3) cfg.ray_share_restart_margin = 1.0;
+    st = fitter.init(body::default_body_shape(), cfg);
+    REQUIRE_FALSE(st);
+    CHECK(st.error().text().find(bad_field < 2 ? "jump_continue_ratio" : "ray_share_restart") != std::string::npos);
+  }
 }
 
 namespace {
