@@ -44,14 +44,33 @@ Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const Fit
   if (auto st = fitter.init(shape_of(p), cfg); !st) return st.error();
 
   const int n = static_cast<int>(frames.frames.size());
+  const bool silhouettes = !frames.cameras.empty();
+  if (silhouettes) {
+    if (static_cast<int>(frames.masks.size()) != n)
+      return make_error("calibration", "masks", "one set of masks per frame expected");
+    if (auto st = fitter.set_cameras(frames.cameras); !st) return st.error();
+  }
+  // The frame's silhouettes for the fits and costs that follow (the maps'
+  // window: the frame's voxels' bounds, as the tracker uses).
+  const auto select_frame = [&](int i) {
+    if (!silhouettes) return;
+    Eigen::AlignedBox3f box;
+    for (const auto& v : frames.frames[i]) box.extend(v);
+    const float margin = static_cast<float>(std::max(0.0, cfg.silhouette_model_obe_person_margin_m));
+    box.min().array() -= margin;
+    box.max().array() += margin;
+    fitter.set_silhouettes(frames.masks[i], frames.cameras_enabled, &box);
+  };
   std::vector<body::Pose> poses(n);
   long voxel_total = 0;
   for (const auto& f : frames.frames) voxel_total += static_cast<long>(f.size());
   // Initial poses with the default shape: initialise frame 0, track the rest.
   {
     FitReport r;
+    select_frame(0);
     if (auto st = fitter.initialize(frames.frames[0], poses[0], r); !st) return st.error();
     for (int i = 1; i < n; ++i) {
+      select_frame(i);
       if (auto st = fitter.fit(frames.frames[i], poses[i - 1], poses[i], r); !st) return st.error();
     }
   }
@@ -60,6 +79,7 @@ Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const Fit
     if (!fitter.set_shape(shape_of(x))) return 1e300;
     double total = 0;
     for (int i = 0; i < n; ++i) {
+      select_frame(i);
       fitted[i] = poses[i];
       fitter.fit_stage(PoseFitter::Stage::kObe, frames.frames[i], fitted[i], 8);
       total += fitter.cost(PoseFitter::Stage::kObe, frames.frames[i], fitted[i]);

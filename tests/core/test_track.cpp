@@ -85,7 +85,9 @@ TEST_CASE("performer calibration finds a 10 % taller performer and longer legs")
       volumes.push_back(fit_test::exact_volume(tall, q, 0.04));
     }
     std::vector<std::span<const Eigen::Vector3f>> spans(volumes.begin(), volumes.end());
-    auto est = fit::calibrate_shape({spans}, fit::FitConfig{}, 1.80);
+    fit::CalibrationFrames calibration;
+    calibration.frames = spans;
+    auto est = fit::calibrate_shape(calibration, fit::FitConfig{}, 1.80);
     REQUIRE(est);
     INFO("height scale " << est->height_scale << " arm " << est->arm_scale << " leg " << est->leg_scale << " girth "
                          << est->girth_scale);
@@ -102,7 +104,9 @@ TEST_CASE("performer calibration finds a 10 % taller performer and longer legs")
       volumes.push_back(fit_test::exact_volume(longlegs, q, 0.04));
     }
     std::vector<std::span<const Eigen::Vector3f>> spans(volumes.begin(), volumes.end());
-    auto est = fit::calibrate_shape({spans}, fit::FitConfig{}, 1.80);
+    fit::CalibrationFrames calibration;
+    calibration.frames = spans;
+    auto est = fit::calibrate_shape(calibration, fit::FitConfig{}, 1.80);
     REQUIRE(est);
     INFO("height scale " << est->height_scale << " arm " << est->arm_scale << " leg " << est->leg_scale << " girth "
                          << est->girth_scale);

@@ -33,6 +33,10 @@ const char* kUsage =
     "                    [--json OUT] [--csv OUT] [--dof-csv OUT] [--plot OUT.png] [--start-at-truth]\n"
     "                    [--surface-steps N]  (sub-voxel surface points, N bisections per edge:\n"
     "                                          default 4 in full mode, 0 (voxel centres) in obe mode)\n"
+    "                    [--performer-height M] [--performer-legs SCALE]  (render another build than the\n"
+    "                                          1.80 m model; tracked with the 1.80 m model unless --calibrate)\n"
+    "                    [--calibrate N]  (the model's shape estimated from the first N frames, paper 5.2)\n"
+    "                    [--model default|performer]  (the model tracked: the 1.80 m body, or the performer's own)\n"
     "       hullcap eval --paper-tables [--out DIR] [--input images|masks] [--quick]\n";
 
 struct PaperRow {
@@ -121,6 +125,10 @@ int run_single(Args& args) {
   const int surface_steps = static_cast<int>(args.integer("surface-steps", 0, 12).value_or(-1));
   const auto plot_out = args.value("plot");
   const bool no_silhouettes = args.flag("no-silhouettes");
+  const auto performer_height = args.number("performer-height", 1.2, 2.4);
+  const auto performer_legs = args.number("performer-legs", 0.8, 1.25);
+  const int calibrate = static_cast<int>(args.integer("calibrate", 1, 1000).value_or(0));
+  const auto model_arg = args.value("model");
   if (!args.finish()) return usage_error(args, args.error());
   if (sequence.has_value() == motion_path.has_value())
     return usage_error(args, "give exactly one of --sequence NAME and --motion FILE.bvh");
@@ -130,12 +138,19 @@ int run_single(Args& args) {
   if (optimizer != "lm" && optimizer != "gradient")
     return usage_error(args, "--optimizer: expected lm or gradient, got '" + optimizer + "'");
   if (sequence && (start || frames)) return usage_error(args, "--start/--frames go with --motion");
+  if (model_arg && *model_arg != "default" && *model_arg != "performer")
+    return usage_error(args, "--model: expected default or performer, got '" + *model_arg + "'");
+  if (model_arg && calibrate > 0) return usage_error(args, "--model and --calibrate exclude each other");
 
   auto rig = load_rig(args);
   if (!rig) return input_error(rig.error().text());
-  auto motion = sequence ? sim::load_benchmark_sequence(*sequence, shared_dir())
+  sim::MotionOptions performer;
+  if (performer_height) performer.height_m = *performer_height;
+  if (performer_legs) performer.leg_scale = *performer_legs;
+  auto motion = sequence ? sim::load_benchmark_sequence(*sequence, shared_dir(), performer)
                          : sim::load_bvh_motion(*motion_path, start, frames ? std::optional<int>(static_cast<int>(*frames))
-                                                                            : std::nullopt);
+                                                                            : std::nullopt,
+                                                performer);
   if (!motion) return input_error(motion.error().text());
 
   eval::RenderOptions ro;
@@ -166,6 +181,9 @@ int run_single(Args& args) {
   run.induce_loss_frame = induce;
   run.start_at_truth = start_at_truth;
   run.surface_steps = surface_steps;
+  // Another build than the model's: the box's default model, or calibrated.
+  run.model_default_shape = model_arg ? *model_arg == "default" : performer_height.has_value() || performer_legs.has_value();
+  run.calibrate_frames = calibrate;
   ProgressBar fit_bar("eval: carve + fit", static_cast<long>(seq->truth.size()));
   auto result = eval::run_fit(*rig, *seq, run, &fit_bar);
   fit_bar.finish();
@@ -174,6 +192,13 @@ int run_single(Args& args) {
   const auto& r = *result;
   std::printf("%s: %d frames, %.0f mm voxels, %s mode, %s input\n", seq->name.c_str(), r.error_mm.frames, voxel_mm,
               mode.c_str(), input.c_str());
+  if (r.calibrated)
+    std::printf("  calibration (%d frames, %.0f ms): height x %.3f, arms x %.3f, legs x %.3f, girth x %.3f: "
+                "model %.3f m, performer %.3f m\n",
+                calibrate, r.calibration_ms, r.calibration.height_scale, r.calibration.arm_scale,
+                r.calibration.leg_scale, r.calibration.girth_scale, r.model_height_m, seq->shape.height);
+  else if (run.model_default_shape)
+    std::printf("  model %.3f m (the default body), performer %.3f m\n", r.model_height_m, seq->shape.height);
   std::printf("  posture error  mean %.2f  max %.2f  min %.2f  std %.2f mm\n", r.error_mm.mean, r.error_mm.max,
               r.error_mm.min, r.error_mm.std);
   std::printf("  angular error  mean %.2f  max %.2f  min %.2f  std %.2f deg\n", r.angle_deg.mean, r.angle_deg.max,

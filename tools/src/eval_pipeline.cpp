@@ -426,14 +426,57 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   if (auto st = carver.init(rig, cc); !st) return st.error();
   VoxelSet voxels;
   if (auto st = voxels.init(carver.recommended_capacity()); !st) return st.error();
+  body::BodyShape model = options.model_default_shape ? body::default_body_shape() : seq.shape;
+  if (options.calibrate_frames > 0) {
+    // The performer's build from the first frames' voxels (all the run's
+    // cameras, the masks as rendered), before any tracking.
+    const int n = std::min(options.calibrate_frames, frames);
+    std::vector<std::vector<Eigen::Vector3f>> calibration_voxels(static_cast<std::size_t>(n));
+    std::vector<ConstMaskView> calibration_views(static_cast<std::size_t>(cams));
+    std::uint32_t all = 0;
+    for (int c = 0; c < cams; ++c)
+      if ((options.cameras >> c) & 1u) all |= 1u << c;
+    for (int f = 0; f < n; ++f) {
+      for (int c = 0; c < cams; ++c) calibration_views[std::size_t(c)] = seq.masks[std::size_t(f)][std::size_t(c)].view();
+      if (auto st = carver.carve(calibration_views, all, voxels); !st) return st.error();
+      const auto points = voxels.points();
+      calibration_voxels[std::size_t(f)].assign(points.begin(), points.end());
+    }
+    std::vector<std::span<const Eigen::Vector3f>> spans(calibration_voxels.begin(), calibration_voxels.end());
+    std::vector<std::vector<ConstMaskView>> calibration_masks(static_cast<std::size_t>(n));
+    std::vector<std::span<const ConstMaskView>> mask_spans;
+    for (int f = 0; f < n; ++f) {
+      for (int c = 0; c < cams; ++c) calibration_masks[std::size_t(f)].push_back(seq.masks[std::size_t(f)][std::size_t(c)].view());
+      mask_spans.emplace_back(calibration_masks[std::size_t(f)]);
+    }
+    fit::CalibrationFrames calibration_frames;
+    calibration_frames.frames = spans;
+    if (options.silhouettes && !std::getenv("HULLCAP_EVAL_CALIBRATE_VOXELS_ONLY")) {
+      calibration_frames.cameras = rig.cameras;
+      calibration_frames.masks = mask_spans;
+      calibration_frames.cameras_enabled = all;
+    }
+    const auto t_calibration = Clock::now();
+    auto estimate = fit::calibrate_shape(calibration_frames, fc, body::default_body_shape().height);
+    if (!estimate) return estimate.error();
+    result.calibration_ms = ms_since(t_calibration);
+    result.calibrated = true;
+    result.calibration = *estimate;
+    model = estimate->shape;
+  }
+  result.model_height_m = model.height;
   fit::PostureTracker tracker;
-  if (auto st = tracker.init(seq.shape, fc); !st) return st.error();
+  if (auto st = tracker.init(model, fc); !st) return st.error();
   const bool use_silhouettes = options.silhouettes && !std::getenv("HULLCAP_EVAL_NO_SILHOUETTES");
   if (use_silhouettes)
     if (auto st = tracker.set_cameras(rig.cameras); !st) return st.error();
 
   static body::BodyMesh mesh;  // ~100 KB: not on the stack
   body::build_mesh(seq.shape, mesh);
+  static body::BodyMesh model_mesh;  // the tracker's model (the same topology)
+  body::build_mesh(model, model_mesh);
+  if (model_mesh.vertex_count != mesh.vertex_count)
+    return make_error(seq.name, "model", "the model's mesh does not match the performer's vertex for vertex");
   std::vector<Eigen::Vector3d> v_true(mesh.vertex_count), v_est(mesh.vertex_count);
   body::Skeleton sk;
 
@@ -517,8 +560,8 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
 
     body::forward_kinematics(seq.shape, seq.truth[f], sk);
     body::pose_mesh(mesh, sk, v_true);
-    body::forward_kinematics(seq.shape, pose, sk);
-    body::pose_mesh(mesh, sk, v_est);
+    body::forward_kinematics(model, pose, sk);
+    body::pose_mesh(model_mesh, sk, v_est);
     double sum = 0;
     std::array<double, body::kSegments> segment_sum{};
     std::array<int, body::kSegments> segment_vertices{};
@@ -690,6 +733,19 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   o.set("angle_per_dof_deg", dof_errors_json(r.dof, true));
   o.set("root_error_mm", dof_errors_json(r.dof, false));
   if (options.start_at_truth) o.set("start_at_truth", true);
+  o.set("performer_height_m", seq.shape.height);
+  o.set("model_height_m", r.model_height_m);
+  if (r.calibrated) {
+    JsonValue c = JsonValue::new_object();
+    c.set("frames", options.calibrate_frames);
+    c.set("height_scale", r.calibration.height_scale);
+    c.set("arm_scale", r.calibration.arm_scale);
+    c.set("leg_scale", r.calibration.leg_scale);
+    c.set("girth_scale", r.calibration.girth_scale);
+    c.set("height_m", r.calibration.shape.height);
+    c.set("ms", r.calibration_ms);
+    o.set("calibration", c);
+  }
   JsonValue ms = JsonValue::new_object();
   ms.set("silhouettes", r.ms_silhouette);
   ms.set("carve", r.ms_carve_median);

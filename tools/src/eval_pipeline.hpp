@@ -84,6 +84,16 @@ struct RunOptions {
   // takes fit::use_surface_points(). HULLCAP_FIT_TWEAK's surface_steps
   // overrides both modes.
   int surface_steps = -1;
+  // The body model the tracker fits. The truth is posed on the performer
+  // (RenderedSequence::shape); by default the tracker fits that same shape.
+  // model_default_shape: the default 1.80 m body instead (a box that was
+  // not told the performer's build). calibrate_frames > 0: the shape
+  // estimated from the first calibrate_frames frames' voxels
+  // (fit::calibrate_shape, paper 5.2), then the whole sequence tracked with
+  // it. The posture error is then between the performer's mesh at the true
+  // pose and the model's mesh at the recovered pose.
+  bool model_default_shape = false;
+  int calibrate_frames = 0;
 };
 
 // Per-DOF errors over the frames of a run, fit minus truth: angles wrapped
@@ -156,6 +166,12 @@ struct RunResult {
   // Induced loss: frames after the induced loss until the error is back
   // under 30 mm (-1: never; 0: recovered on that very frame).
   int recovery_frames = -1;
+  // The model the tracker fitted (RunOptions::model_default_shape /
+  // calibrate_frames), and the calibration's estimate when one ran.
+  double model_height_m = 0;
+  bool calibrated = false;
+  fit::ShapeEstimate calibration{};
+  double calibration_ms = 0;
 };
 
 Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const RunOptions& options,

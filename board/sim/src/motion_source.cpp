@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "hullcap/core/bvh.hpp"
+#include "hullcap/core/fit.hpp"
 #include "hullcap/core/retarget.hpp"
 #include "hullcap/core/sequence.hpp"
 #include "hullcap/hal/file_io.hpp"
@@ -35,7 +36,8 @@ Result<GroundTruthMotion> motion_from_clip(const std::string& path, double start
   auto clip = bvh::parse_bvh(*text, path);
   if (!clip) return clip.error();
   GroundTruthMotion m;
-  m.shape = body::default_body_shape(options.height_m);
+  m.shape = options.leg_scale == 1.0 ? body::default_body_shape(options.height_m)
+                                     : fit::scaled_shape(options.height_m, 1.0, options.leg_scale, 1.0);
   retarget::Options ro;
   ro.start_s = start_s;
   ro.frames = frames;

@@ -732,6 +732,15 @@ struct ShapeEstimate {
 struct CalibrationFrames {
   // Each frame's voxel centres.
   std::span<const std::span<const Eigen::Vector3f>> frames;
+  // Optional: the cameras and, per frame, one mask per camera (bit i of
+  // `cameras_enabled`: masks[f][i] valid). With them D has the silhouette
+  // terms too: the rays of the foreground must hit the model and the
+  // model must stay inside the foreground. On carved hulls (boundary
+  // voxels, phantom volume) the voxels alone favour a model too large
+  // (docs/fitting.md, fifteenth session).
+  std::span<const Camera> cameras;
+  std::span<const std::span<const ConstMaskView>> masks;
+  std::uint32_t cameras_enabled = 0xffffffffu;
 };
 Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const FitConfig& config,
                                       double nominal_height_m = 1.80);

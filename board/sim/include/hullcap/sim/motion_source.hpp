@@ -43,6 +43,9 @@ struct GroundTruthMotion {
 
 struct MotionOptions {
   double height_m = 1.80;            // performer height (default: the paper's dummy)
+  // Leg segments (thighs, shins) this much longer than the height's default
+  // body (fit::scaled_shape: the performer stands taller by the gain).
+  double leg_scale = 1.0;
   double fps = 25.0;                 // output rate
   double centre_x = 0, centre_y = 0;  // where the ground path is centred (world, metres)
 };
