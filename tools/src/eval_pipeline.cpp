@@ -431,23 +431,21 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     // The performer's build from the first frames' voxels (all the run's
     // cameras, the masks as rendered), before any tracking.
     const int n = std::min(options.calibrate_frames, frames);
-    std::vector<std::vector<Eigen::Vector3f>> calibration_voxels(static_cast<std::size_t>(n));
-    std::vector<ConstMaskView> calibration_views(static_cast<std::size_t>(cams));
     std::uint32_t all = 0;
     for (int c = 0; c < cams; ++c)
       if ((options.cameras >> c) & 1u) all |= 1u << c;
+    std::vector<std::vector<ConstMaskView>> calibration_masks(static_cast<std::size_t>(n));
+    std::vector<std::vector<Eigen::Vector3f>> calibration_voxels(static_cast<std::size_t>(n));
+    std::vector<std::span<const ConstMaskView>> mask_spans;
+    std::vector<std::span<const Eigen::Vector3f>> spans;
     for (int f = 0; f < n; ++f) {
-      for (int c = 0; c < cams; ++c) calibration_views[std::size_t(c)] = seq.masks[std::size_t(f)][std::size_t(c)].view();
-      if (auto st = carver.carve(calibration_views, all, voxels); !st) return st.error();
+      auto& masks = calibration_masks[std::size_t(f)];
+      for (int c = 0; c < cams; ++c) masks.push_back(seq.masks[std::size_t(f)][std::size_t(c)].view());
+      if (auto st = carver.carve(masks, all, voxels); !st) return st.error();
       const auto points = voxels.points();
       calibration_voxels[std::size_t(f)].assign(points.begin(), points.end());
-    }
-    std::vector<std::span<const Eigen::Vector3f>> spans(calibration_voxels.begin(), calibration_voxels.end());
-    std::vector<std::vector<ConstMaskView>> calibration_masks(static_cast<std::size_t>(n));
-    std::vector<std::span<const ConstMaskView>> mask_spans;
-    for (int f = 0; f < n; ++f) {
-      for (int c = 0; c < cams; ++c) calibration_masks[std::size_t(f)].push_back(seq.masks[std::size_t(f)][std::size_t(c)].view());
-      mask_spans.emplace_back(calibration_masks[std::size_t(f)]);
+      mask_spans.emplace_back(masks);
+      spans.emplace_back(calibration_voxels[std::size_t(f)]);
     }
     fit::CalibrationFrames calibration_frames;
     calibration_frames.frames = spans;
