@@ -6,6 +6,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <sstream>
+#include <string>
 
 #include "eval_pipeline.hpp"
 #include "hullcap/hal/rig_file.hpp"
@@ -47,31 +49,89 @@ TEST_CASE("a performer 10 % taller than the model: rendered so, and the default 
   CHECK(mean[1] > 2.0 * mean[0]);
 }
 
-TEST_CASE("the eval's calibration estimates a shape from the first frames and tracks with it") {
-  // What it estimates on rendered hulls is far off (docs/fitting.md): this
-  // checks the plumbing, that the estimate is within the search's bounds
-  // and that the tracker then fits that shape.
+namespace {
+
+struct PerformerRuns {
+  double default_mm = 0;     // the 1.80 m model
+  double calibrated_mm = 0;  // the shape calibrated from the first frames
+  fit::ShapeEstimate estimate;
+  double model_height_m = 0;
+  std::size_t frames = 0;
+};
+
+double mean_error(const tools::eval::RunResult& r) {
+  double sum = 0;
+  for (const auto& f : r.frames) sum += f.error_mm;
+  return sum / double(r.frames.size());
+}
+
+// The walk's first 8 frames of the given performer, tracked at obe 40 with
+// the default model and with the shape calibrated from the first 5 frames.
+PerformerRuns run_performer(const sim::MotionOptions& build) {
   auto rig = hal::load_rig_file(hal::default_rig_path());
   REQUIRE(rig);
-  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR);
+  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR, build);
   REQUIRE(motion);
-  motion->poses.resize(4);
+  motion->poses.resize(8);
   auto seq = tools::eval::render_sequence(*rig, *motion, tools::eval::RenderOptions{}, nullptr);
   REQUIRE(seq);
+  PerformerRuns out;
   tools::eval::RunOptions run;
   run.voxel_m = 0.040;
   run.mode = fit::FitMode::kObe;
-  run.calibrate_frames = 3;
-  auto result = tools::eval::run_fit(*rig, *seq, run);
-  REQUIRE(result);
-  REQUIRE(result->calibrated);
-  const auto& c = result->calibration;
-  for (double scale : {c.height_scale, c.arm_scale, c.leg_scale}) {
-    CHECK(scale >= 0.8);
-    CHECK(scale <= 1.25);
-  }
-  CHECK(c.girth_scale >= 0.7);
-  CHECK(c.girth_scale <= 1.4);
-  CHECK(result->model_height_m == Approx(c.shape.height));
-  CHECK(result->frames.size() == 4);
+  run.model_default_shape = true;
+  auto plain = tools::eval::run_fit(*rig, *seq, run);
+  REQUIRE(plain);
+  CHECK_FALSE(plain->calibrated);
+  out.default_mm = mean_error(*plain);
+  run.calibrate_frames = 5;
+  auto calibrated = tools::eval::run_fit(*rig, *seq, run);
+  REQUIRE(calibrated);
+  REQUIRE(calibrated->calibrated);
+  out.calibrated_mm = mean_error(*calibrated);
+  out.estimate = calibrated->calibration;
+  out.model_height_m = calibrated->model_height_m;
+  out.frames = calibrated->frames.size();
+  return out;
+}
+
+std::string describe(const PerformerRuns& r) {
+  const auto& c = r.estimate;
+  std::ostringstream s;
+  s << "default model " << r.default_mm << " mm, calibrated " << r.calibrated_mm << " mm; estimate h "
+    << c.height_scale << " a " << c.arm_scale << " l " << c.leg_scale << " g " << c.girth_scale << ", stature "
+    << c.shape.height << " m";
+  return s.str();
+}
+
+}  // namespace
+
+// The calibration's objective is the silhouettes' disagreement with the
+// model's projected mesh (docs/fitting.md, sixteenth session); the whole
+// walk, measured 2026-12-25: 1.98 m 47.7 -> 11.3 mm (own model 10.6), legs
+// x 1.1 31.1 -> 9.1 mm (own model 8.7).
+TEST_CASE("the eval's calibration recovers a 1.98 m performer from the first 5 frames") {
+  sim::MotionOptions tall;
+  tall.height_m = 1.98;
+  const PerformerRuns r = run_performer(tall);
+  const auto& c = r.estimate;
+  INFO(describe(r));
+  CHECK(r.frames == 8);
+  CHECK(r.model_height_m == Approx(c.shape.height));
+  CHECK(c.shape.height == Approx(1.98).epsilon(0.02));
+  CHECK(c.girth_scale == Approx(1.0).margin(0.08));
+  CHECK(r.calibrated_mm < 0.5 * r.default_mm);
+  CHECK(r.calibrated_mm < 20.0);
+}
+
+TEST_CASE("the eval's calibration recovers a performer with 10 % longer legs") {
+  sim::MotionOptions long_legs;
+  long_legs.leg_scale = 1.10;
+  const PerformerRuns r = run_performer(long_legs);
+  const auto& c = r.estimate;
+  INFO(describe(r));
+  CHECK(c.shape.height == Approx(1.888).epsilon(0.02));
+  CHECK(c.leg_scale == Approx(1.10).margin(0.05));
+  CHECK(r.calibrated_mm < 0.6 * r.default_mm);
+  CHECK(r.calibrated_mm < 20.0);
 }

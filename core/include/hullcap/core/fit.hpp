@@ -727,7 +727,10 @@ struct ShapeEstimate {
   double arm_scale = 1;      // arm segment lengths, relative to height-scaled
   double leg_scale = 1;      // leg segment lengths, relative to height-scaled
   double girth_scale = 1;    // widths and depths
-  double cost = 0;           // mean per-voxel cost at the estimate
+  // The search's objective at the estimate: with silhouettes the share of
+  // pixels (of the foreground's count) where model and foreground disagree;
+  // without, the mean per-voxel D.
+  double cost = 0;
 };
 struct CalibrationFrames {
   // Each frame's voxel centres.
@@ -735,9 +738,11 @@ struct CalibrationFrames {
   // Optional: the cameras and, per frame, one mask per camera (bit i of
   // `cameras_enabled`: masks[f][i] valid). With them D has the silhouette
   // terms too: the rays of the foreground must hit the model and the
-  // model must stay inside the foreground. On carved hulls (boundary
-  // voxels, phantom volume) the voxels alone favour a model too large
-  // (docs/fitting.md, fifteenth session).
+  // model must stay inside the foreground, and the shape is judged by how
+  // well the model's projected mesh covers the foreground and nothing
+  // else. On carved hulls (boundary voxels, phantom volume) the voxels
+  // alone favour a model too large (docs/fitting.md, fifteenth and
+  // sixteenth sessions): give the silhouettes.
   std::span<const Camera> cameras;
   std::span<const std::span<const ConstMaskView>> masks;
   std::uint32_t cameras_enabled = 0xffffffffu;
