@@ -348,8 +348,8 @@ int run_paper_tables(Args& args) {
       "| Sequence | Mode | Voxel | Mean | Max | Min | St. dev. | Angle mean (deg) |\n|---|---|---|---|---|---|---|---|\n";
 
   const auto do_runs = [&](const std::string& seq_name, const std::vector<TableRun>& runs, std::vector<eval::RunResult>& results,
-                           eval::RenderedSequence& seq_out) -> int {
-    auto motion = sim::load_benchmark_sequence(seq_name, shared_dir());
+                           eval::RenderedSequence& seq_out, const sim::MotionOptions& build = {}) -> int {
+    auto motion = sim::load_benchmark_sequence(seq_name, shared_dir(), build);
     if (!motion) return input_error(motion.error().text());
     if (quick && motion->poses.size() > 12) motion->poses.resize(12);
     eval::RenderOptions ro;
@@ -503,12 +503,63 @@ int run_paper_tables(Args& args) {
         !st)
       return input_error(st.error().text());
   }
+  // Performer calibration (paper 5.2): other builds than the model's, tracked
+  // with the default model, with the shape calibrated from the first 5
+  // frames, and with the performer's own shape (the best a calibration can do).
+  std::string calibration_md =
+      "## Performer calibration (paper section 5.2): linear walk, performers of other builds\n\n"
+      "The tracker fits the default 1.80 m model, the shape calibrated from the first 5 frames "
+      "(`--calibrate 5`: the pose re-fitted by D, the shape chosen by the silhouettes' agreement with the "
+      "model's projected mesh), or the performer's own shape. Mean / max posture error (mm), between the "
+      "performer's mesh and the model's.\n\n"
+      "| Performer | Mode | Voxel | Default model | Calibrated | Own shape | Estimate: stature (m), height / arm / leg / girth scales |\n"
+      "|---|---|---|---|---|---|---|\n";
+  bool goal_calibration = true;
+  {
+    struct Build {
+      const char* label;
+      sim::MotionOptions options;
+    };
+    sim::MotionOptions tall, long_legs;
+    tall.height_m = 1.98;
+    long_legs.leg_scale = 1.10;
+    for (const Build& b : {Build{"1.98 m (10 % taller)", tall}, Build{"legs 10 % longer (1.888 m)", long_legs}}) {
+      std::vector<TableRun> runs;
+      for (const auto& [mode, vox] : {std::pair{fit::FitMode::kObe, 40.0}, std::pair{fit::FitMode::kFull, 35.0}}) {
+        const std::string m = mode == fit::FitMode::kObe ? "obe" : "full";
+        TableRun plain{m + " default model", base(vox, mode)};
+        plain.options.model_default_shape = true;
+        TableRun calibrated{m + " calibrated", base(vox, mode)};
+        calibrated.options.model_default_shape = true;
+        calibrated.options.calibrate_frames = 5;
+        runs.push_back(plain);
+        runs.push_back(calibrated);
+        runs.push_back({m + " own shape", base(vox, mode)});
+      }
+      std::vector<eval::RunResult> res;
+      eval::RenderedSequence seq;
+      if (int rc = do_runs("linear_walk", runs, res, seq, b.options); rc) return rc;
+      for (int k = 0; k < 2; ++k) {
+        const eval::RunResult* r = &res[std::size_t(3 * k)];
+        const auto& c = r[1].calibration;
+        const auto mean_max = [](const eval::Summary& e) { return fmt("%.1f", e.mean) + " / " + fmt("%.1f", e.max); };
+        calibration_md += "| " + std::string(b.label) + " | " + (k == 0 ? "obe | 40" : "full | 35") + " | " +
+                          mean_max(r[0].error_mm) + " | " + mean_max(r[1].error_mm) + " | " + mean_max(r[2].error_mm) +
+                          " | " + fmt("%.3f", c.shape.height) + ": " + fmt("%.3f", c.height_scale) + " / " +
+                          fmt("%.3f", c.arm_scale) + " / " + fmt("%.3f", c.leg_scale) + " / " +
+                          fmt("%.3f", c.girth_scale) + " |\n";
+        if (!(r[1].error_mm.mean < r[0].error_mm.mean)) goal_calibration = false;
+      }
+    }
+  }
   const auto pass = [](bool ok) { return ok ? std::string("met") : std::string("NOT met"); };
   goals_md += "- full mode, 35 mm: mean <= 10 mm on every sequence: " + pass(goal_full) + "\n";
   goals_md += "- full mode, 35 mm: no frame above 25 mm: " + pass(goal_max) + "\n";
   goals_md += "- obe mode, 40 mm: mean <= 20 mm: " + pass(goal_obe) + "\n";
   goals_md += "- angular mean (full, 35 mm) <= 1.5 deg walks/run, <= 3 deg gymnastic: " + pass(goal_angle) + "\n";
-  goals_md += "- induced loss re-initialised within 10 frames on every sequence: " + pass(goal_loss) + "\n\n";
+  goals_md += "- induced loss re-initialised within 10 frames on every sequence: " + pass(goal_loss) + "\n";
+  goals_md += "- performer calibration (5 frames) closer than the default model on both builds and modes: " +
+              pass(goal_calibration) + "\n\n";
   const double minutes =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count() / 60.0;
   {
@@ -519,7 +570,7 @@ int run_paper_tables(Args& args) {
         !st)
       return input_error(st.error().text());
   }
-  md += angle_md + "\n" + per_dof_table(per_dof_runs) + "\n![Angle errors per DOF](angle_per_dof.png)\n\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + speed_md + "\n" +
+  md += angle_md + "\n" + per_dof_table(per_dof_runs) + "\n![Angle errors per DOF](angle_per_dof.png)\n\n" + goals_md + robust_md + "\n" + loss_md + "\n" + heldout_md + "\n" + calibration_md + "\n" + speed_md + "\n" +
         "Fit times here are wall-clock inside the evaluation (warm-started frames); the isolated benchmark is "
         "`hullcap bench --stage fit`. Whole run: " + fmt("%.1f", minutes) + " minutes.\n";
   all.set("generated", today_utc());
