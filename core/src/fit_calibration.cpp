@@ -150,6 +150,36 @@ body::BodyShape scaled_shape(double height_m, double arm_scale, double leg_scale
   return s;
 }
 
+namespace {
+// The legs' share of the stature in the default body (thigh + shin; the
+// body's proportions do not depend on its height).
+double default_leg_share() {
+  const body::BodyShape s = body::default_body_shape(1.0);
+  return s.segment[body::kThighL].length + s.segment[body::kShinL].length;
+}
+}  // namespace
+
+body::BodyShape performer_shape(const PerformerBuild& b) {
+  const double height = b.stature_m / (1.0 + default_leg_share() * (b.leg_scale - 1.0));
+  return scaled_shape(height, b.arm_scale, b.leg_scale, b.girth_scale);
+}
+
+Status check_performer_build(const PerformerBuild& b) {
+  const auto out = [](const char* field, double v, double lo, double hi) {
+    return make_error("performer", field,
+                      std::to_string(v) + " is outside " + std::to_string(lo) + ".." + std::to_string(hi));
+  };
+  if (!(b.stature_m >= kMinStatureM && b.stature_m <= kMaxStatureM))
+    return out("stature_m", b.stature_m, kMinStatureM, kMaxStatureM);
+  if (!(b.arm_scale >= kMinLimbScale && b.arm_scale <= kMaxLimbScale))
+    return out("arm_scale", b.arm_scale, kMinLimbScale, kMaxLimbScale);
+  if (!(b.leg_scale >= kMinLimbScale && b.leg_scale <= kMaxLimbScale))
+    return out("leg_scale", b.leg_scale, kMinLimbScale, kMaxLimbScale);
+  if (!(b.girth_scale >= kMinGirthScale && b.girth_scale <= kMaxGirthScale))
+    return out("girth_scale", b.girth_scale, kMinGirthScale, kMaxGirthScale);
+  return {};
+}
+
 Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const FitConfig& config,
                                       double nominal_height_m) {
   if (frames.frames.empty()) return make_error("calibration", "", "no frames");
@@ -165,13 +195,12 @@ Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const Fit
   // badly: they stopped half-way (1.98 m performer: height 1.068, legs
   // 1.06 instead of 1.10, 1.00).
   double p[4] = {1.0, 1.0, 1.0, 1.0};
-  const body::BodyShape nominal = body::default_body_shape(nominal_height_m);
-  const double leg_share =
-      (nominal.segment[body::kThighL].length + nominal.segment[body::kShinL].length) / nominal.height;
+  const double leg_share = default_leg_share();
   const auto height_scale_of = [&](const double* x) { return x[0] / (1.0 + leg_share * (x[2] - 1.0)); };
-  const auto shape_of = [&](const double* x) {
-    return scaled_shape(nominal_height_m * height_scale_of(x), x[1], x[2], x[3]);
+  const auto build_of = [&](const double* x) {
+    return PerformerBuild{nominal_height_m * x[0], x[1], x[2], x[3]};
   };
+  const auto shape_of = [&](const double* x) { return performer_shape(build_of(x)); };
   if (auto st = fitter.init(shape_of(p), cfg); !st) return st.error();
 
   const int n = static_cast<int>(frames.frames.size());
@@ -232,7 +261,8 @@ Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const Fit
   std::vector<body::Pose> trial_poses(n);
   double best = objective(p, trial_poses);
   poses = trial_poses;
-  const double lo[4] = {0.8, 0.8, 0.8, 0.7}, hi[4] = {1.25, 1.25, 1.25, 1.4};
+  const double lo[4] = {std::max(0.8, kMinStatureM / nominal_height_m), kMinLimbScale, kMinLimbScale, kMinGirthScale};
+  const double hi[4] = {std::min(1.25, kMaxStatureM / nominal_height_m), kMaxLimbScale, kMaxLimbScale, kMaxGirthScale};
   double step[4] = {0.06, 0.06, 0.06, 0.08};
   for (int round = 0; round < 40; ++round) {
     bool improved = false;
@@ -262,6 +292,7 @@ Result<ShapeEstimate> calibrate_shape(const CalibrationFrames& frames, const Fit
   e.leg_scale = p[2];
   e.girth_scale = p[3];
   e.shape = shape_of(p);
+  e.build = build_of(p);
   e.cost = best;
   return e;
 }

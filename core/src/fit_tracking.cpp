@@ -1066,6 +1066,18 @@ void PostureTracker::use_live_silhouettes() {
     fitter_.clear_silhouettes();
 }
 
+Status PostureTracker::set_shape(const body::BodyShape& shape) {
+  if (auto st = fitter_.set_shape(shape); !st) return st;
+  // A budgeted search under way scored its hypotheses with the old body:
+  // it starts again.
+  search_.active = false;
+  frozen_ = catching_up_ = false;
+  good_count_ = good_next_ = 0;
+  previous_cost_per_residual_ = 0;
+  suspect_frames_left_ = 0;
+  return {};
+}
+
 void PostureTracker::reset() {
   have_previous_ = false;
   suspect_frames_left_ = 0;

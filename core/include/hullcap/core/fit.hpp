@@ -630,7 +630,11 @@ class PoseFitter {
 class PostureTracker {
  public:
   Status init(const body::BodyShape& shape, const FitConfig& config);
-  Status set_shape(const body::BodyShape& shape) { return fitter_.set_shape(shape); }
+  // Another body (a performer calibration): the pose is kept as the next
+  // frame's start, the loss test's reference (what a right pose costs)
+  // starts again with this body, and a budgeted search under way starts
+  // again. No allocation in obe mode.
+  Status set_shape(const body::BodyShape& shape);
   // One frame. On the first frame and after a loss it initialises
   // automatically (report.initialized). No allocation.
   Status track(std::span<const Eigen::Vector3f> voxels, body::Pose& out, FitReport& report);
@@ -718,11 +722,30 @@ class PostureTracker {
   double previous_step_ = 1.0;
 };
 
+// A performer's build as a technician would state it: the standing height
+// and scales of the default body's arm lengths, leg lengths and girth (a leg
+// scale at the same stature shortens the trunk). performer_shape() is the
+// body the tracker fits; its height is the stature.
+constexpr double kMinStatureM = 1.0, kMaxStatureM = 2.4;
+constexpr double kMinLimbScale = 0.8, kMaxLimbScale = 1.25;
+constexpr double kMinGirthScale = 0.7, kMaxGirthScale = 1.4;
+struct PerformerBuild {
+  double stature_m = 1.80;
+  double arm_scale = 1.0;
+  double leg_scale = 1.0;
+  double girth_scale = 1.0;
+};
+body::BodyShape performer_shape(const PerformerBuild& build);
+// The bounds the calibration searches and a box accepts (a build outside
+// them is refused with the field and the reason).
+Status check_performer_build(const PerformerBuild& build);
+
 // Performer calibration (paper section 5.2): estimate shape parameters
 // (overall height, arm and leg length, girth scale) from a few frames of an
 // initialisation sequence by alternating pose fits and shape search.
 struct ShapeEstimate {
   body::BodyShape shape;
+  PerformerBuild build;      // the same estimate: performer_shape(build) == shape
   double height_scale = 1;   // relative to the default 1.80 m shape
   double arm_scale = 1;      // arm segment lengths, relative to height-scaled
   double leg_scale = 1;      // leg segment lengths, relative to height-scaled
