@@ -36,6 +36,15 @@ Result<std::vector<std::string>> camera_specs_from(const Settings& s) {
   return specs;
 }
 
+fit::PerformerBuild performer_build_from(const Settings& s) {
+  fit::PerformerBuild b;
+  b.stature_m = s.get_float("performer.stature_m");
+  b.arm_scale = s.get_float("performer.arm_scale");
+  b.leg_scale = s.get_float("performer.leg_scale");
+  b.girth_scale = s.get_float("performer.girth_scale");
+  return b;
+}
+
 PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) {
   PipelineConfig c;
   c.width = int(s.get_int("camera.width"));
@@ -63,6 +72,7 @@ PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras) 
   if (extras.group_max_wait_ms > 0) c.group_max_wait_ms = extras.group_max_wait_ms;
   c.fit_silhouettes = extras.fit_silhouettes;
   c.fit_init_iterations_per_frame = int(s.get_int("fit.init_iterations_per_frame"));
+  c.performer = performer_build_from(s);
   return c;
 }
 

@@ -43,6 +43,8 @@ Result<std::vector<std::string>> camera_specs_from(const Settings& s);
 inline constexpr int kThresholdReferenceFrames = 200;
 
 PipelineConfig pipeline_config_from(const Settings& s, const BoxExtras& extras);
+// The settings performer.* as the tracker's build.
+fit::PerformerBuild performer_build_from(const Settings& s);
 
 // A configuration file in the store's format (config_format.hpp; the CRC
 // line is optional in a hand-written file). Every key is applied through

@@ -4,6 +4,7 @@
 #include <cstdarg>
 #include <cstdio>
 
+#include "box_config.hpp"
 #include "log.hpp"
 
 namespace hullcap::fw {
@@ -38,6 +39,9 @@ std::string summary_line(const PipelineStatus& s) {
     line += "  (searching the person)";
   else if (s.state == BoxState::kTracking || s.state == BoxState::kDegraded)
     line += "  (no pose)";
+  if (s.calibration == PerformerCalibration::kCollecting || s.calibration == PerformerCalibration::kEstimating)
+    line += fmt("  performer calibration %s %d/%d", performer_calibration_name(s.calibration), s.calibration_sets,
+                s.calibration_wanted);
   if (s.recording) line += "  REC";
   return line;
 }
@@ -71,6 +75,15 @@ std::string status_text(const PipelineStatus& s, const Pipeline& p) {
              static_cast<unsigned long long>(c.lost_events), static_cast<unsigned long long>(c.reconnects),
              c.background_ready ? "learned" : "not learned");
   }
+  t += fmt("performer: stature %.3f m, arms %.3f, legs %.3f, girth %.3f; calibration %s",
+           s.performer.stature_m, s.performer.arm_scale, s.performer.leg_scale, s.performer.girth_scale,
+           performer_calibration_name(s.calibration));
+  if (s.calibration == PerformerCalibration::kCollecting || s.calibration == PerformerCalibration::kEstimating)
+    t += fmt(" (%d of %d sets)", s.calibration_sets, s.calibration_wanted);
+  if (s.calibration == PerformerCalibration::kDone)
+    t += fmt(" (%.1f s; 'performer keep' puts it in the settings)", s.calibration_seconds);
+  if (s.calibration == PerformerCalibration::kFailed) t += fmt(": %s", s.calibration_error.data());
+  t += "\r\n";
   t += fmt("can: %llu cycles sent, %llu dropped\r\n", static_cast<unsigned long long>(s.can_cycles),
            static_cast<unsigned long long>(s.can_dropped));
   if (s.recording)
@@ -130,6 +143,7 @@ Status BoxConsoleHost::restart() {
 }
 
 Status BoxConsoleHost::apply_setting(std::string_view key, const Settings& running) {
+  if (key.starts_with("performer.")) return pipeline_.set_performer(performer_build_from(running));
   if (key == "log.level") {
     std::string v = running.get_string("log.level");
     set_log_level(v == "debug" ? LogLevel::kDebug : v == "warning" ? LogLevel::kWarning

@@ -31,6 +31,8 @@ class BoxConsoleHost : public ConsoleHost {
   Status record_stop() override;
   Status restart() override;
   Status apply_setting(std::string_view key, const Settings& running) override;
+  Status calibrate_performer(int sets) override { return pipeline_.request_performer_calibration(sets); }
+  bool calibrated_performer(fit::PerformerBuild& out) override { return pipeline_.calibrated_performer(out); }
 
   // The sim board hides the performer while learning (the room is empty).
   std::function<void(int frames)> on_learn_background;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 
 #include "hullcap/core/can_protocol.hpp"
 
@@ -15,7 +16,7 @@ struct CommandInfo {
   std::string_view summary;
 };
 
-constexpr std::array<CommandInfo, 11> kCommands = {{
+constexpr std::array<CommandInfo, 12> kCommands = {{
     {"help", "help [COMMAND]", "list the commands, or explain one (help set: every setting)"},
     {"show", "show config|status|version|calibration|can", "show the running configuration or the box's state"},
     {"get", "get KEY", "print one setting"},
@@ -25,6 +26,9 @@ constexpr std::array<CommandInfo, 11> kCommands = {{
     {"factory-reset", "factory-reset", "all settings to their defaults, and save"},
     {"background", "background learn", "learn the empty scene (keep the area clear)"},
     {"record", "record start|stop", "start or stop recording camera frames on the box"},
+    {"performer", "performer calibrate [SETS]|keep",
+     "estimate the performer's build from the next SETS (default 5) sets with the person tracked; keep: into the "
+     "settings performer.* ('save' stores them)"},
     {"restart", "restart [force]", "restart the box (force: even with unsaved changes)"},
     {"?", "?", "same as help"},
 }};
@@ -310,6 +314,48 @@ std::string Console::execute(std::string_view line) {
               " frames: keep the area empty\r\n");
   }
 
+  if (cmd == "performer") {
+    if (w.size() < 2 || w.size() > 3) return usage();
+    static constexpr std::array<std::string_view, 2> kWhat = {"calibrate", "keep"};
+    const int pi = resolve(w[1], kWhat, &amb);
+    if (pi < 0) return usage();
+    if (pi == 0) {
+      int sets = 5;
+      if (w.size() == 3) {
+        const std::string text(w[2]);
+        char* end = nullptr;
+        const long v = std::strtol(text.c_str(), &end, 10);
+        if (text.empty() || *end || v < 1 || v > 50) return err({}, 2, "SETS: expected 1..50, got '" + printable(text) + "'");
+        sets = int(v);
+      }
+      if (Status st = host_.calibrate_performer(sets); !st) return err({}, 6, st.error().text());
+      return ok("calibrating the performer from the next " + std::to_string(sets) +
+                " sets with the person tracked: keep them moving naturally; 'show status' shows the estimate, "
+                "'performer keep' puts it in the settings\r\n");
+    }
+    if (w.size() != 2) return usage();
+    fit::PerformerBuild b;
+    if (!host_.calibrated_performer(b))
+      return err({}, 6, "no performer calibration has finished ('performer calibrate' first)");
+    const Settings before = running_;
+    const std::pair<const char*, double> values[] = {{"performer.stature_m", b.stature_m},
+                                                     {"performer.arm_scale", b.arm_scale},
+                                                     {"performer.leg_scale", b.leg_scale},
+                                                     {"performer.girth_scale", b.girth_scale}};
+    for (const auto& [key, v] : values) {
+      char text[32];
+      std::snprintf(text, sizeof text, "%.3f", v);
+      if (Status st = running_.set(key, text); !st) {
+        running_ = before;
+        return err({}, 4, st.error().text() + "; nothing changed");
+      }
+    }
+    std::string body = reapply(before);
+    for (const auto& [key, v] : values) body += std::string(key) + " = " + running_.get_string(key) + "\r\n";
+    if (unsaved_changes()) body += "(not saved yet: 'save' keeps them)\r\n";
+    return ok(body);
+  }
+
   if (cmd == "record") {
     if (w.size() != 2) return usage();
     static constexpr std::array<std::string_view, 2> kWhat = {"start", "stop"};
@@ -360,6 +406,7 @@ std::vector<std::string> Console::completions(std::string_view line) const {
           if (c.name != "?") pool.push_back(c.name);
       } else if (cmd == "record") pool = {"start", "stop"};
       else if (cmd == "background") pool = {"learn"};
+      else if (cmd == "performer") pool = {"calibrate", "keep"};
       else if (cmd == "restart") pool = {"force"};
     } else if (index == 2 && cmd == "set") {
       const SettingSpec* spec = find_setting(w[1]);

@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "config_store.hpp"
+#include "hullcap/core/fit.hpp"
 #include "hullcap/core/result.hpp"
 #include "settings.hpp"
 
@@ -49,6 +50,16 @@ class ConsoleHost {
   virtual Status record_start() = 0;
   virtual Status record_stop() = 0;
   virtual Status restart() = 0;           // schedule a restart (after the reply is sent)
+  // `performer calibrate [SETS]`: start estimating the performer's build
+  // (returns at once); `performer keep`: the last finished estimate.
+  virtual Status calibrate_performer(int sets) {
+    (void)sets;
+    return make_error("performer", "", "this box does not calibrate performers");
+  }
+  virtual bool calibrated_performer(fit::PerformerBuild& out) {
+    (void)out;
+    return false;
+  }
   // A setting of the running configuration changed (set, revert,
   // factory-reset). Return an error to refuse it: the console then puts the
   // old value back. Settings marked `restart` need no live action.

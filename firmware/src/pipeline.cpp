@@ -95,6 +95,17 @@ LatencySummary summarize(const float* values, int count, float* scratch) {
 
 }  // namespace
 
+const char* performer_calibration_name(PerformerCalibration c) {
+  switch (c) {
+    case PerformerCalibration::kIdle: return "idle";
+    case PerformerCalibration::kCollecting: return "collecting";
+    case PerformerCalibration::kEstimating: return "estimating";
+    case PerformerCalibration::kDone: return "done";
+    case PerformerCalibration::kFailed: return "failed";
+  }
+  return "?";
+}
+
 const char* box_state_name(BoxState s) {
   switch (s) {
     case BoxState::kBoot: return "boot";
@@ -260,7 +271,13 @@ Status Pipeline::init(const PipelineConfig& config, hal::CanBus* bus, const Rig*
   const fit::FitConfig fc = box_fit_config(config, int(std::min<std::size_t>(carver_.recommended_capacity(), 65536)));
   if (config.fit_init_iterations_per_frame < 0)
     return fail(make_error("configuration", "fit.init_iterations_per_frame", "expected >= 0"));
-  if (auto st = tracker_.init(body::default_body_shape(), fc); !st.ok()) return fail(st.error());
+  if (auto st = fit::check_performer_build(config.performer); !st.ok()) return fail(st.error());
+  fit_config_ = fc;
+  if (auto st = tracker_.init(fit::performer_shape(config.performer), fc); !st.ok()) return fail(st.error());
+  {
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.performer = config.performer;
+  }
   if (config.fit_silhouettes) {
     if (auto st = tracker_.set_cameras(rig_.cameras); !st.ok()) return fail(st.error());
   }
@@ -402,6 +419,7 @@ void Pipeline::stop() {
   record_ready_.release();
   if (capture_thread_.joinable()) capture_thread_.join();
   if (processing_thread_.joinable()) processing_thread_.join();
+  if (calibration_thread_.joinable()) calibration_thread_.join();  // a few seconds at most
   if (recorder_thread_.joinable()) recorder_thread_.join();
   for (auto& cam : cameras_) cam->stop();
   send_pending_events();  // the processing thread has ended: this thread owns the bus now
@@ -416,6 +434,171 @@ void Pipeline::stop() {
     bus_->send(f);
   }
   HLOG(Pipeline, Info, "stopped after %llu frame sets", static_cast<unsigned long long>(sets_processed_.load()));
+}
+
+Status Pipeline::request_performer_calibration(int sets) {
+  if (!calibration_ok_) return make_error("performer calibrate", "", "the box has no working configuration");
+  if (sets < 1 || sets > kMaxPerformerCalibrationSets)
+    return make_error("performer calibrate", "sets",
+                      "expected 1.." + std::to_string(kMaxPerformerCalibrationSets) + ", got " + std::to_string(sets));
+  if (calibration_busy_.exchange(true)) return make_error("performer calibrate", "", "a calibration is under way");
+  calibration_requested_ = sets;
+  return {};
+}
+
+bool Pipeline::calibrated_performer(fit::PerformerBuild& out) const {
+  std::lock_guard<std::mutex> lock(performer_mutex_);
+  if (!have_estimate_) return false;
+  out = estimate_.build;
+  return true;
+}
+
+Status Pipeline::set_performer(const fit::PerformerBuild& build) {
+  if (auto st = fit::check_performer_build(build); !st.ok()) return st;
+  {
+    std::lock_guard<std::mutex> lock(performer_mutex_);
+    pending_performer_ = build;
+  }
+  performer_change_pending_ = true;
+  return {};
+}
+
+void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
+  using PC = PerformerCalibration;
+  const auto publish = [&] {
+    std::lock_guard<std::mutex> lock(status_mutex_);
+    status_.calibration = calibration_phase_;
+    status_.calibration_sets =
+        calibration_phase_ == PC::kCollecting ? int(calibration_voxels_.size()) : calibration_collected_;
+    status_.calibration_wanted = calibration_wanted_;
+  };
+  // A finished estimate: the tracker fits it from the next set on.
+  if (calibration_phase_ == PC::kEstimating && calibration_finished_.load()) {
+    calibration_thread_.join();
+    calibration_finished_ = false;
+    const int collected = int(calibration_voxels_.size());
+    calibration_voxels_ = {};
+    calibration_masks_ = {};
+    calibration_collected_ = collected;
+    fit::ShapeEstimate e;
+    bool ok;
+    std::string why;
+    double seconds;
+    {
+      std::lock_guard<std::mutex> lock(performer_mutex_);
+      ok = estimate_ok_;
+      e = estimate_;
+      why = estimate_error_;
+      seconds = estimate_seconds_;
+    }
+    if (ok) {
+      if (auto st = tracker_.set_shape(e.shape); !st.ok()) {
+        ok = false;
+        why = st.error().text();
+      }
+    }
+    calibration_phase_ = ok ? PC::kDone : PC::kFailed;
+    calibration_busy_ = false;
+    if (ok) {
+      std::lock_guard<std::mutex> lock(performer_mutex_);
+      have_estimate_ = true;
+    }
+    {
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      if (ok) status_.performer = e.build;
+      status_.calibration_seconds = seconds;
+      std::snprintf(status_.calibration_error.data(), status_.calibration_error.size(), "%s", ok ? "" : why.c_str());
+    }
+    if (ok)
+      HLOG(Pipeline, Info,
+           "performer calibrated from %d sets in %.1f s: stature %.3f m, arms %.3f, legs %.3f, girth %.3f",
+           collected, seconds, e.build.stature_m, e.build.arm_scale, e.build.leg_scale, e.build.girth_scale);
+    else
+      HLOG(Pipeline, Warning, "performer calibration failed: %s (the build before is kept)", why.c_str());
+    publish();
+  }
+  // settings performer.*: the tracker fits the new build.
+  if (performer_change_pending_.exchange(false)) {
+    fit::PerformerBuild b;
+    {
+      std::lock_guard<std::mutex> lock(performer_mutex_);
+      b = pending_performer_;
+    }
+    if (auto st = tracker_.set_shape(fit::performer_shape(b)); st.ok()) {
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      status_.performer = b;
+    } else {
+      HLOG(Pipeline, Warning, "performer build refused: %s", st.error().text().c_str());
+    }
+  }
+  if (const int want = calibration_requested_.exchange(0); want > 0) {
+    calibration_phase_ = PC::kCollecting;
+    calibration_wanted_ = want;
+    calibration_voxels_.clear();
+    calibration_masks_.clear();
+    calibration_cameras_ = (1u << camera_count_) - 1u;
+    {
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      status_.calibration_error[0] = 0;
+    }
+    HLOG(Pipeline, Info, "performer calibration: collecting %d sets with the person in view", want);
+    publish();
+  }
+  if (calibration_phase_ == PC::kCollecting && person_in_view) {
+    // The OBE stage fits the voxel centres (in full mode points() are the
+    // surface points).
+    const auto centres = voxels_.centers();
+    calibration_voxels_.emplace_back(centres.begin(), centres.end());
+    calibration_masks_.emplace_back(masks_.begin(), masks_.end());
+    calibration_cameras_ &= usable;
+    if (int(calibration_voxels_.size()) >= calibration_wanted_) {
+      calibration_phase_ = PC::kEstimating;
+      calibration_collected_ = int(calibration_voxels_.size());
+      calibration_finished_ = false;
+      calibration_thread_ = std::thread(&Pipeline::estimate_performer, this);
+    }
+    publish();
+  }
+}
+
+void Pipeline::estimate_performer() {
+  // Normal scheduling at a low priority on any CPU: the worker must not
+  // take the processing thread's real time (it inherits its policy).
+  sched_param normal{};
+  (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &normal);
+  cpu_set_t any;
+  CPU_ZERO(&any);
+  for (int c = 0; c < CPU_SETSIZE; ++c) CPU_SET(c, &any);
+  (void)pthread_setaffinity_np(pthread_self(), sizeof any, &any);
+  (void)setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 10);
+  pthread_setname_np(pthread_self(), "hullcap-calib");
+  const std::int64_t t0 = hal::monotonic_ns();
+  const int n = int(calibration_voxels_.size());
+  std::vector<std::span<const Eigen::Vector3f>> voxel_spans;
+  std::vector<std::vector<ConstMaskView>> views(static_cast<std::size_t>(n));
+  std::vector<std::span<const ConstMaskView>> mask_spans;
+  for (int i = 0; i < n; ++i) {
+    voxel_spans.emplace_back(calibration_voxels_[std::size_t(i)]);
+    for (const auto& m : calibration_masks_[std::size_t(i)]) views[std::size_t(i)].push_back(m.view());
+    mask_spans.emplace_back(views[std::size_t(i)]);
+  }
+  fit::CalibrationFrames frames;
+  frames.frames = voxel_spans;
+  frames.cameras = rig_.cameras;
+  frames.masks = mask_spans;
+  frames.cameras_enabled = calibration_cameras_;
+  auto r = fit::calibrate_shape(frames, fit_config_, body::default_body_shape().height);
+  const double seconds = double(hal::monotonic_ns() - t0) * 1e-9;
+  {
+    std::lock_guard<std::mutex> lock(performer_mutex_);
+    estimate_ok_ = r.ok();
+    if (r.ok())
+      estimate_ = *r;
+    else
+      estimate_error_ = r.error().text();
+    estimate_seconds_ = seconds;
+  }
+  calibration_finished_ = true;
 }
 
 void Pipeline::request_background(int frames) {
@@ -900,6 +1083,10 @@ void Pipeline::process_set(const FrameSet& set) {
       valid = tracked.ok() && !report.lost && !report.searching;
     }
     t_fit = hal::monotonic_ns();
+    // The calibration takes sets with the person in view of every camera
+    // (its own search finds the pose: the tracker may be lost with a build
+    // far from the performer's).
+    performer_step(carved.ok() && usable == all && voxels_.size() >= kMinCalibrationVoxels, usable);
     // A budgeted search for the person (report.searching) sends its sets
     // as INITIALIZING without a pose. It is a loss only when the box had
     // been tracking (the search after a loss); the first search after the

@@ -95,6 +95,9 @@ struct PipelineConfig {
   int fit_init_iterations_per_frame = kDefaultInitIterationsPerFrame;
   int learn_frames = 50;                  // empty frame sets for the background
   bool learn_at_boot = true;
+  // The body the tracker fits (settings performer.*; `performer calibrate`
+  // estimates it: Pipeline::request_performer_calibration).
+  fit::PerformerBuild performer;
   BackgroundConfig background;            // silhouette parameters
   // Cast shadows fall on the floor within this margin of the calibration's
   // active area, and nowhere else (BackgroundModel::set_shadow_region;
@@ -187,6 +190,22 @@ struct SetTrace {
   bool reinitialized = false, lost = false, valid = false, searching = false;
 };
 
+constexpr int kMaxPerformerCalibrationSets = 50;
+constexpr int kDefaultPerformerCalibrationSets = 5;
+// A set is taken for the calibration with at least this many voxels (a
+// person at 40 mm voxels: about 2,500) and every camera usable.
+constexpr std::size_t kMinCalibrationVoxels = 200;
+
+// Where the performer calibration (`performer calibrate`) stands.
+enum class PerformerCalibration : std::uint8_t {
+  kIdle,        // none asked since boot
+  kCollecting,  // copying the frame sets with the person in view
+  kEstimating,  // fit::calibrate_shape() runs on its worker thread
+  kDone,        // the estimate is what the tracker fits now
+  kFailed,      // calibration_error says why; the build before is kept
+};
+const char* performer_calibration_name(PerformerCalibration c);
+
 struct PipelineStatus {
   BoxState state = BoxState::kBoot;
   can::TrackingState tracking_state = can::TrackingState::kBoot;
@@ -222,6 +241,13 @@ struct PipelineStatus {
   std::uint64_t recorder_dropped = 0;
   std::array<char, 160> recording_dir{};
   double uptime_s = 0;
+  // The build the tracker fits, and the calibration's progress.
+  fit::PerformerBuild performer;
+  PerformerCalibration calibration = PerformerCalibration::kIdle;
+  int calibration_sets = 0;       // sets collected by the calibration under way or last
+  int calibration_wanted = 0;     // sets it asked for
+  double calibration_seconds = 0; // the estimate's time on its worker thread
+  std::array<char, 160> calibration_error{};
 };
 
 class Pipeline {
@@ -250,6 +276,18 @@ class Pipeline {
   Status record_stop();
   // Sets written by the last finished recording (record_stop()).
   std::uint64_t last_recording_sets() const { return last_recording_sets_.load(); }
+
+  // Estimate the performer's build (paper 5.2) from the next `sets` frame
+  // sets with the person in view of every camera: the sets' voxels and masks are
+  // copied (an operator's action: it allocates, the steady state does not),
+  // fit::calibrate_shape() runs on a worker thread at low priority while the
+  // box goes on tracking, and the tracker fits the estimate from the next set
+  // after it. Refused while one is under way or when the box is in fault.
+  Status request_performer_calibration(int sets);
+  // The last finished calibration's estimate (false: none succeeded yet).
+  bool calibrated_performer(fit::PerformerBuild& out) const;
+  // The tracker fits this build from the next set on (settings performer.*).
+  Status set_performer(const fit::PerformerBuild& build);
 
   BoxState state() const { return state_.load(); }
   void snapshot(PipelineStatus& out) const;
@@ -287,6 +325,9 @@ class Pipeline {
   void processing_loop();
   void recorder_loop();
   void process_set(const FrameSet& set);
+  // Performer calibration steps (processing thread).
+  void performer_step(bool person_in_view, std::uint32_t usable);
+  void estimate_performer();  // the worker thread's body
   void transition(BoxState to, const char* why);
   void fault(const char* why);
   void send_event(can::EventCode code, std::uint8_t arg, std::uint32_t detail);
@@ -319,6 +360,27 @@ class Pipeline {
   Carver carver_;
   VoxelSet voxels_;
   fit::PostureTracker tracker_;
+  fit::FitConfig fit_config_;  // the tracker's (the calibration re-fits with it)
+
+  // Performer calibration: asked by the console, collected and applied by
+  // the processing thread, estimated by the worker.
+  std::atomic<int> calibration_requested_{0};          // sets asked for, 0: none pending
+  std::atomic<bool> performer_change_pending_{false};  // set_performer() -> processing thread
+  PerformerCalibration calibration_phase_ = PerformerCalibration::kIdle;  // processing thread
+  std::atomic<bool> calibration_busy_{false};          // collecting or estimating
+  int calibration_wanted_ = 0;
+  int calibration_collected_ = 0;  // sets the last estimate was made from
+  std::vector<std::vector<Eigen::Vector3f>> calibration_voxels_;
+  std::vector<std::vector<Image<std::uint8_t>>> calibration_masks_;
+  std::uint32_t calibration_cameras_ = 0;  // cameras usable in every collected set
+  std::thread calibration_thread_;
+  std::atomic<bool> calibration_finished_{false};  // worker -> processing thread
+  mutable std::mutex performer_mutex_;             // the fields below
+  fit::PerformerBuild pending_performer_;          // set_performer()'s
+  bool estimate_ok_ = false, have_estimate_ = false;
+  fit::ShapeEstimate estimate_;
+  std::string estimate_error_;
+  double estimate_seconds_ = 0;
   std::int64_t last_fit_reference_ns_ = 0;  // the last set given to the tracker (prediction by elapsed frames)
   std::int64_t period_ns_ = 40'000'000;
   body::Pose pose_ = body::Pose::Zero();

@@ -11,13 +11,19 @@ namespace {
 using T = SettingType;
 
 // The registry. Keep keys sorted by group; defaults are canonical text.
-constexpr std::array<SettingSpec, 33> kSpecs = {{
+constexpr std::array<SettingSpec, 37> kSpecs = {{
     {"mode", T::kEnum, 0, 0, "", "obe", "obe|full", "fitting mode: obe = ellipsoids only (real time), full = ellipsoids then mesh", false, true},
     {"voxel_mm", T::kInt, 25, 60, "mm", "40", "", "voxel edge length of the volume intersection", false, true},
     {"fit.max_iterations", T::kInt, 1, 200, "", "12", "", "LM iterations of the warm-started fit per frame set in obe mode (full mode: its stages' own)", false, true},
     {"fit.init_iterations_per_frame", T::kInt, 0, 10000, "", "90", "",
      "person search (re-initialisation) iterations per frame set, continued on the next sets; 0 = all on one set", false,
      true},
+    {"performer.stature_m", T::kFloat, 1.0, 2.4, "m", "1.8", "",
+     "the performer's standing height: the body the tracker fits ('performer calibrate' estimates it)"},
+    {"performer.arm_scale", T::kFloat, 0.8, 1.25, "", "1", "", "arm lengths against the default body of that stature"},
+    {"performer.leg_scale", T::kFloat, 0.8, 1.25, "", "1", "",
+     "leg lengths against the default body of that stature (the trunk shorter by the legs' gain)"},
+    {"performer.girth_scale", T::kFloat, 0.7, 1.4, "", "1", "", "widths and depths of every segment"},
     {"camera.backend", T::kEnum, 0, 0, "", "sim", "sim|v4l2|libcamera|replay", "where frames come from", false, true},
     {"camera.count", T::kInt, 1, 8, "", "5", "", "number of cameras", false, true},
     {"camera.devices", T::kString, 0, 200, "", "/dev/video0,/dev/video1,/dev/video2,/dev/video3,/dev/video4", "",

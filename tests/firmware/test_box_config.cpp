@@ -102,7 +102,9 @@ std::string settings_fields(const fw::PipelineConfig& c) {
     << c.learn_at_boot << ' ' << c.background.alpha_tol << ' ' << c.background.alpha_shadow << ' '
     << c.background.adaptation_alpha << ' ' << c.calibration_path << ' ' << c.can.base_id << ' ' << c.can.bitrate << ' '
     << c.can.fd << ' ' << c.can.fd_data_bitrate << ' ' << c.can.output_divider << ' ' << c.can.sync_trigger << ' '
-    << c.can.sync_id << ' ' << int(c.can.node_id) << ' ' << c.fit_init_iterations_per_frame;
+    << c.can.sync_id << ' ' << int(c.can.node_id) << ' ' << c.fit_init_iterations_per_frame << ' '
+    << c.performer.stature_m << ' ' << c.performer.arm_scale << ' ' << c.performer.leg_scale << ' '
+    << c.performer.girth_scale;
   return o.str();
 }
 }  // namespace
@@ -142,6 +144,8 @@ TEST_CASE("no forgotten setting: each one changes the pipeline's configuration, 
       default: {
         const long lo = long(std::ceil(spec.min)), hi = long(std::floor(spec.max));
         for (long v : {hi, lo, (lo + hi) / 2, lo + 1}) candidates.push_back(std::to_string(v));
+        if (spec.type == fw::SettingType::kFloat)  // a range inside one integer (performer.arm_scale)
+          for (double v : {spec.max, spec.min}) candidates.push_back(std::to_string(v));
       }
     }
     bool changed = false, accepted = false;
@@ -159,7 +163,8 @@ TEST_CASE("no forgotten setting: each one changes the pipeline's configuration, 
     // The pipeline's configuration is built at start and restart, so such a
     // key takes effect after a restart and says so; background.frames also
     // at each 'background learn' (BoxConsoleHost passes it with the command).
-    if (key != "background.frames") CHECK(spec.restart);
+    // performer.* at once too (apply_setting -> Pipeline::set_performer; `performer keep`).
+    if (key != "background.frames" && key.rfind("performer.", 0) != 0) CHECK(spec.restart);
     ++checked;
   }
   CHECK(checked >= 20);

@@ -4,6 +4,8 @@
 // through a real pseudo-terminal by tests/tools/test_console_pty.py.)
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+
 #include <cstdlib>
 #include <string>
 
@@ -44,8 +46,18 @@ struct RecordingHost : ConsoleHost {
     if (key == "mode" && s.get_string("mode") == "full" && refuse_full) return make_error("fit", "", "busy");
     return {};
   }
-  int learns = 0, restarts = 0;
-  bool recording = false, refuse_full = false;
+  Status calibrate_performer(int sets) override {
+    calibrate_sets = sets;
+    return {};
+  }
+  bool calibrated_performer(fit::PerformerBuild& out) override {
+    if (!has_build) return false;
+    out = build;
+    return true;
+  }
+  int learns = 0, restarts = 0, calibrate_sets = 0;
+  bool recording = false, refuse_full = false, has_build = false;
+  fit::PerformerBuild build;
   std::vector<std::string> applied;
 };
 
@@ -102,6 +114,39 @@ TEST_CASE("commands reply with OK or ERR <code> <text>") {
   CHECK(last_line(c.execute("record start")) == "ERR 6 record: already recording");
   CHECK(last_line(c.execute("record stop")) == "OK");
   CHECK(c.execute("") == "");
+}
+
+TEST_CASE("performer calibrate / keep: the estimate into the settings performer.*, unsaved until save") {
+  Fixture f("console_performer");
+  Console& c = f.console;
+  CHECK(last_line(c.execute("performer calibrate")) == "OK");
+  CHECK(f.host.calibrate_sets == 5);
+  CHECK(last_line(c.execute("perf cal 12")) == "OK");
+  CHECK(f.host.calibrate_sets == 12);
+  CHECK(last_line(c.execute("performer calibrate 0")).rfind("ERR 2", 0) == 0);
+  CHECK(last_line(c.execute("performer calibrate x")).rfind("ERR 2", 0) == 0);
+  CHECK(last_line(c.execute("performer keep")) ==
+        "ERR 6 no performer calibration has finished ('performer calibrate' first)");
+  CHECK(c.execute("get performer.stature_m") == "performer.stature_m = 1.8\r\nOK\r\n");
+  f.host.has_build = true;
+  f.host.build = fit::PerformerBuild{1.9624, 0.992, 0.985, 1.04};
+  const std::string kept = c.execute("performer keep");
+  CHECK(last_line(kept) == "OK");
+  CHECK(kept.find("performer.stature_m = 1.962") != std::string::npos);
+  CHECK(kept.find("not saved yet") != std::string::npos);
+  CHECK(f.running.get_float("performer.stature_m") == Approx(1.962));
+  CHECK(f.running.get_float("performer.girth_scale") == Approx(1.04));
+  CHECK(std::count(f.host.applied.begin(), f.host.applied.end(), "performer.leg_scale") == 1);  // applied live
+  CHECK(c.unsaved_changes());
+  CHECK(last_line(c.execute("save")) == "OK");
+  Settings reloaded;
+  (void)f.store.load(reloaded);
+  CHECK(reloaded.get_float("performer.arm_scale") == Approx(0.992));
+  // Out of the settings' range: refused, nothing changed.
+  f.host.build.girth_scale = 2.0;
+  CHECK(last_line(c.execute("performer keep")).rfind("ERR 4", 0) == 0);
+  CHECK(f.running.get_float("performer.girth_scale") == Approx(1.04));
+  CHECK(f.running.get_float("performer.stature_m") == Approx(1.962));
 }
 
 TEST_CASE("set / save / revert / factory-reset follow running vs saved") {

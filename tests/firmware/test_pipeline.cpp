@@ -1152,3 +1152,98 @@ TEST_CASE("can.heartbeat_ms: the heartbeat's period, and 0 sends none") {
     }
   }
 }
+
+TEST_CASE("performer calibrate on the box: a 1.98 m performer's build estimated while tracking, then fitted") {
+  // Its own feed: the performer 10 % taller than the default body.
+  sim::MotionOptions tall;
+  tall.height_m = 1.98;
+  auto motion = sim::load_benchmark_sequence("linear_walk", HULLCAP_SHARED_DIR, tall);
+  REQUIRE(motion.ok());
+  motion->poses.resize(24);
+  sim::VirtualFeedOptions o;
+  o.shared_dir = HULLCAP_SHARED_DIR;
+  o.rig_path = std::string(HULLCAP_SOURCE_DIR) + "/data/rigs/paper-5cam.rig";
+  o.empty_frames = 20;
+  auto feed = std::make_shared<sim::VirtualFeed>();
+  REQUIRE(feed->init(o, nullptr, &*motion).ok());
+  sim::register_virtual_camera_backend(feed);
+
+  fw::PipelineConfig cfg = sim_config(*feed);
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, nullptr, &feed->rig()).ok());
+  fit::PerformerBuild none;
+  CHECK_FALSE(box.calibrated_performer(none));
+  CHECK_FALSE(box.request_performer_calibration(0).ok());  // SETS out of range
+  CHECK_FALSE(box.set_performer(fit::PerformerBuild{3.0, 1, 1, 1}).ok());  // no 3 m performers
+  {
+    fw::PipelineConfig bad = cfg;
+    bad.performer.girth_scale = 2.0;
+    fw::Pipeline refused;
+    const Status st = refused.init(bad, nullptr, &feed->rig());
+    REQUIRE_FALSE(st.ok());
+    CHECK(st.error().text().find("girth_scale") != std::string::npos);
+  }
+  // Sets processed and tracked (valid pose) before and after the switch to the estimate.
+  struct Counts {
+    std::atomic<bool> switched{false};
+    std::atomic<int> before{0}, valid_before{0}, after{0}, valid_after{0};
+  } counts;
+  box.set_on_processed(
+      [](void* user, const fw::FrameSet&, const body::Pose&, bool valid) {
+        auto& c = *static_cast<Counts*>(user);
+        if (c.switched) {
+          ++c.after;
+          c.valid_after += valid ? 1 : 0;
+        } else {
+          ++c.before;
+          c.valid_before += valid ? 1 : 0;
+        }
+      },
+      &counts);
+  REQUIRE(box.start().ok());
+  fw::PipelineStatus s;
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(120e9);
+  bool asked = false, refused_second = false;
+  std::uint64_t done_at = 0;
+  while (hal::monotonic_ns() < until) {
+    box.snapshot(s);
+    if (!asked && (s.pose_valid || s.searching)) {  // the person is in the room
+      REQUIRE(box.request_performer_calibration(5).ok());
+      refused_second = !box.request_performer_calibration(5).ok();  // one at a time
+      asked = true;
+    }
+    if (asked && (s.calibration == fw::PerformerCalibration::kDone || s.calibration == fw::PerformerCalibration::kFailed)) {
+      if (done_at == 0) {
+        done_at = box.sets_processed();
+        counts.switched = true;
+      }
+      if (box.sets_processed() >= done_at + 40) break;  // then tracked with the estimate
+    }
+    hal::sleep_for_ns(5'000'000);
+  }
+  box.snapshot(s);
+  const std::string text = fw::status_text(s, box);
+  box.stop();
+  INFO(text);
+  REQUIRE(asked);
+  CHECK(refused_second);
+  REQUIRE(s.calibration == fw::PerformerCalibration::kDone);
+  fit::PerformerBuild estimate;
+  REQUIRE(box.calibrated_performer(estimate));
+  std::printf("box calibration: stature %.3f m, arms %.3f, legs %.3f, girth %.3f in %.1f s; sets tracked before the "
+              "switch %d of %d, after %d of %d\n",
+              estimate.stature_m, estimate.arm_scale, estimate.leg_scale, estimate.girth_scale, s.calibration_seconds,
+              counts.valid_before.load(), counts.before.load(), counts.valid_after.load(), counts.after.load());
+  CHECK(estimate.stature_m == Approx(1.98).epsilon(0.03));
+  CHECK(estimate.girth_scale == Approx(1.0).margin(0.1));
+  CHECK(s.performer.stature_m == Approx(estimate.stature_m));  // what the tracker fits now
+  CHECK(s.calibration_sets == 5);
+  CHECK(text.find("calibration done") != std::string::npos);
+  // Tracked with the estimate: most of the 40 sets after the switch have a
+  // pose, and the last one (measured 2026-12-25: 41 of 41 in three runs;
+  // 26-33 while a search under way at the switch went on with the old
+  // body's hypotheses, before PostureTracker::set_shape restarted it).
+  CHECK(counts.after >= 40);
+  CHECK(counts.valid_after >= 30);
+  CHECK(s.pose_valid);
+}
