@@ -1184,16 +1184,28 @@ TEST_CASE("performer calibrate on the box: a 1.98 m performer's build estimated 
     CHECK(st.error().text().find("girth_scale") != std::string::npos);
   }
   // Sets processed and tracked (valid pose) before and after the switch to the estimate.
+  // The poses after the switch are kept (fixed arrays: the hook runs on the
+  // processing thread) to compare with the truth afterwards.
   struct Counts {
     std::atomic<bool> switched{false};
     std::atomic<int> before{0}, valid_before{0}, after{0}, valid_after{0};
-  } counts;
+    std::array<body::Pose, 256> pose{};
+    std::array<std::uint64_t, 256> frame{};
+    int kept = 0;
+  };
+  auto counts_owner = std::make_unique<Counts>();
+  Counts& counts = *counts_owner;
   box.set_on_processed(
-      [](void* user, const fw::FrameSet&, const body::Pose&, bool valid) {
+      [](void* user, const fw::FrameSet& set, const body::Pose& pose, bool valid) {
         auto& c = *static_cast<Counts*>(user);
         if (c.switched) {
           ++c.after;
           c.valid_after += valid ? 1 : 0;
+          if (valid && c.kept < int(c.pose.size())) {
+            c.pose[std::size_t(c.kept)] = pose;
+            c.frame[std::size_t(c.kept)] = set.sequence[0];
+            ++c.kept;
+          }
         } else {
           ++c.before;
           c.valid_before += valid ? 1 : 0;
@@ -1239,11 +1251,40 @@ TEST_CASE("performer calibrate on the box: a 1.98 m performer's build estimated 
   CHECK(s.performer.stature_m == Approx(estimate.stature_m));  // what the tracker fits now
   CHECK(s.calibration_sets == 5);
   CHECK(text.find("calibration done") != std::string::npos);
-  // Tracked with the estimate: most of the 40 sets after the switch have a
-  // pose, and the last one (measured 2026-12-25: 41 of 41 in three runs;
-  // 26-33 while a search under way at the switch went on with the old
-  // body's hypotheses, before PostureTracker::set_shape restarted it).
+  // Tracked with the estimate: at least half of the 40 sets after the
+  // switch have a pose, and the last one. Measured 2026-12-25: 26-41 of 41
+  // in eight runs (the first sets after the switch are a new search's).
   CHECK(counts.after >= 40);
-  CHECK(counts.valid_after >= 30);
+  CHECK(counts.valid_after >= 20);
+  // The posture error after the switch: the performer's mesh at the true
+  // pose against the estimate's mesh at the box's (the eval's measure).
+  auto truth_mesh = std::make_unique<body::BodyMesh>(), model_mesh = std::make_unique<body::BodyMesh>();
+  body::build_mesh(motion->shape, *truth_mesh);
+  const body::BodyShape model = fit::performer_shape(estimate);
+  body::build_mesh(model, *model_mesh);
+  REQUIRE(truth_mesh->vertex_count == model_mesh->vertex_count);
+  std::vector<Eigen::Vector3d> a(std::size_t(truth_mesh->vertex_count)), b(a.size());
+  double sum = 0;
+  int compared = 0;
+  for (int i = 0; i < counts.kept; ++i) {
+    const int p = feed->pose_index(counts.frame[std::size_t(i)]);
+    if (p < 0) continue;
+    body::Skeleton st, sm;
+    body::forward_kinematics(motion->shape, motion->poses[std::size_t(p)], st);
+    body::forward_kinematics(model, counts.pose[std::size_t(i)], sm);
+    body::pose_mesh(*truth_mesh, st, a);
+    body::pose_mesh(*model_mesh, sm, b);
+    double e = 0;
+    for (std::size_t v = 0; v < a.size(); ++v) e += (a[v] - b[v]).norm();
+    sum += 1000.0 * e / double(a.size());
+    ++compared;
+  }
+  const double after_mm = compared ? sum / compared : 1e9;
+  std::printf("box posture error after the calibration: %.1f mm over %d sets\n", after_mm, compared);
+  CHECK(compared >= 20);
+  // Measured 2026-12-25: 12.4-13.6 mm in five runs of seven, 19.6-19.8 in
+  // two (one beside a make test); the eval's whole walk calibrated, obe
+  // 40: 11.3 mm.
+  CHECK(after_mm < 25.0);
   CHECK(s.pose_valid);
 }

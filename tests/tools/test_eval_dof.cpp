@@ -72,6 +72,30 @@ TEST_CASE("per-DOF errors: angles wrap, bias and spread are separated, the root 
   CHECK(root.find("root_x")->find("bias")->number() == Approx(10.0).margin(1e-9));
 }
 
+TEST_CASE("ball-joint errors: rotations, not Euler angles (one rotation, two angle triples, no error)") {
+  body::Pose truth = body::Pose::Zero();
+  const int f = body::dof_index("shoulder_l_flexion"), a = body::dof_index("shoulder_l_abduction"),
+            r = body::dof_index("shoulder_l_rotation");
+  REQUIRE(f >= 0);
+  REQUIRE(a >= 0);
+  REQUIRE(r >= 0);
+  truth[f] = 0.3;
+  truth[a] = 0.2;
+  truth[r] = 0.1;
+  CHECK(tools::eval::mean_ball_joint_error_deg(truth, truth) == Approx(0).margin(1e-9));
+  body::Pose off = truth;
+  off[f] += 10 * kRad;  // one ball joint of four turned by 10 deg
+  CHECK(tools::eval::mean_ball_joint_error_deg(off, truth) == Approx(2.5).margin(1e-6));
+  // Any three-axis angle sequence: (x, y, z) and (x + pi, pi - y, z + pi)
+  // are the same rotation; the per-DOF error sees 3 x ~180 deg.
+  body::Pose twin = truth;
+  twin[f] += std::numbers::pi;
+  twin[a] = std::numbers::pi - twin[a];
+  twin[r] += std::numbers::pi;
+  CHECK(tools::eval::mean_ball_joint_error_deg(twin, truth) == Approx(0).margin(1e-6));
+  CHECK(tools::eval::mean_angle_error_deg(twin, truth) > 15.0);
+}
+
 TEST_CASE("per-DOF errors of a real eval run average to its angle_mean_deg and reach the JSON") {
   auto rig = hal::load_rig_file(std::string(HULLCAP_SHARED_DIR) + "/benchmark/paper_rig.json");
   REQUIRE(rig);

@@ -205,6 +205,8 @@ int run_single(Args& args) {
               r.angle_deg.min, r.angle_deg.std);
   std::printf("  joint angles   mean %.2f deg (the 26 without the pelvis' world orientation)\n",
               r.joint_angle_deg.mean);
+  std::printf("  ball joints    mean %.2f  max %.2f deg (shoulders and hips as rotations: fitted vs true)\n",
+              r.ball_joint_deg.mean, r.ball_joint_deg.max);
   {
     // The DOFs that carry the angular error: mean |error|, bias (mean signed
     // error, fit - truth) and spread, largest first.

@@ -87,6 +87,16 @@ double mean_joint_angle_error_deg(const body::Pose& fit, const body::Pose& truth
   return sum / (body::kDofs - 6) * 180.0 / std::numbers::pi;
 }
 
+double mean_ball_joint_error_deg(const body::Pose& fit, const body::Pose& truth) {
+  double sum = 0;
+  const int joints[] = {body::kUpperArmL, body::kUpperArmR, body::kThighL, body::kThighR};
+  for (int seg : joints) {
+    const Eigen::Matrix3d r = body::joint_rotation(fit, seg).transpose() * body::joint_rotation(truth, seg);
+    sum += Eigen::AngleAxisd(r).angle();
+  }
+  return sum / 4.0 * 180.0 / std::numbers::pi;
+}
+
 double dof_display_value(int k, double value) { return k < 3 ? value * 1000.0 : value * 180.0 / std::numbers::pi; }
 
 DofErrors dof_errors(std::span<const body::Pose> fits, std::span<const body::Pose> truths) {
@@ -489,7 +499,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   Xorshift rng(options.noise_seed);
   const BackgroundConfig defaults;
 
-  std::vector<double> errors, angles, joint_angles, carve_ms, fit_ms, fit_cpu_ms;
+  std::vector<double> errors, angles, joint_angles, ball_joints, carve_ms, fit_ms, fit_cpu_ms;
   std::vector<ConstMaskView> views(cams);
   const int drop_start = options.drop_start >= 0 ? options.drop_start : std::max(0, frames / 2 - options.drop_frames / 2);
   for (int f = 0; f < frames; ++f) {
@@ -582,6 +592,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     fr.error_mm = 1000.0 * sum / mesh.vertex_count;
     fr.angle_deg = mean_angle_error_deg(pose, seq.truth[f]);
     fr.joint_angle_deg = mean_joint_angle_error_deg(pose, seq.truth[f]);
+    fr.ball_joint_deg = mean_ball_joint_error_deg(pose, seq.truth[f]);
     for (int j = 0; j < body::kSegments; ++j)
       fr.segment_error_mm[j] = segment_vertices[j] ? 1000.0 * segment_sum[j] / segment_vertices[j] : 0.0;
     if (const char* dofs_env = std::getenv("HULLCAP_EVAL_DOFS")) {
@@ -686,6 +697,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
     errors.push_back(fr.error_mm);
     angles.push_back(fr.angle_deg);
     joint_angles.push_back(fr.joint_angle_deg);
+    ball_joints.push_back(fr.ball_joint_deg);
     carve_ms.push_back(t_carve);
     if (f > 0 && !report.initialized) {  // warm-started frames
       fit_ms.push_back(t_fit);
@@ -701,6 +713,7 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   result.error_mm = summarize(errors);
   result.angle_deg = summarize(angles);
   result.joint_angle_deg = summarize(joint_angles);
+  result.ball_joint_deg = summarize(ball_joints);
   result.dof = dof_errors(result.poses, seq.truth);
   result.ms_silhouette = seq.ms_silhouette_per_frame;
   result.ms_carve_median = median(carve_ms);
@@ -728,6 +741,10 @@ JsonValue result_json(const RenderedSequence& seq, const RunOptions& options, co
   o.set("angle_std_deg", r.angle_deg.std);
   // The 26 joint angles alone (the pelvis' world tilt, obliquity and heading out).
   o.set("joint_angle_mean_deg", r.joint_angle_deg.mean);
+  // Shoulders and hips as rotations (the angle between the fitted and the
+  // true one), free of the Euler angles' ambiguity with an arm overhead.
+  o.set("ball_joint_mean_deg", r.ball_joint_deg.mean);
+  o.set("ball_joint_max_deg", r.ball_joint_deg.max);
   o.set("angle_per_dof_deg", dof_errors_json(r.dof, true));
   o.set("root_error_mm", dof_errors_json(r.dof, false));
   if (options.start_at_truth) o.set("start_at_truth", true);

@@ -116,6 +116,8 @@ body::Pose pose_difference(const body::Pose& fit, const body::Pose& truth);
 double mean_angle_error_deg(const body::Pose& fit, const body::Pose& truth);
 // The same without the pelvis' world orientation (26 joint angles).
 double mean_joint_angle_error_deg(const body::Pose& fit, const body::Pose& truth);
+// FrameResult::ball_joint_deg of one frame.
+double mean_ball_joint_error_deg(const body::Pose& fit, const body::Pose& truth);
 // Per-DOF statistics over paired frames (sizes must match).
 DofErrors dof_errors(std::span<const body::Pose> fits, std::span<const body::Pose> truths);
 // DOF k's value in the unit the per-DOF tables use (degrees; mm for the root position).
@@ -125,6 +127,11 @@ struct FrameResult {
   double error_mm = 0;   // mean distance of corresponding mesh vertices
   double angle_deg = 0;  // mean absolute angular error over the 29 angles
   double joint_angle_deg = 0;  // ... over the 26 joint angles (no pelvis world orientation)
+  // Mean rotation angle between the fitted and the true joint rotation of
+  // the four ball joints (shoulders, hips): no Euler angles, so an arm
+  // overhead, where many angle triples give one rotation, is judged by
+  // where the limb points and how it is turned.
+  double ball_joint_deg = 0;
   double ms_carve = 0;
   double ms_fit = 0;
   int voxels = 0;
@@ -155,6 +162,7 @@ struct RunResult {
   Summary error_mm;
   Summary angle_deg;
   Summary joint_angle_deg;        // the 26 joint angles (no pelvis world orientation)
+  Summary ball_joint_deg;         // FrameResult::ball_joint_deg
   DofErrors dof{};
   double ms_silhouette = 0;  // per frame, from the rendering
   double ms_carve_median = 0;
