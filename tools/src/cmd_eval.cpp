@@ -329,8 +329,11 @@ int run_paper_tables(Args& args) {
   JsonValue runs_json = JsonValue::new_array();
   std::string angle_md =
       "## Table 5: angular errors (degrees, per-frame mean over the 29 angles; full mode)\n\n"
-      "| Sequence | Voxel | Mean | Min | Max | St. dev. | paper Mean | paper Min | paper Max | paper St. dev. |\n"
-      "|---|---|---|---|---|---|---|---|---|---|\n";
+      "The last column (not in the paper) is the angle between the fitted and the true rotation of the "
+      "shoulders and hips, free of the Euler angles' ambiguity with a limb overhead.\n\n"
+      "| Sequence | Voxel | Mean | Min | Max | St. dev. | paper Mean | paper Min | paper Max | paper St. dev. | "
+      "Ball joints as rotations, mean / max |\n"
+      "|---|---|---|---|---|---|---|---|---|---|---|\n";
   std::string robust_md =
       "## Robustness (full mode, 35 mm voxels)\n\n"
       "| Sequence | Run | Mean | Max | Min | St. dev. | Angle mean (deg) | Losses | Re-inits |\n"
@@ -347,7 +350,8 @@ int run_paper_tables(Args& args) {
   bool goal_full = true, goal_max = true, goal_obe = true, goal_angle = true, goal_loss = true;
   std::string heldout_md =
       "## Clips the defaults were not tuned on (full mode 35 mm, obe 40 mm)\n\n"
-      "| Sequence | Mode | Voxel | Mean | Max | Min | St. dev. | Angle mean (deg) |\n|---|---|---|---|---|---|---|---|\n";
+      "| Sequence | Mode | Voxel | Mean | Max | Min | St. dev. | Angle mean (deg) | Ball joints as rotations, mean (deg) |\n"
+      "|---|---|---|---|---|---|---|---|---|\n";
 
   const auto do_runs = [&](const std::string& seq_name, const std::vector<TableRun>& runs, std::vector<eval::RunResult>& results,
                            eval::RenderedSequence& seq_out, const sim::MotionOptions& build = {}) -> int {
@@ -438,7 +442,8 @@ int run_paper_tables(Args& args) {
       angle_md += "| " + std::string(ps.title) + " | " + fmt("%.0f", p.voxel) + " | " + fmt("%.2f", a.mean) + " | " +
                   fmt("%.2f", a.min) + " | " + fmt("%.2f", a.max) + " | " + fmt("%.2f", a.std) + " | " +
                   fmt("%.2f", p.mean) + " | " + fmt("%.2f", p.min) + " | " + fmt("%.2f", p.max) + " | " +
-                  fmt("%.2f", p.std) + " |\n";
+                  fmt("%.2f", p.std) + " | " + fmt("%.2f", res[k].ball_joint_deg.mean) + " / " +
+                  fmt("%.2f", res[k].ball_joint_deg.max) + " |\n";
     }
     for (int k = 7; k <= 9; ++k)
       robust_md += "| " + std::string(ps.title) + " | " + runs[k].label + " | " + row(res[k].error_mm) + " | " +
@@ -492,9 +497,9 @@ int run_paper_tables(Args& args) {
     eval::RenderedSequence seq;
     if (int rc = do_runs(name, runs, res, seq); rc) return rc;
     heldout_md += "| " + std::string(name) + " | full | 35 | " + row(res[0].error_mm) + " | " +
-                  fmt("%.2f", res[0].angle_deg.mean) + " |\n";
+                  fmt("%.2f", res[0].angle_deg.mean) + " | " + fmt("%.2f", res[0].ball_joint_deg.mean) + " |\n";
     heldout_md += "| " + std::string(name) + " | obe | 40 | " + row(res[1].error_mm) + " | " +
-                  fmt("%.2f", res[1].angle_deg.mean) + " |\n";
+                  fmt("%.2f", res[1].angle_deg.mean) + " | " + fmt("%.2f", res[1].ball_joint_deg.mean) + " |\n";
     std::vector<eval::PlotSeries> series;
     for (int k = 0; k < 2; ++k) {
       eval::PlotSeries s{runs[k].label, {}};
