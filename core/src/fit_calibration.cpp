@@ -19,118 +19,102 @@
 #include "fit_workspace.hpp"
 
 namespace hullcap::fit {
-namespace {
 
-// The model's silhouette against the foreground masks, pixel by pixel inside
-// each frame's window (the person's box projected, with a margin). Sized at
-// construction; the calibration is a start-up step, not the frame loop.
-class SilhouetteAgreement {
- public:
-  SilhouetteAgreement(std::span<const Camera> cameras, std::uint32_t enabled)
-      : cameras_(cameras), enabled_(enabled), mesh_(std::make_unique<body::BodyMesh>()) {
-    world_.resize(body::kMaxMeshVertices);
-    pixel_.resize(body::kMaxMeshVertices);
-    in_front_.resize(body::kMaxMeshVertices);
-  }
+// SilhouetteAgreement: the model's mesh rasterized at every pixel centre of
+// each camera's window, against the mask.
+SilhouetteAgreement::SilhouetteAgreement(std::span<const Camera> cameras, std::uint32_t enabled)
+    : cameras_(cameras), enabled_(enabled), mesh_(std::make_unique<body::BodyMesh>()) {
+  world_.resize(body::kMaxMeshVertices);
+  pixel_.resize(body::kMaxMeshVertices);
+  in_front_.resize(body::kMaxMeshVertices);
+}
 
-  void set_shape(const body::BodyShape& shape) {
-    shape_ = shape;
-    body::build_mesh(shape, *mesh_);
-  }
+SilhouetteAgreement::~SilhouetteAgreement() = default;
 
-  // Mismatched and foreground pixel counts of one frame, added to the totals.
-  void add_frame(const body::Pose& pose, std::span<const ConstMaskView> masks, const Eigen::AlignedBox3f& box,
-                 long& mismatched, long& foreground) {
-    body::Skeleton sk;
-    body::forward_kinematics(shape_, pose, sk);
-    body::pose_mesh(*mesh_, sk, world_);
-    const int nv = mesh_->vertex_count;
-    for (int c = 0; c < static_cast<int>(cameras_.size()) && c < static_cast<int>(masks.size()); ++c) {
-      if (!((enabled_ >> c) & 1u) || masks[std::size_t(c)].empty()) continue;
-      const Camera& cam = cameras_[std::size_t(c)];
-      const ConstMaskView& mask = masks[std::size_t(c)];
-      int x0, y0, x1, y1;
-      if (!window(cam, box, mask, x0, y0, x1, y1)) continue;
-      const int w = x1 - x0 + 1, h = y1 - y0 + 1;
-      cover_.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), 0);
-      for (int v = 0; v < nv; ++v) in_front_[std::size_t(v)] = cam.project(world_[std::size_t(v)], pixel_[std::size_t(v)]);
-      for (int t = 0; t < mesh_->triangle_count; ++t) {
-        const auto& tri = mesh_->triangles[std::size_t(t)];
-        if (!in_front_[tri[0]] || !in_front_[tri[1]] || !in_front_[tri[2]]) continue;
-        fill_triangle(pixel_[tri[0]], pixel_[tri[1]], pixel_[tri[2]], x0, y0, w, h);
-      }
-      for (int y = 0; y < h; ++y) {
-        const std::uint8_t* m = mask.row(y0 + y) + x0;
-        const std::uint8_t* k = cover_.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(w);
-        for (int x = 0; x < w; ++x) {
-          if (m[x] == kDoubtful) continue;  // neither side is sure there
-          const bool fg = is_foreground(m[x]);
-          foreground += fg ? 1 : 0;
-          mismatched += (fg != (k[x] != 0)) ? 1 : 0;
-        }
+void SilhouetteAgreement::set_shape(const body::BodyShape& shape) {
+  shape_ = shape;
+  body::build_mesh(shape, *mesh_);
+}
+
+void SilhouetteAgreement::add_frame(const body::Pose& pose, std::span<const ConstMaskView> masks,
+                                    const Eigen::AlignedBox3f& box, long& mismatched, long& foreground) {
+  body::Skeleton sk;
+  body::forward_kinematics(shape_, pose, sk);
+  body::pose_mesh(*mesh_, sk, world_);
+  const int nv = mesh_->vertex_count;
+  for (int c = 0; c < static_cast<int>(cameras_.size()) && c < static_cast<int>(masks.size()); ++c) {
+    if (!((enabled_ >> c) & 1u) || masks[std::size_t(c)].empty()) continue;
+    const Camera& cam = cameras_[std::size_t(c)];
+    const ConstMaskView& mask = masks[std::size_t(c)];
+    int x0, y0, x1, y1;
+    if (!window(cam, box, mask, x0, y0, x1, y1)) continue;
+    const int w = x1 - x0 + 1, h = y1 - y0 + 1;
+    cover_.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), 0);
+    for (int v = 0; v < nv; ++v) in_front_[std::size_t(v)] = cam.project(world_[std::size_t(v)], pixel_[std::size_t(v)]);
+    for (int t = 0; t < mesh_->triangle_count; ++t) {
+      const auto& tri = mesh_->triangles[std::size_t(t)];
+      if (!in_front_[tri[0]] || !in_front_[tri[1]] || !in_front_[tri[2]]) continue;
+      fill_triangle(pixel_[tri[0]], pixel_[tri[1]], pixel_[tri[2]], x0, y0, w, h);
+    }
+    for (int y = 0; y < h; ++y) {
+      const std::uint8_t* m = mask.row(y0 + y) + x0;
+      const std::uint8_t* k = cover_.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(w);
+      for (int x = 0; x < w; ++x) {
+        if (m[x] == kDoubtful) continue;  // neither side is sure there
+        const bool fg = is_foreground(m[x]);
+        foreground += fg ? 1 : 0;
+        mismatched += (fg != (k[x] != 0)) ? 1 : 0;
       }
     }
   }
+}
 
- private:
-  // The box's corners projected, with a margin for a model larger than the
-  // person, clipped to the image. False when the box is not in view.
-  bool window(const Camera& cam, const Eigen::AlignedBox3f& box, const ConstMaskView& mask, int& x0, int& y0,
-              int& x1, int& y1) const {
-    constexpr double kMargin = 0.35;  // metres around the voxels' box
-    double lo_x = 1e30, lo_y = 1e30, hi_x = -1e30, hi_y = -1e30;
-    for (int k = 0; k < 8; ++k) {
-      Eigen::Vector3d p((k & 1) ? box.max().x() + kMargin : box.min().x() - kMargin,
-                        (k & 2) ? box.max().y() + kMargin : box.min().y() - kMargin,
-                        (k & 4) ? box.max().z() + kMargin : std::max(0.0, box.min().z() - kMargin));
-      Eigen::Vector2d px;
-      if (!cam.project(p, px)) return false;
-      lo_x = std::min(lo_x, px.x());
-      lo_y = std::min(lo_y, px.y());
-      hi_x = std::max(hi_x, px.x());
-      hi_y = std::max(hi_y, px.y());
-    }
-    x0 = std::max(0, static_cast<int>(std::floor(lo_x)));
-    y0 = std::max(0, static_cast<int>(std::floor(lo_y)));
-    x1 = std::min(mask.width - 1, static_cast<int>(std::ceil(hi_x)));
-    y1 = std::min(mask.height - 1, static_cast<int>(std::ceil(hi_y)));
-    return x1 >= x0 && y1 >= y0;
+// The box's corners projected, with a margin for a model larger than the
+// person, clipped to the image. False when the box is not in view.
+bool SilhouetteAgreement::window(const Camera& cam, const Eigen::AlignedBox3f& box, const ConstMaskView& mask, int& x0,
+                                 int& y0, int& x1, int& y1) const {
+  constexpr double kMargin = 0.35;  // metres around the voxels' box
+  double lo_x = 1e30, lo_y = 1e30, hi_x = -1e30, hi_y = -1e30;
+  for (int k = 0; k < 8; ++k) {
+    Eigen::Vector3d p((k & 1) ? box.max().x() + kMargin : box.min().x() - kMargin,
+                      (k & 2) ? box.max().y() + kMargin : box.min().y() - kMargin,
+                      (k & 4) ? box.max().z() + kMargin : std::max(0.0, box.min().z() - kMargin));
+    Eigen::Vector2d px;
+    if (!cam.project(p, px)) return false;
+    lo_x = std::min(lo_x, px.x());
+    lo_y = std::min(lo_y, px.y());
+    hi_x = std::max(hi_x, px.x());
+    hi_y = std::max(hi_y, px.y());
   }
+  x0 = std::max(0, static_cast<int>(std::floor(lo_x)));
+  y0 = std::max(0, static_cast<int>(std::floor(lo_y)));
+  x1 = std::min(mask.width - 1, static_cast<int>(std::ceil(hi_x)));
+  y1 = std::min(mask.height - 1, static_cast<int>(std::ceil(hi_y)));
+  return x1 >= x0 && y1 >= y0;
+}
 
-  // Marks the pixel centres (integer coordinates) inside the triangle, in the
-  // distorted image (the mesh's triangles are small: their edges stay
-  // straight to well under a pixel).
-  void fill_triangle(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c, int x0, int y0,
-                     int w, int h) {
-    const double area = (b.x() - a.x()) * (c.y() - a.y()) - (b.y() - a.y()) * (c.x() - a.x());
-    if (std::abs(area) < 1e-12) return;
-    const int bx0 = std::max(x0, static_cast<int>(std::ceil(std::min({a.x(), b.x(), c.x()}))));
-    const int bx1 = std::min(x0 + w - 1, static_cast<int>(std::floor(std::max({a.x(), b.x(), c.x()}))));
-    const int by0 = std::max(y0, static_cast<int>(std::ceil(std::min({a.y(), b.y(), c.y()}))));
-    const int by1 = std::min(y0 + h - 1, static_cast<int>(std::floor(std::max({a.y(), b.y(), c.y()}))));
-    const double s = area > 0 ? 1.0 : -1.0;
-    for (int y = by0; y <= by1; ++y) {
-      for (int x = bx0; x <= bx1; ++x) {
-        const double e0 = s * ((b.x() - a.x()) * (y - a.y()) - (b.y() - a.y()) * (x - a.x()));
-        const double e1 = s * ((c.x() - b.x()) * (y - b.y()) - (c.y() - b.y()) * (x - b.x()));
-        const double e2 = s * ((a.x() - c.x()) * (y - c.y()) - (a.y() - c.y()) * (x - c.x()));
-        if (e0 >= 0 && e1 >= 0 && e2 >= 0)
-          cover_[static_cast<std::size_t>(y - y0) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x - x0)] = 1;
-      }
+// The pixel centres (integer coordinates) inside the triangle, in the
+// distorted image (the mesh's triangles are small: their edges stay
+// straight to well under a pixel).
+void SilhouetteAgreement::fill_triangle(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c,
+                                        int x0, int y0, int w, int h) {
+  const double area = (b.x() - a.x()) * (c.y() - a.y()) - (b.y() - a.y()) * (c.x() - a.x());
+  if (std::abs(area) < 1e-12) return;
+  const int bx0 = std::max(x0, static_cast<int>(std::ceil(std::min({a.x(), b.x(), c.x()}))));
+  const int bx1 = std::min(x0 + w - 1, static_cast<int>(std::floor(std::max({a.x(), b.x(), c.x()}))));
+  const int by0 = std::max(y0, static_cast<int>(std::ceil(std::min({a.y(), b.y(), c.y()}))));
+  const int by1 = std::min(y0 + h - 1, static_cast<int>(std::floor(std::max({a.y(), b.y(), c.y()}))));
+  const double s = area > 0 ? 1.0 : -1.0;
+  for (int y = by0; y <= by1; ++y) {
+    for (int x = bx0; x <= bx1; ++x) {
+      const double e0 = s * ((b.x() - a.x()) * (y - a.y()) - (b.y() - a.y()) * (x - a.x()));
+      const double e1 = s * ((c.x() - b.x()) * (y - b.y()) - (c.y() - b.y()) * (x - b.x()));
+      const double e2 = s * ((a.x() - c.x()) * (y - c.y()) - (a.y() - c.y()) * (x - c.x()));
+      if (e0 >= 0 && e1 >= 0 && e2 >= 0)
+        cover_[static_cast<std::size_t>(y - y0) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x - x0)] = 1;
     }
   }
-
-  std::span<const Camera> cameras_;
-  std::uint32_t enabled_;
-  body::BodyShape shape_;
-  std::unique_ptr<body::BodyMesh> mesh_;  // ~100 KB: not on the stack
-  std::vector<Eigen::Vector3d> world_;
-  std::vector<Eigen::Vector2d> pixel_;
-  std::vector<char> in_front_;
-  std::vector<std::uint8_t> cover_;
-};
-
-}  // namespace
+}
 
 body::BodyShape scaled_shape(double height_m, double arm_scale, double leg_scale, double girth_scale) {
   body::BodyShape s = body::default_body_shape(height_m);

@@ -483,6 +483,13 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
   body::build_mesh(seq.shape, mesh);
   static body::BodyMesh model_mesh;  // the tracker's model (the same topology)
   body::build_mesh(model, model_mesh);
+  std::unique_ptr<fit::SilhouetteAgreement> agreement_fit, agreement_truth;
+  if (std::getenv("HULLCAP_EVAL_SIL_AGREEMENT")) {
+    agreement_fit = std::make_unique<fit::SilhouetteAgreement>(rig.cameras, 0xffffffffu);
+    agreement_truth = std::make_unique<fit::SilhouetteAgreement>(rig.cameras, 0xffffffffu);
+    agreement_fit->set_shape(model);
+    agreement_truth->set_shape(seq.shape);
+  }
   if (model_mesh.vertex_count != mesh.vertex_count)
     return make_error(seq.name, "model", "the model's mesh does not match the performer's vertex for vertex");
   std::vector<Eigen::Vector3d> v_true(mesh.vertex_count), v_est(mesh.vertex_count);
@@ -587,6 +594,18 @@ Result<RunResult> run_fit(const Rig& rig, const RenderedSequence& seq, const Run
       bytes.append(reinterpret_cast<const char*>(seq.truth[f].data()), sizeof(double) * body::kDofs);
       bytes.append(reinterpret_cast<const char*>(voxels.points().data()), sizeof(Eigen::Vector3f) * count);
       (void)hal::write_file_atomic(std::string(dump) + "/" + seq.name + "_" + std::to_string(f) + ".bin", bytes);
+    }
+    if (agreement_fit) {
+      // Developer aid: the silhouettes' disagreement with the fitted pose's
+      // mesh and with the truth's (the calibration's measure), per frame.
+      Eigen::AlignedBox3f box;
+      for (const auto& v : voxels.centers()) box.extend(v);
+      long fit_bad = 0, fit_fg = 0, truth_bad = 0, truth_fg = 0;
+      agreement_fit->add_frame(pose, views, box, fit_bad, fit_fg);
+      agreement_truth->add_frame(seq.truth[f], views, box, truth_bad, truth_fg);
+      std::fprintf(stderr, "frame %d: error %.1f mm, silhouette disagreement fit %.4f truth %.4f\n", f,
+                   1000.0 * sum / mesh.vertex_count, double(fit_bad) / double(std::max(1L, fit_fg)),
+                   double(truth_bad) / double(std::max(1L, truth_fg)));
     }
     FrameResult fr;
     fr.error_mm = 1000.0 * sum / mesh.vertex_count;

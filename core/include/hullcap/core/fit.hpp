@@ -722,6 +722,37 @@ class PostureTracker {
   double previous_step_ = 1.0;
 };
 
+// The model's silhouette against foreground masks: with the mesh of
+// set_shape() at `pose`, projected into every enabled camera, the pixels
+// inside each camera's window (the box plus 0.35 m, projected) where the
+// mask and the mesh disagree (either has the person, the other not;
+// doubtful pixels skipped), and the mask's foreground pixels there. The
+// calibration's objective (calibrate_shape with silhouettes); sized at
+// construction and per window: not for the frame loop.
+class SilhouetteAgreement {
+ public:
+  SilhouetteAgreement(std::span<const Camera> cameras, std::uint32_t enabled);
+  ~SilhouetteAgreement();
+  void set_shape(const body::BodyShape& shape);
+  // Adds the frame's counts to `mismatched` and `foreground`.
+  void add_frame(const body::Pose& pose, std::span<const ConstMaskView> masks, const Eigen::AlignedBox3f& box,
+                 long& mismatched, long& foreground);
+
+ private:
+  bool window(const Camera& cam, const Eigen::AlignedBox3f& box, const ConstMaskView& mask, int& x0, int& y0,
+              int& x1, int& y1) const;
+  void fill_triangle(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c, int x0, int y0,
+                     int w, int h);
+  std::span<const Camera> cameras_;
+  std::uint32_t enabled_;
+  body::BodyShape shape_;
+  std::unique_ptr<body::BodyMesh> mesh_;  // ~100 KB: not on the stack
+  std::vector<Eigen::Vector3d> world_;
+  std::vector<Eigen::Vector2d> pixel_;
+  std::vector<char> in_front_;
+  std::vector<std::uint8_t> cover_;
+};
+
 // A performer's build as a technician would state it: the standing height
 // and scales of the default body's arm lengths, leg lengths and girth (a leg
 // scale at the same stature shortens the trunk). performer_shape() is the
