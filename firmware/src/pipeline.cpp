@@ -534,6 +534,7 @@ void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
   if (const int want = calibration_requested_.exchange(0); want > 0) {
     calibration_phase_ = PC::kCollecting;
     calibration_wanted_ = want;
+    calibration_waited_ = 0;
     calibration_voxels_.clear();
     calibration_masks_.clear();
     calibration_cameras_ = (1u << camera_count_) - 1u;
@@ -544,7 +545,25 @@ void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
     HLOG(Pipeline, Info, "performer calibration: collecting %d sets with the person in view", want);
     publish();
   }
+  if (calibration_phase_ == PC::kCollecting && !person_in_view &&
+      ++calibration_waited_ > config_.performer_calibration_timeout_sets) {
+    char why[160];
+    std::snprintf(why, sizeof why, "the person was in view of every camera in only %d of %d sets",
+                  int(calibration_voxels_.size()), calibration_waited_);
+    HLOG(Pipeline, Warning, "performer calibration failed: %s (the build before is kept)", why);
+    calibration_collected_ = int(calibration_voxels_.size());
+    calibration_voxels_ = {};
+    calibration_masks_ = {};
+    calibration_phase_ = PC::kFailed;
+    calibration_busy_ = false;
+    {
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      std::snprintf(status_.calibration_error.data(), status_.calibration_error.size(), "%s", why);
+    }
+    publish();
+  }
   if (calibration_phase_ == PC::kCollecting && person_in_view) {
+    ++calibration_waited_;
     // The OBE stage fits the voxel centres (in full mode points() are the
     // surface points).
     const auto centres = voxels_.centers();

@@ -98,6 +98,9 @@ struct PipelineConfig {
   // The body the tracker fits (settings performer.*; `performer calibrate`
   // estimates it: Pipeline::request_performer_calibration).
   fit::PerformerBuild performer;
+  // A calibration that has not found its sets with the person in view
+  // within this many sets fails (it would otherwise wait for ever).
+  int performer_calibration_timeout_sets = 500;
   BackgroundConfig background;            // silhouette parameters
   // Cast shadows fall on the floor within this margin of the calibration's
   // active area, and nowhere else (BackgroundModel::set_shadow_region;
@@ -370,6 +373,7 @@ class Pipeline {
   std::atomic<bool> calibration_busy_{false};          // collecting or estimating
   int calibration_wanted_ = 0;
   int calibration_collected_ = 0;  // sets the last estimate was made from
+  int calibration_waited_ = 0;     // sets seen while collecting
   std::vector<std::vector<Eigen::Vector3f>> calibration_voxels_;
   std::vector<std::vector<Image<std::uint8_t>>> calibration_masks_;
   std::uint32_t calibration_cameras_ = 0;  // cameras usable in every collected set

@@ -1288,3 +1288,37 @@ TEST_CASE("performer calibrate on the box: a 1.98 m performer's build estimated 
   CHECK(after_mm < 25.0);
   CHECK(s.pose_valid);
 }
+
+TEST_CASE("performer calibrate without the person in view of every camera: fails after the timeout, the build kept") {
+  auto feed = shared_feed(1.0);
+  fw::PipelineConfig cfg = sim_config(*feed);
+  cfg.performer_calibration_timeout_sets = 10;
+  fw::Pipeline box;
+  REQUIRE(box.init(cfg, nullptr, &feed->rig()).ok());
+  REQUIRE(box.start().ok());
+  fw::PipelineStatus s;
+  const std::int64_t until = hal::monotonic_ns() + std::int64_t(60e9);
+  bool asked = false;
+  while (hal::monotonic_ns() < until) {
+    box.snapshot(s);
+    if (!asked && s.state == fw::BoxState::kTracking && box.sets_processed() > 20) {
+      feed->set_unplugged(0, true);  // one camera gone: no set has every camera
+      REQUIRE(box.request_performer_calibration(5).ok());
+      asked = true;
+    }
+    if (asked && s.calibration == fw::PerformerCalibration::kFailed) break;
+    hal::sleep_for_ns(5'000'000);
+  }
+  box.snapshot(s);
+  const std::string text = fw::status_text(s, box);
+  box.stop();
+  feed->set_unplugged(0, false);
+  INFO(text);
+  REQUIRE(asked);
+  CHECK(s.calibration == fw::PerformerCalibration::kFailed);
+  CHECK(std::string(s.calibration_error.data()).find("in view of every camera") != std::string::npos);
+  CHECK(text.find("calibration failed") != std::string::npos);
+  CHECK(s.performer.stature_m == Approx(1.80));  // the build before is kept
+  fit::PerformerBuild none;
+  CHECK_FALSE(box.calibrated_performer(none));
+}
