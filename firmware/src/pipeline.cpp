@@ -472,14 +472,25 @@ void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
         calibration_phase_ == PC::kCollecting ? int(calibration_voxels_.size()) : calibration_collected_;
     status_.calibration_wanted = calibration_wanted_;
   };
+  // The end of a calibration, done or failed: the copies freed, a new one
+  // accepted, the outcome in the status and the log.
+  const auto finish = [&](bool ok, const std::string& why, double seconds) {
+    calibration_voxels_ = {};
+    calibration_masks_ = {};
+    calibration_phase_ = ok ? PC::kDone : PC::kFailed;
+    calibration_busy_ = false;
+    {
+      std::lock_guard<std::mutex> lock(status_mutex_);
+      status_.calibration_seconds = seconds;
+      std::snprintf(status_.calibration_error.data(), status_.calibration_error.size(), "%s", ok ? "" : why.c_str());
+    }
+    if (!ok) HLOG(Pipeline, Warning, "performer calibration failed: %s (the build before is kept)", why.c_str());
+    publish();
+  };
   // A finished estimate: the tracker fits it from the next set on.
   if (calibration_phase_ == PC::kEstimating && calibration_finished_.load()) {
     calibration_thread_.join();
     calibration_finished_ = false;
-    const int collected = int(calibration_voxels_.size());
-    calibration_voxels_ = {};
-    calibration_masks_ = {};
-    calibration_collected_ = collected;
     fit::ShapeEstimate e;
     bool ok;
     std::string why;
@@ -497,25 +508,20 @@ void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
         why = st.error().text();
       }
     }
-    calibration_phase_ = ok ? PC::kDone : PC::kFailed;
-    calibration_busy_ = false;
     if (ok) {
-      std::lock_guard<std::mutex> lock(performer_mutex_);
-      have_estimate_ = true;
-    }
-    {
+      {
+        std::lock_guard<std::mutex> lock(performer_mutex_);
+        have_estimate_ = true;
+      }
       std::lock_guard<std::mutex> lock(status_mutex_);
-      if (ok) status_.performer = e.build;
-      status_.calibration_seconds = seconds;
-      std::snprintf(status_.calibration_error.data(), status_.calibration_error.size(), "%s", ok ? "" : why.c_str());
+      status_.performer = e.build;
     }
     if (ok)
       HLOG(Pipeline, Info,
            "performer calibrated from %d sets in %.1f s: stature %.3f m, arms %.3f, legs %.3f, girth %.3f",
-           collected, seconds, e.build.stature_m, e.build.arm_scale, e.build.leg_scale, e.build.girth_scale);
-    else
-      HLOG(Pipeline, Warning, "performer calibration failed: %s (the build before is kept)", why.c_str());
-    publish();
+           calibration_collected_, seconds, e.build.stature_m, e.build.arm_scale, e.build.leg_scale,
+           e.build.girth_scale);
+    finish(ok, why, seconds);
   }
   // settings performer.*: the tracker fits the new build.
   if (performer_change_pending_.exchange(false)) {
@@ -547,20 +553,11 @@ void Pipeline::performer_step(bool person_in_view, std::uint32_t usable) {
   }
   if (calibration_phase_ == PC::kCollecting && !person_in_view &&
       ++calibration_waited_ > config_.performer_calibration_timeout_sets) {
-    char why[160];
-    std::snprintf(why, sizeof why, "the person was in view of every camera in only %d of %d sets",
-                  int(calibration_voxels_.size()), calibration_waited_);
-    HLOG(Pipeline, Warning, "performer calibration failed: %s (the build before is kept)", why);
     calibration_collected_ = int(calibration_voxels_.size());
-    calibration_voxels_ = {};
-    calibration_masks_ = {};
-    calibration_phase_ = PC::kFailed;
-    calibration_busy_ = false;
-    {
-      std::lock_guard<std::mutex> lock(status_mutex_);
-      std::snprintf(status_.calibration_error.data(), status_.calibration_error.size(), "%s", why);
-    }
-    publish();
+    finish(false,
+           "the person was in view of every camera in only " + std::to_string(calibration_collected_) + " of " +
+               std::to_string(calibration_waited_) + " sets",
+           0.0);
   }
   if (calibration_phase_ == PC::kCollecting && person_in_view) {
     ++calibration_waited_;
@@ -1079,6 +1076,7 @@ void Pipeline::process_set(const FrameSet& set) {
 
   fit::FitReport report;
   bool valid = false, searching = false;
+  bool carved_set = false, person_in_view = false;  // for the performer calibration, after the CAN write
   if (popcount(usable) >= std::max(2, config_.min_cameras)) {
     sets_without_cameras_ = 0;
     CarveStats cs;
@@ -1105,7 +1103,8 @@ void Pipeline::process_set(const FrameSet& set) {
     // The calibration takes sets with the person in view of every camera
     // (its own search finds the pose: the tracker may be lost with a build
     // far from the performer's).
-    performer_step(carved.ok() && usable == all && voxels_.size() >= kMinCalibrationVoxels, usable);
+    carved_set = true;
+    person_in_view = carved.ok() && usable == all && voxels_.size() >= kMinCalibrationVoxels;
     // A budgeted search for the person (report.searching) sends its sets
     // as INITIALIZING without a pose. It is a loss only when the box had
     // been tracking (the search after a loss); the first search after the
@@ -1161,6 +1160,9 @@ void Pipeline::process_set(const FrameSet& set) {
   }
   ++frame_counter_;
   const std::int64_t t_can = hal::monotonic_ns();
+  // Outside the latency: a calibration's copies of the set (about 1.5 MB)
+  // and a new body for the tracker.
+  if (carved_set) performer_step(person_in_view, usable);
   const float latency_ms = float(double(t_can - set.last_arrival_ns) * 1e-6);
   const float processing_ms = float(double(t_can - t_start) * 1e-6);
   latency_window_[std::size_t(window_pos_)] = latency_ms;

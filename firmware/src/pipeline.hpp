@@ -194,7 +194,6 @@ struct SetTrace {
 };
 
 constexpr int kMaxPerformerCalibrationSets = 50;
-constexpr int kDefaultPerformerCalibrationSets = 5;
 // A set is taken for the calibration with at least this many voxels (a
 // person at 40 mm voxels: about 2,500) and every camera usable.
 constexpr std::size_t kMinCalibrationVoxels = 200;
